@@ -1,0 +1,31 @@
+# Developers' tasks. Every target sets the workspace up first (tools/bootstrap.sh: venv, pinned
+# dependencies, colcon build); that step takes a fraction of a second when nothing changed.
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+ENV := source env.sh &&
+PYTEST_ARGS ?=
+
+.PHONY: setup test lint format demo bench clean
+
+setup:
+	@tools/bootstrap.sh
+
+## test: ruff, then the whole pytest suite (unit and real-process ROS 2 tests)
+test: setup
+	@$(ENV) ruff check . && ruff format --check . && python -m pytest $(PYTEST_ARGS)
+
+lint: setup
+	@$(ENV) ruff check . && ruff format --check .
+
+format: setup
+	@$(ENV) ruff format . && ruff check --fix .
+
+## demo: the project's main job, the simulated swarm (filled in by the ROS 2 swarm work)
+demo: setup
+	@echo "make demo: the simulated swarm demo is not built yet (see the open issues)." >&2; exit 1
+
+bench: setup
+	@echo "make bench: no benchmarks yet." >&2; exit 1
+
+clean:
+	rm -rf build install log

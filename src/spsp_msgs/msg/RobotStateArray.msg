@@ -1,0 +1,6 @@
+# Every robot's state at one instant, published in one message so that a tick is atomic.
+# Frame and units as in RobotState.
+
+std_msgs/Header header       # stamp: when the states were measured; frame_id: "arena"
+uint64 tick                  # control tick (lockstep mode), counts from 1; 0 in real-time mode
+RobotState[] states          # one entry per robot, including dead ones (alive = false)

@@ -1,0 +1,51 @@
+"""Fixtures shared by every test: an isolated ROS 2 environment per test.
+
+Each test that starts ROS processes gets its own ROS_DOMAIN_ID, held with a file lock so that
+concurrent test runs on one machine (two checkouts, CI beside a developer) never share a domain.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+# Domains 0-101 are safe for Fast DDS ports; 0 is the default a user's own nodes would be on.
+_DOMAIN_RANGE = range(60, 101)
+_LOCK_DIR = Path(tempfile.gettempdir()) / "spsp-test-domains"
+
+
+@pytest.fixture
+def ros_domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID no other test on this machine holds, for the duration of one test."""
+    _LOCK_DIR.mkdir(exist_ok=True)
+    for domain in _DOMAIN_RANGE:
+        handle = open(_LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the test
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
+        return
+    pytest.fail(f"no free ROS_DOMAIN_ID in {_DOMAIN_RANGE}")
+
+
+@pytest.fixture
+def ros_env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
+    """Environment for child processes: private domain, loopback-only discovery, local logs."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(ros_domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env

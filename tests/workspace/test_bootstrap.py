@@ -1,0 +1,59 @@
+"""tools/bootstrap.sh rebuilds exactly what changed, on a copy of the workspace.
+
+The copy reuses this checkout's venv (SPSP_VENV), so no dependency is installed again; the colcon
+builds are real.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+VENV = Path(os.environ.get("VIRTUAL_ENV", ROOT / ".venv"))
+
+
+def run_bootstrap(workspace: Path) -> list[str]:
+    """Runs the copy's bootstrap; returns the packages it said it rebuilt."""
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH")
+    }
+    env["SPSP_VENV"] = str(VENV)
+    done = subprocess.run(
+        ["tools/bootstrap.sh"], cwd=workspace, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    match = re.search(r"colcon build: (.*) \(and what depends on them\)", done.stderr)
+    return sorted(match[1].split()) if match else []
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if not (VENV / ".spsp-requirements").exists():
+        pytest.fail(f"run tools/bootstrap.sh first: no bootstrapped venv at {VENV}")
+    copy = tmp_path_factory.mktemp("ws")
+    for name in ("tools", "cmake", "src"):
+        shutil.copytree(ROOT / name, copy / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("requirements.txt", "colcon.meta"):
+        shutil.copy2(ROOT / name, copy / name)
+    return copy
+
+
+def test_first_run_builds_every_package_and_second_run_nothing(workspace: Path) -> None:
+    packages = sorted(p.parent.name for p in (workspace / "src").glob("*/package.xml"))
+    assert run_bootstrap(workspace) == packages
+    assert (workspace / "install/spsp_msgs/share/spsp_msgs/msg/RobotState.msg").exists()
+    assert run_bootstrap(workspace) == []
+
+
+def test_a_changed_package_is_rebuilt_alone(workspace: Path) -> None:
+    run_bootstrap(workspace)
+    setup_cfg = workspace / "src/spsp_bridge/setup.cfg"
+    setup_cfg.write_text(setup_cfg.read_text() + "\n# touched by the test\n")
+    assert run_bootstrap(workspace) == ["spsp_bridge"]
+    assert run_bootstrap(workspace) == []

@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# Set up the workspace from nothing, or bring it up to date: a project-local venv with the pinned
+# dependencies (one resolver pass), then a colcon build of every package in src/.
+#
+# Idempotent and quick: the venv is reinstalled only when requirements.txt or the Python changes,
+# and colcon runs only for packages whose sources changed (plus the packages that depend on them).
+# Environment knobs: PYTHON (interpreter for the venv, default python3.11 or python3),
+# SPSP_VENV (venv path, default .venv in the repository).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+VENV="${SPSP_VENV:-$ROOT/.venv}"
+STAMPS="$ROOT/build/.spsp-stamps"
+started_ms=$(($(date +%s%N) / 1000000))
+
+log() { printf 'bootstrap: %s\n' "$*" >&2; }
+
+pick_python() {
+  if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
+  for candidate in python3.11 python3; do
+    if command -v "$candidate" >/dev/null 2>&1; then echo "$candidate"; return; fi
+  done
+  log "no python3 found; install Python 3.11 or set PYTHON"; exit 1
+}
+
+# --- 1. venv with pinned dependencies --------------------------------------------------------
+python_bin="$(pick_python)"
+if ! "$python_bin" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
+  log "the ros-jazzy-* wheels are built for CPython 3.11; $python_bin is $("$python_bin" -V 2>&1)"
+  exit 1
+fi
+if [[ ! -x "$VENV/bin/python" ]]; then
+  log "creating venv at $VENV"
+  "$python_bin" -m venv "$VENV"
+fi
+req_hash="$( { "$VENV/bin/python" -V; cat requirements.txt; } | sha256sum | cut -d' ' -f1)"
+if [[ "$(cat "$VENV/.spsp-requirements" 2>/dev/null)" != "$req_hash" ]]; then
+  log "installing pinned dependencies (requirements.txt changed or new venv)"
+  pip_log="$VENV/.spsp-pip.log"
+  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check -r requirements.txt \
+      >"$pip_log" 2>&1; then
+    tail -n 40 "$pip_log" >&2; log "pip install failed; full log in $pip_log"; exit 1
+  fi
+  echo "$req_hash" > "$VENV/.spsp-requirements"
+  rm -rf "$STAMPS"  # a new toolchain invalidates every build
+fi
+
+# --- 2. colcon build of changed packages -----------------------------------------------------
+export VIRTUAL_ENV="$VENV"
+export PATH="$VENV/bin:$PATH"
+export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+
+package_hash() {  # content hash of one package's sources and of the shared build inputs
+  {
+    find "src/$1" -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 | sort -z \
+      | xargs -0 sha256sum
+    sha256sum colcon.meta cmake/strip_build_host_includes.cmake
+  } | sha256sum | cut -d' ' -f1
+}
+
+mkdir -p "$STAMPS"
+changed=()
+declare -A hashes
+for dir in src/*/; do
+  pkg="$(basename "$dir")"
+  [[ -f "$dir/package.xml" ]] || continue
+  hashes[$pkg]="$(package_hash "$pkg")"
+  if [[ "$(cat "$STAMPS/$pkg" 2>/dev/null)" != "${hashes[$pkg]}" \
+        || ! -d "install/$pkg" ]]; then
+    changed+=("$pkg")
+  fi
+done
+
+if ((${#changed[@]})); then
+  log "colcon build: ${changed[*]} (and what depends on them)"
+  colcon build --symlink-install --event-handlers console_cohesion- summary+ \
+    --packages-above "${changed[@]}" \
+    --cmake-args "-DCMAKE_PROJECT_INCLUDE=$ROOT/cmake/strip_build_host_includes.cmake" >&2
+  for pkg in "${!hashes[@]}"; do echo "${hashes[$pkg]}" > "$STAMPS/$pkg"; done
+fi
+
+elapsed_ms=$(($(date +%s%N) / 1000000 - started_ms))
+log "ready in $((elapsed_ms / 1000)).$(printf '%03d' $((elapsed_ms % 1000))) s"
