@@ -1,0 +1,315 @@
+"""The two tasks as scenarios: layout at reset, scripted agents' forces, rewards and success.
+
+This is the task logic both backends share (the batched torch simulator and the pymunk world):
+they differ only in how a step's physics is integrated. Every function is batched over
+environments and reads counts from masks, so any n, m, l works, and counts may differ between
+environments of one batch.
+"""
+
+from __future__ import annotations
+
+import itertools
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from torch import Tensor
+
+from spsp_sim import constants as C
+from spsp_sim.escape import escape_forces
+from spsp_sim.state import SwarmState
+
+Count = int | tuple[int, int]  # a fixed count, or an inclusive range sampled per environment
+
+
+def _count_range(count: Count) -> tuple[int, int]:
+    lo, hi = (count, count) if isinstance(count, int) else count
+    if not 0 <= lo <= hi:
+        raise ValueError(f"invalid count {count!r}: need 0 <= low <= high")
+    return lo, hi
+
+
+def _sample_counts(count: Count, num_envs: int, gen: torch.Generator) -> Tensor:
+    lo, hi = _count_range(count)
+    return torch.randint(lo, hi + 1, (num_envs,), generator=gen, device=gen.device)
+
+
+def _uniform(shape: tuple[int, ...], half_side: Tensor | float, gen: torch.Generator) -> Tensor:
+    return (torch.rand(*shape, 2, generator=gen, device=gen.device) * 2.0 - 1.0) * half_side
+
+
+@dataclass
+class StepOutcome:
+    """What the task logic says about one step."""
+
+    reward: Tensor  # [B, n] per learner slot (0 for empty slots)
+    success: Tensor  # [B] bool
+    captures: Tensor  # [B] long, sheep caught during this step
+
+
+class Task(ABC):
+    """A scenario: layout at reset, scripted agents' forces, rewards and success."""
+
+    name: str
+    learner_role: int
+    obstacles_collide: bool
+    num_actions: int
+
+    def __init__(self, noop_action: bool = False) -> None:
+        self.num_actions = C.NUM_ACTIONS_WITH_NOOP if noop_action else C.NUM_ACTIONS
+
+    @abstractmethod
+    def sample(self, num_envs: int, gen: torch.Generator) -> SwarmState:
+        """Fresh episode layouts for `num_envs` environments, on the generator's device."""
+
+    @abstractmethod
+    def scripted_forces(self, state: SwarmState) -> Tensor:
+        """[B, N, 2] forces of the non-learning agents (zero in learner slots)."""
+
+    @abstractmethod
+    def outcome(self, state: SwarmState) -> StepOutcome:
+        """Rewards and success after a physics step; applies catches to `state` in place."""
+
+    def action_forces(self, state: SwarmState, actions: Tensor) -> Tensor:
+        """[B, N, 2] forces of the learners' discrete actions [B, n], plus the scripted ones."""
+        if actions.shape != (state.num_envs, state.num_learners):
+            raise ValueError(
+                f"actions must have shape {(state.num_envs, state.num_learners)}, "
+                f"got {tuple(actions.shape)}"
+            )
+        if actions.numel() and (actions.min() < 0 or actions.max() >= self.num_actions):
+            raise ValueError(f"actions must lie in [0, {self.num_actions}), got {actions}")
+        table = torch.tensor(C.ACTION_DIRECTIONS, dtype=state.pos.dtype, device=state.pos.device)
+        n = state.num_learners
+        learner = table[actions.long()] * state.accel[:, :n, None]
+        learner = torch.where(state.moving[:, :n, None], learner, 0.0)
+        forces = self.scripted_forces(state)
+        forces[:, :n] = learner
+        return forces
+
+    def _collision_counts(self, state: SwarmState) -> Tensor:
+        """[B, n] how many other live learners each learner overlaps."""
+        n = state.num_learners
+        pos, radius, moving = state.pos[:, :n], state.radius[:, :n], state.moving[:, :n]
+        dist = torch.cdist(pos, pos)
+        touch = dist < radius[:, :, None] + radius[:, None, :]
+        touch &= moving[:, :, None] & moving[:, None, :]
+        touch &= ~torch.eye(n, dtype=torch.bool, device=pos.device)
+        return touch.sum(-1)
+
+
+def _empty_state(num_envs: int, slots: int, landmarks: int, learners: int, device) -> SwarmState:
+    zeros = torch.zeros(num_envs, slots, device=device)
+    return SwarmState(
+        pos=torch.zeros(num_envs, slots, 2, device=device),
+        vel=torch.zeros(num_envs, slots, 2, device=device),
+        role=torch.zeros(num_envs, slots, dtype=torch.long, device=device),
+        radius=zeros.clone(),
+        accel=zeros.clone(),
+        max_speed=torch.full_like(zeros, torch.inf),
+        exists=torch.zeros(num_envs, slots, dtype=torch.bool, device=device),
+        alive=torch.zeros(num_envs, slots, dtype=torch.bool, device=device),
+        landmark_pos=torch.zeros(num_envs, landmarks, 2, device=device),
+        landmark_radius=torch.zeros(num_envs, landmarks, device=device),
+        landmark_kind=torch.zeros(num_envs, landmarks, dtype=torch.long, device=device),
+        landmark_exists=torch.zeros(num_envs, landmarks, dtype=torch.bool, device=device),
+        step=torch.zeros(num_envs, dtype=torch.long, device=device),
+        num_learners=learners,
+    )
+
+
+def _set_body(state: SwarmState, slots: slice, body: C.Body, role: int) -> None:
+    state.role[:, slots] = role
+    state.radius[:, slots] = body.radius
+    state.accel[:, slots] = body.accel
+    state.max_speed[:, slots] = body.max_speed if body.max_speed is not None else torch.inf
+
+
+_BRUTE_FORCE_MAX = 5  # up to 5! = 120 permutations, enumerating beats a per-env solver call
+
+
+def _matched_by_enumeration(cost: Tensor) -> tuple[Tensor, Tensor]:
+    """Exact assignment of square [B, n, n] costs by trying every permutation, batched."""
+    n = cost.shape[-1]
+    perms = torch.tensor(list(itertools.permutations(range(n))), device=cost.device)  # [P, n]
+    picked = cost[:, torch.arange(n, device=cost.device)[None, :], perms]  # [B, P, n]
+    best = picked.sum(-1).argmin(-1)
+    matched = picked[torch.arange(cost.shape[0], device=cost.device), best]  # [B, n]
+    return matched.mean(-1), matched.amax(-1)
+
+
+def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
+    """Mean [B] and max [B] sheep-to-food distance under the optimal (Hungarian) matching.
+
+    Only present sheep and food take part; with unequal counts the smaller set is matched fully.
+    An environment with nothing to match gets 0.
+    """
+    n = state.num_learners
+    cost = torch.cdist(state.pos[:, :n], state.landmark_pos)
+    full_batch = state.exists[:, :n].all() & state.landmark_exists.all()
+    if 0 < n <= _BRUTE_FORCE_MAX and n == cost.shape[-1] and bool(full_batch):
+        return _matched_by_enumeration(cost)
+    cost = cost.cpu().numpy().astype(np.float64)
+    sheep = state.exists[:, :n].cpu().numpy()
+    food = state.landmark_exists.cpu().numpy()
+    mean = np.zeros(state.num_envs)
+    worst = np.zeros(state.num_envs)
+    full = sheep.all(axis=1) & food.all(axis=1)
+    for b in range(state.num_envs):
+        c = cost[b] if full[b] else cost[b][np.ix_(sheep[b], food[b])]
+        if c.size == 0:
+            continue
+        rows, cols = linear_sum_assignment(c)
+        matched = c[rows, cols]
+        mean[b], worst[b] = matched.mean(), matched.max()
+    device = state.pos.device
+    return torch.from_numpy(mean).to(device), torch.from_numpy(worst).to(device)
+
+
+class FoodCollection(Task):
+    """Sheep food collection: n sheep cover n food locations without colliding."""
+
+    name = "food"
+    learner_role = C.ROLE_SHEEP
+    obstacles_collide = False
+
+    def __init__(self, num_sheep: Count = 3, noop_action: bool = False) -> None:
+        super().__init__(noop_action)
+        self.num_sheep = num_sheep
+        self.slots = _count_range(num_sheep)[1]
+
+    def sample(self, num_envs: int, gen: torch.Generator) -> SwarmState:
+        s = _empty_state(num_envs, self.slots, self.slots, self.slots, gen.device)
+        counts = _sample_counts(self.num_sheep, num_envs, gen)
+        present = torch.arange(self.slots, device=gen.device)[None, :] < counts[:, None]
+        _set_body(s, slice(None), C.FOOD_SHEEP, C.ROLE_SHEEP)
+        s.pos = _uniform((num_envs, self.slots), C.ARENA_HALF_SIDE - C.FOOD_SHEEP.radius, gen)
+        s.landmark_pos = _uniform((num_envs, self.slots), C.ARENA_HALF_SIDE - C.FOOD_RADIUS, gen)
+        s.exists, s.alive, s.landmark_exists = present, present.clone(), present.clone()
+        s.landmark_radius[:] = C.FOOD_RADIUS
+        s.landmark_kind[:] = C.KIND_FOOD
+        return s
+
+    def scripted_forces(self, state: SwarmState) -> Tensor:
+        return torch.zeros_like(state.pos)
+
+    def outcome(self, state: SwarmState) -> StepOutcome:
+        mean, worst = matched_food_distances(state)
+        reward = -mean.to(state.pos.dtype)[:, None] - C.COLLISION_PENALTY * self._collision_counts(
+            state
+        )
+        n = state.num_learners
+        reward = torch.where(state.exists[:, :n], reward, 0.0)
+        matched_any = state.exists[:, :n].any(-1) & state.landmark_exists.any(-1)
+        success = matched_any & (worst < C.FOOD_SUCCESS_DISTANCE)
+        return StepOutcome(reward, success, torch.zeros_like(state.step))
+
+
+class WolvesPredation(Task):
+    """Wolves predation: n wolves catch m faster Voronoi-escaping sheep among l obstacles."""
+
+    name = "wolves"
+    learner_role = C.ROLE_WOLF
+    obstacles_collide = True
+
+    def __init__(
+        self,
+        num_wolves: Count = 3,
+        num_sheep: Count = 1,
+        num_obstacles: Count = 2,
+        noop_action: bool = False,
+    ) -> None:
+        super().__init__(noop_action)
+        self.num_wolves, self.num_sheep, self.num_obstacles = num_wolves, num_sheep, num_obstacles
+        self.wolf_slots = _count_range(num_wolves)[1]
+        self.sheep_slots = _count_range(num_sheep)[1]
+        self.obstacle_slots = _count_range(num_obstacles)[1]
+
+    def _place_obstacles(self, s: SwarmState, counts: Tensor, gen: torch.Generator) -> None:
+        tries = 64
+        half = C.OBSTACLE_PLACEMENT_HALF_SIDE - C.OBSTACLE_RADIUS
+        for k in range(self.obstacle_slots):
+            candidates = _uniform((s.num_envs, tries), half, gen)  # [B, T, 2]
+            clear = torch.ones(s.num_envs, tries, dtype=torch.bool, device=gen.device)
+            for j in range(k):
+                gap = (candidates - s.landmark_pos[:, None, j]).norm(dim=-1)
+                clear &= ~s.landmark_exists[:, None, j] | (gap >= 2 * C.OBSTACLE_RADIUS)
+            needed = k < counts
+            if (needed & ~clear.any(-1)).any():
+                raise ValueError(
+                    f"cannot place {k + 1} obstacles of radius {C.OBSTACLE_RADIUS} m without "
+                    f"overlap in [-{C.OBSTACLE_PLACEMENT_HALF_SIDE}, "
+                    f"{C.OBSTACLE_PLACEMENT_HALF_SIDE}]^2"
+                )
+            first = clear.to(torch.int8).argmax(-1)
+            s.landmark_pos[:, k] = candidates[torch.arange(s.num_envs), first]
+            s.landmark_exists[:, k] = needed
+
+    def _place_agents(self, s: SwarmState, gen: torch.Generator) -> None:
+        tries = 32
+        half = (C.ARENA_HALF_SIDE - s.radius)[:, :, None, None]
+        candidates = _uniform((s.num_envs, s.pos.shape[1], tries), 1.0, gen) * half
+        gap = (candidates[:, :, :, None, :] - s.landmark_pos[:, None, None, :, :]).norm(dim=-1)
+        blocked = s.landmark_exists[:, None, None, :] & (
+            gap < s.radius[:, :, None, None] + s.landmark_radius[:, None, None, :]
+        )
+        clear = ~blocked.any(-1)  # [B, N, T]; with no clear try, the last one is used
+        clear[..., -1] = True
+        first = clear.to(torch.int8).argmax(-1)
+        s.pos = candidates.gather(2, first[:, :, None, None].expand(-1, -1, 1, 2)).squeeze(2)
+
+    def sample(self, num_envs: int, gen: torch.Generator) -> SwarmState:
+        n, m = self.wolf_slots, self.sheep_slots
+        s = _empty_state(num_envs, n + m, self.obstacle_slots, n, gen.device)
+        _set_body(s, slice(0, n), C.WOLF, C.ROLE_WOLF)
+        _set_body(s, slice(n, None), C.PREY_SHEEP, C.ROLE_SHEEP)
+        wolves = _sample_counts(self.num_wolves, num_envs, gen)
+        sheep = _sample_counts(self.num_sheep, num_envs, gen)
+        obstacles = _sample_counts(self.num_obstacles, num_envs, gen)
+        idx = torch.arange(n + m, device=gen.device)[None, :]
+        s.exists = torch.where(idx < n, idx < wolves[:, None], idx - n < sheep[:, None])
+        s.alive = s.exists.clone()
+        s.landmark_radius[:] = C.OBSTACLE_RADIUS
+        s.landmark_kind[:] = C.KIND_OBSTACLE
+        self._place_obstacles(s, obstacles, gen)
+        self._place_agents(s, gen)
+        return s
+
+    def scripted_forces(self, state: SwarmState) -> Tensor:
+        n = state.num_learners
+        forces = torch.zeros_like(state.pos)
+        if state.pos.shape[1] == n:
+            return forces
+        sheep, wolves = state.pos[:, n:], state.pos[:, :n]
+        seen = (sheep[:, :, None, :] - wolves[:, None, :, :]).norm(dim=-1) <= C.OBSERVATION_RADIUS
+        seen &= state.moving[:, None, :n]
+        escape = escape_forces(sheep, wolves, seen, state.accel[:, n:])
+        forces[:, n:] = torch.where(state.moving[:, n:, None], escape, 0.0)
+        return forces
+
+    def outcome(self, state: SwarmState) -> StepOutcome:
+        n = state.num_learners
+        wolves, sheep = state.pos[:, :n], state.pos[:, n:]
+        reach = state.radius[:, :n, None] + state.radius[:, None, n:]
+        touch = (wolves[:, :, None, :] - sheep[:, None, :, :]).norm(dim=-1) < reach
+        touch &= state.moving[:, :n, None] & state.moving[:, None, n:]
+        caught = touch.any(dim=1)  # [B, m]
+        captures = caught.sum(-1)
+
+        obstacles = state.landmark_exists & (state.landmark_kind == C.KIND_OBSTACLE)
+        gap = (wolves[:, :, None, :] - state.landmark_pos[:, None, :, :]).norm(dim=-1)
+        hits = (gap < state.radius[:, :n, None] + state.landmark_radius[:, None, :]) & obstacles[
+            :, None, :
+        ]
+        hits = hits.sum(-1) * state.moving[:, :n]
+        reward = C.CATCH_REWARD * captures[:, None].to(state.pos.dtype) - C.COLLISION_PENALTY * (
+            self._collision_counts(state) + hits
+        )
+        reward = torch.where(state.exists[:, :n], reward, 0.0)
+
+        state.alive[:, n:] &= ~caught
+        state.vel[:, n:] = torch.where(caught[..., None], 0.0, state.vel[:, n:])
+        success = ~state.moving[:, n:].any(-1)
+        return StepOutcome(reward, success, captures)
