@@ -24,8 +24,10 @@ format: setup
 demo: setup
 	@echo "make demo: the simulated swarm demo is not built yet (see the open issues)." >&2; exit 1
 
-bench: setup
-	@echo "make bench: no benchmarks yet." >&2; exit 1
+## bench: every benchmark script, figures printed as markdown tables (installs bench extras)
+bench:
+	@tools/bootstrap.sh bench
+	@$(ENV) python bench/sim_throughput.py
 
 clean:
 	rm -rf build install log

@@ -6,6 +6,7 @@
 # and colcon runs only for packages whose sources changed (plus the packages that depend on them).
 # Environment knobs: PYTHON (interpreter for the venv, default python3.11 or python3),
 # SPSP_VENV (venv path, default .venv in the repository).
+# `tools/bootstrap.sh bench` also installs the bench-only extras of requirements-bench.txt.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -34,16 +35,22 @@ if [[ ! -x "$VENV/bin/python" ]]; then
   log "creating venv at $VENV"
   "$python_bin" -m venv "$VENV"
 fi
-req_hash="$( { "$VENV/bin/python" -V; cat requirements.txt; } | sha256sum | cut -d' ' -f1)"
-if [[ "$(cat "$VENV/.spsp-requirements" 2>/dev/null)" != "$req_hash" ]]; then
-  log "installing pinned dependencies (requirements.txt changed or new venv)"
-  pip_log="$VENV/.spsp-pip.log"
-  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check -r requirements.txt \
+install_pinned() {  # $1: requirements file, $2: stamp name; true when it (re)installed
+  local hash stamp="$VENV/.spsp-$2" pip_log="$VENV/.spsp-$2.log"
+  hash="$( { "$VENV/bin/python" -V; cat "$1"; } | sha256sum | cut -d' ' -f1)"
+  [[ "$(cat "$stamp" 2>/dev/null)" == "$hash" ]] && return 1
+  log "installing pinned dependencies of $1 (changed, or new venv)"
+  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check -r "$1" \
       >"$pip_log" 2>&1; then
     tail -n 40 "$pip_log" >&2; log "pip install failed; full log in $pip_log"; exit 1
   fi
-  echo "$req_hash" > "$VENV/.spsp-requirements"
+  echo "$hash" > "$stamp"
+}
+if install_pinned requirements.txt requirements; then
   rm -rf "$STAMPS"  # a new toolchain invalidates every build
+fi
+if [[ "${1:-}" == "bench" ]]; then
+  install_pinned requirements-bench.txt requirements-bench || true
 fi
 
 # --- 2. colcon build of changed packages -----------------------------------------------------

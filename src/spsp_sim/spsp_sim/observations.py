@@ -46,29 +46,17 @@ class Observation:
 
 
 def _entity_features(
-    observer_pos: Tensor,
-    observer_vel: Tensor,
-    pos: Tensor,
-    vel: Tensor,
-    flag: Tensor,
-    visible_radius: float,
-    observer_exists: Tensor,
-    entity_exists: Tensor,
-) -> tuple[Tensor, Tensor, Tensor]:
+    observer: Tensor, entities: Tensor, dist: Tensor, visible_radius: float, mask: Tensor
+) -> tuple[Tensor, Tensor]:
     """Features [B, n, M, 5] of M entities relative to n observers, zero where not visible.
 
-    Returns the features, the visibility mask [B, n, M] (both exist, centre distance within
-    `visible_radius`) and the distances [B, n, M].
+    observer [B, n, 5] and entities [B, M, 5] are [x, y, vx, vy, flag] rows (the observer's flag
+    0), so one broadcast subtraction gives relative position, relative velocity and the flag.
+    `mask` [B, n, M] (both present) is narrowed to centre distances within `visible_radius`.
     """
-    batch, n, m = observer_pos.shape[0], observer_pos.shape[1], pos.shape[1]
-    features = torch.empty(batch, n, m, C.ENTITY_FEATURES, dtype=pos.dtype, device=pos.device)
-    torch.sub(pos[:, None, :, :], observer_pos[:, :, None, :], out=features[..., 0:2])
-    torch.sub(vel[:, None, :, :], observer_vel[:, :, None, :], out=features[..., 2:4])
-    features[..., 4] = flag[:, None, :]
-    dist = torch.cdist(observer_pos, pos) if m else features.new_zeros(batch, n, 0)
-    mask = (dist <= visible_radius) & observer_exists[:, :, None] & entity_exists[:, None, :]
-    features.mul_(mask[..., None])
-    return features, mask, dist
+    mask = mask & (dist <= visible_radius)
+    features = (entities[:, None, :, :] - observer[:, :, None, :]).mul_(mask[..., None])
+    return features, mask
 
 
 def build_observations(
@@ -82,28 +70,32 @@ def build_observations(
     exists = state.exists[:, :n]
     dtype = pos.dtype
 
-    self_state = torch.cat([pos, vel, state.alive[:, :n, None].to(dtype)], dim=-1)
     alive = state.alive.to(dtype)
-
-    homogeneous, homogeneous_mask, dist = _entity_features(
-        pos, vel, pos, vel, alive[:, :n], observation_radius, exists, exists
-    )
-    # i sees itself at distance 0, so phi1 and the adjacency include it
-    adjacency = (dist <= interaction_radius) & exists[:, :, None] & exists[:, None, :]
-
-    others = slice(n, None)
-    heterogeneous, heterogeneous_mask, _ = _entity_features(
-        pos, vel, state.pos[:, others], state.vel[:, others], alive[:, others],
-        observation_radius, exists, state.exists[:, others],
+    self_state = torch.cat([pos, vel, alive[:, :n, None]], dim=-1) * exists[..., None]
+    observer = torch.cat([pos, vel, torch.zeros_like(pos[..., :1])], dim=-1)
+    agents = torch.cat([state.pos, state.vel, alive[..., None]], dim=-1)
+    landmarks = torch.cat(
+        [state.landmark_pos, torch.zeros_like(state.landmark_pos),
+         state.landmark_exists.to(dtype)[..., None]], dim=-1,
     )  # fmt: skip
+    dist = state.distances()
+    present = exists[:, :, None] & state.exists[:, None, :]
 
-    non_agent, non_agent_mask, _ = _entity_features(
-        pos, vel, state.landmark_pos, torch.zeros_like(state.landmark_pos),
-        state.landmark_exists.to(dtype), observation_radius, exists, state.landmark_exists,
+    # i sees itself at distance 0, so phi1 and the adjacency include it
+    homogeneous, homogeneous_mask = _entity_features(
+        observer, agents[:, :n], dist.agent_agent[:, :n, :n], observation_radius, present[..., :n]
+    )
+    adjacency = present[..., :n] & (dist.agent_agent[:, :n, :n] <= interaction_radius)
+    heterogeneous, heterogeneous_mask = _entity_features(
+        observer, agents[:, n:], dist.agent_agent[:, :n, n:], observation_radius, present[..., n:]
+    )
+    non_agent, non_agent_mask = _entity_features(
+        observer, landmarks, dist.agent_landmark[:, :n], observation_radius,
+        exists[:, :, None] & state.landmark_exists[:, None, :],
     )  # fmt: skip
 
     return Observation(
-        self_state=self_state * exists[..., None],
+        self_state=self_state,
         homogeneous=homogeneous,
         homogeneous_mask=homogeneous_mask,
         heterogeneous=heterogeneous,

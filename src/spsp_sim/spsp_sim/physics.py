@@ -22,13 +22,14 @@ def soft_contact_magnitude(gap: Tensor) -> Tensor:
     return C.CONTACT_FORCE * C.CONTACT_MARGIN * F.softplus(-gap / C.CONTACT_MARGIN)
 
 
-def _pairwise_contact(pos_a: Tensor, pos_b: Tensor, reach: Tensor, pair: Tensor) -> Tensor:
+def _pairwise_contact(
+    pos_a: Tensor, pos_b: Tensor, dist: Tensor, reach: Tensor, pair: Tensor
+) -> Tensor:
     """[B, Na, 2] sum over b of the soft contact force b exerts on a.
 
     sum_b w_ab (p_a - p_b) with w_ab = magnitude / distance is computed as p_a sum_b w_ab - W p_b,
     a batched matmul, so no [B, Na, Nb, 2] tensor is ever built.
     """
-    dist = torch.cdist(pos_a, pos_b)
     weight = soft_contact_magnitude(dist - reach) / dist.clamp_min(1e-9)
     weight = torch.where(pair, weight, 0.0)
     return pos_a * weight.sum(-1, keepdim=True) - weight @ pos_b
@@ -37,16 +38,19 @@ def _pairwise_contact(pos_a: Tensor, pos_b: Tensor, reach: Tensor, pair: Tensor)
 def contact_forces(state: SwarmState, obstacles_collide: bool) -> Tensor:
     """[B, N, 2] total contact force on each agent from other agents, obstacles and walls."""
     moving = state.moving
+    dist = state.distances()
     pair = moving[:, :, None] & moving[:, None, :]
     pair &= ~torch.eye(pair.shape[-1], dtype=torch.bool, device=pair.device)
     reach = state.radius[:, :, None] + state.radius[:, None, :]
-    force = _pairwise_contact(state.pos, state.pos, reach, pair)
+    force = _pairwise_contact(state.pos, state.pos, dist.agent_agent, reach, pair)
 
     if obstacles_collide and state.landmark_pos.shape[1]:
         obstacle = state.landmark_exists & (state.landmark_kind == C.KIND_OBSTACLE)
         reach = state.radius[:, :, None] + state.landmark_radius[:, None, :]
         hit = moving[:, :, None] & obstacle[:, None, :]
-        force = force + _pairwise_contact(state.pos, state.landmark_pos, reach, hit)
+        force = force + _pairwise_contact(
+            state.pos, state.landmark_pos, dist.agent_landmark, reach, hit
+        )
 
     # walls: a disc at x touches the +x wall when ARENA_HALF_SIDE - x < r
     r = state.radius[..., None]

@@ -9,7 +9,7 @@ False, but leaves the physics).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import torch
 from torch import Tensor
@@ -32,7 +32,10 @@ class SwarmState:
     landmark_kind: Tensor  # [B, L] long, constants.KIND_*
     landmark_exists: Tensor  # [B, L] bool
     step: Tensor  # [B] long, steps taken in the current episode
+    # [B, n] float64 duals of the last food matching: a warm start that changes speed, not results
+    assignment_duals: Tensor
     num_learners: int  # learner slots come first
+    _distances: Distances | None = field(default=None, repr=False, compare=False)
 
     @property
     def num_envs(self) -> int:
@@ -43,15 +46,35 @@ class SwarmState:
         """Agents that take part in the physics: present and alive."""
         return self.exists & self.alive
 
+    def distances(self) -> Distances:
+        """Centre distances agent-agent and agent-landmark, computed once per configuration.
+
+        Physics, rewards, the escape strategy and the observations all need them for the same
+        positions; the cache is keyed on the position tensors' identity and version, so any
+        write to them (in place or by assignment) invalidates it.
+        """
+        key = (id(self.pos), self.pos._version, id(self.landmark_pos), self.landmark_pos._version)
+        if self._distances is None or self._distances.key != key:
+            mode = "donot_use_mm_for_euclid_dist"  # exact near zero, unlike the matmul form
+            self._distances = Distances(
+                key,
+                torch.cdist(self.pos, self.pos, compute_mode=mode),
+                torch.cdist(self.pos, self.landmark_pos, compute_mode=mode)
+                if self.landmark_pos.shape[1]
+                else self.pos.new_zeros(*self.pos.shape[:2], 0),
+            )
+        return self._distances
+
     def tensors(self) -> dict[str, Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "num_learners"}
+        skip = ("num_learners", "_distances")
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
 
     def clone(self) -> SwarmState:
-        return replace(self, **{k: v.clone() for k, v in self.tensors().items()})
+        return replace(self, _distances=None, **{k: v.clone() for k, v in self.tensors().items()})
 
     def index(self, envs: Tensor | slice) -> SwarmState:
         """The sub-batch of the given environments."""
-        return replace(self, **{k: v[envs] for k, v in self.tensors().items()})
+        return replace(self, _distances=None, **{k: v[envs] for k, v in self.tensors().items()})
 
     def assign(self, envs: Tensor, other: SwarmState) -> None:
         """Overwrite the given environments, in place, with `other` (same slot counts)."""
@@ -59,4 +82,15 @@ class SwarmState:
             value[envs] = getattr(other, name).to(value.device)
 
     def to(self, device: torch.device | str) -> SwarmState:
-        return replace(self, **{k: v.to(device) for k, v in self.tensors().items()})
+        return replace(
+            self, _distances=None, **{k: v.to(device) for k, v in self.tensors().items()}
+        )
+
+
+@dataclass
+class Distances:
+    """Pairwise centre distances of one configuration (see SwarmState.distances)."""
+
+    key: tuple[int, int, int, int]
+    agent_agent: Tensor  # [B, N, N] m
+    agent_landmark: Tensor  # [B, N, L] m

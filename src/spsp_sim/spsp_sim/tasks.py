@@ -8,16 +8,14 @@ environments of one batch.
 
 from __future__ import annotations
 
-import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
 from spsp_sim import constants as C
+from spsp_sim.assignment import batched_assignment
 from spsp_sim.escape import escape_forces
 from spsp_sim.state import SwarmState
 
@@ -92,11 +90,11 @@ class Task(ABC):
     def _collision_counts(self, state: SwarmState) -> Tensor:
         """[B, n] how many other live learners each learner overlaps."""
         n = state.num_learners
-        pos, radius, moving = state.pos[:, :n], state.radius[:, :n], state.moving[:, :n]
-        dist = torch.cdist(pos, pos)
+        radius, moving = state.radius[:, :n], state.moving[:, :n]
+        dist = state.distances().agent_agent[:, :n, :n]
         touch = dist < radius[:, :, None] + radius[:, None, :]
         touch &= moving[:, :, None] & moving[:, None, :]
-        touch &= ~torch.eye(n, dtype=torch.bool, device=pos.device)
+        touch &= ~torch.eye(n, dtype=torch.bool, device=dist.device)
         return touch.sum(-1)
 
 
@@ -116,6 +114,7 @@ def _empty_state(num_envs: int, slots: int, landmarks: int, learners: int, devic
         landmark_kind=torch.zeros(num_envs, landmarks, dtype=torch.long, device=device),
         landmark_exists=torch.zeros(num_envs, landmarks, dtype=torch.bool, device=device),
         step=torch.zeros(num_envs, dtype=torch.long, device=device),
+        assignment_duals=torch.zeros(num_envs, learners, dtype=torch.float64, device=device),
         num_learners=learners,
     )
 
@@ -127,19 +126,6 @@ def _set_body(state: SwarmState, slots: slice, body: C.Body, role: int) -> None:
     state.max_speed[:, slots] = body.max_speed if body.max_speed is not None else torch.inf
 
 
-_BRUTE_FORCE_MAX = 5  # up to 5! = 120 permutations, enumerating beats a per-env solver call
-
-
-def _matched_by_enumeration(cost: Tensor) -> tuple[Tensor, Tensor]:
-    """Exact assignment of square [B, n, n] costs by trying every permutation, batched."""
-    n = cost.shape[-1]
-    perms = torch.tensor(list(itertools.permutations(range(n))), device=cost.device)  # [P, n]
-    picked = cost[:, torch.arange(n, device=cost.device)[None, :], perms]  # [B, P, n]
-    best = picked.sum(-1).argmin(-1)
-    matched = picked[torch.arange(cost.shape[0], device=cost.device), best]  # [B, n]
-    return matched.mean(-1), matched.amax(-1)
-
-
 def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
     """Mean [B] and max [B] sheep-to-food distance under the optimal (Hungarian) matching.
 
@@ -147,25 +133,17 @@ def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
     An environment with nothing to match gets 0.
     """
     n = state.num_learners
-    cost = torch.cdist(state.pos[:, :n], state.landmark_pos)
-    full_batch = state.exists[:, :n].all() & state.landmark_exists.all()
-    if 0 < n <= _BRUTE_FORCE_MAX and n == cost.shape[-1] and bool(full_batch):
-        return _matched_by_enumeration(cost)
-    cost = cost.cpu().numpy().astype(np.float64)
-    sheep = state.exists[:, :n].cpu().numpy()
-    food = state.landmark_exists.cpu().numpy()
-    mean = np.zeros(state.num_envs)
-    worst = np.zeros(state.num_envs)
-    full = sheep.all(axis=1) & food.all(axis=1)
-    for b in range(state.num_envs):
-        c = cost[b] if full[b] else cost[b][np.ix_(sheep[b], food[b])]
-        if c.size == 0:
-            continue
-        rows, cols = linear_sum_assignment(c)
-        matched = c[rows, cols]
-        mean[b], worst[b] = matched.mean(), matched.max()
-    device = state.pos.device
-    return torch.from_numpy(mean).to(device), torch.from_numpy(worst).to(device)
+    cost = state.distances().agent_landmark[:, :n]
+    hint = state.assignment_duals
+    work = hint.detach().to("cpu", torch.float64).contiguous()
+    mean, worst = batched_assignment(
+        cost.cpu().numpy(), state.exists[:, :n].cpu().numpy(),
+        state.landmark_exists.cpu().numpy(), work.numpy(),
+    )  # fmt: skip
+    if work.data_ptr() != hint.data_ptr():
+        hint.copy_(work)
+    device, dtype = state.pos.device, state.pos.dtype
+    return torch.from_numpy(mean).to(device, dtype), torch.from_numpy(worst).to(device, dtype)
 
 
 class FoodCollection(Task):
@@ -283,7 +261,7 @@ class WolvesPredation(Task):
         if state.pos.shape[1] == n:
             return forces
         sheep, wolves = state.pos[:, n:], state.pos[:, :n]
-        seen = (sheep[:, :, None, :] - wolves[:, None, :, :]).norm(dim=-1) <= C.OBSERVATION_RADIUS
+        seen = state.distances().agent_agent[:, n:, :n] <= C.OBSERVATION_RADIUS
         seen &= state.moving[:, None, :n]
         escape = escape_forces(sheep, wolves, seen, state.accel[:, n:])
         forces[:, n:] = torch.where(state.moving[:, n:, None], escape, 0.0)
@@ -291,15 +269,15 @@ class WolvesPredation(Task):
 
     def outcome(self, state: SwarmState) -> StepOutcome:
         n = state.num_learners
-        wolves, sheep = state.pos[:, :n], state.pos[:, n:]
+        dist = state.distances()
         reach = state.radius[:, :n, None] + state.radius[:, None, n:]
-        touch = (wolves[:, :, None, :] - sheep[:, None, :, :]).norm(dim=-1) < reach
+        touch = dist.agent_agent[:, :n, n:] < reach
         touch &= state.moving[:, :n, None] & state.moving[:, None, n:]
         caught = touch.any(dim=1)  # [B, m]
         captures = caught.sum(-1)
 
         obstacles = state.landmark_exists & (state.landmark_kind == C.KIND_OBSTACLE)
-        gap = (wolves[:, :, None, :] - state.landmark_pos[:, None, :, :]).norm(dim=-1)
+        gap = dist.agent_landmark[:, :n]
         hits = (gap < state.radius[:, :n, None] + state.landmark_radius[:, None, :]) & obstacles[
             :, None, :
         ]

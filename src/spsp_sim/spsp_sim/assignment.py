@@ -1,0 +1,113 @@
+"""Optimal sheep-to-food matching for a whole batch: mean and max of the matched distances.
+
+The batch is solved by a small C routine (`_assignment.c`), compiled with the system C compiler
+on first use and cached under $SPSP_CACHE_DIR (default ~/.cache/spsp). One call per batch
+instead of one scipy call per environment is what makes the food task's reward cheap. Without a
+C compiler it falls back, with a warning, to scipy's solver in a loop: same results, slower.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+_SOURCE = Path(__file__).with_name("_assignment.c")
+
+
+def _cache_dir() -> Path:
+    default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "spsp"
+    return Path(os.environ.get("SPSP_CACHE_DIR", default))
+
+
+@cache
+def _library() -> ctypes.CDLL | None:
+    """The compiled solver, building it if needed; None when no C compiler works."""
+    source = _SOURCE.read_bytes()
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        warnings.warn(
+            "no C compiler: food rewards use scipy per environment (slower)", stacklevel=3
+        )
+        return None
+    tag = hashlib.sha256(source + compiler.encode() + sys.platform.encode()).hexdigest()[:16]
+    target = _cache_dir() / f"spsp_assignment_{tag}.so"
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            built = Path(tmp) / target.name
+            done = subprocess.run(
+                [compiler, "-O2", "-shared", "-fPIC", "-o", str(built), str(_SOURCE), "-lm"],
+                capture_output=True, text=True,
+            )  # fmt: skip
+            if done.returncode != 0:
+                warnings.warn(
+                    f"could not compile {_SOURCE.name} ({done.stderr.strip()[:200]}); "
+                    "food rewards use scipy per environment (slower)",
+                    stacklevel=3,
+                )
+                return None
+            os.replace(built, target)  # atomic: concurrent first uses never see half a file
+    lib = ctypes.CDLL(str(target))
+    lib.spsp_batched_assignment.restype = ctypes.c_int
+    lib.spsp_batched_assignment.argtypes = (
+        [ctypes.c_void_p] * 3 + [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 3
+    )
+    return lib
+
+
+def _scipy_loop(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, ...]:
+    mean, worst = np.zeros(len(cost)), np.zeros(len(cost))
+    for b in range(len(cost)):
+        c = cost[b][np.ix_(rows[b], cols[b])]
+        if c.size:
+            r, k = linear_sum_assignment(c)
+            mean[b], worst[b] = c[r, k].mean(), c[r, k].max()
+    return mean, worst
+
+
+def batched_assignment(
+    cost: np.ndarray,
+    row_ok: np.ndarray,
+    col_ok: np.ndarray,
+    row_potential: np.ndarray | None = None,
+    use_c: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean [B] and max [B] matched cost of the optimal assignment of each [R, C] problem.
+
+    Only rows/columns marked in row_ok [B, R] / col_ok [B, C] take part; the smaller side is
+    matched completely. Problems with nothing to match give 0. `row_potential` [B, R] float64,
+    when given, warm-starts the solver from the previous call's duals and is updated in place;
+    it changes the speed, never the result.
+    """
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
+    row_ok = np.ascontiguousarray(row_ok, dtype=np.bool_)
+    col_ok = np.ascontiguousarray(col_ok, dtype=np.bool_)
+    batch, rows, cols = cost.shape
+    lib = _library() if use_c else None
+    if lib is None:
+        return _scipy_loop(cost, row_ok, col_ok)
+    if row_potential is None:
+        row_potential = np.zeros((batch, rows))
+    if row_potential.shape != (batch, rows) or row_potential.dtype != np.float64:
+        raise ValueError(f"row_potential must be float64 of shape {(batch, rows)}")
+    if not row_potential.flags.c_contiguous:
+        raise ValueError("row_potential must be C-contiguous (it is updated in place)")
+    mean, worst = np.empty(batch), np.empty(batch)
+    status = lib.spsp_batched_assignment(
+        cost.ctypes.data, row_ok.ctypes.data, col_ok.ctypes.data, batch, rows, cols,
+        row_potential.ctypes.data, mean.ctypes.data, worst.ctypes.data,
+    )  # fmt: skip
+    if status != 0:
+        raise MemoryError("batched assignment: out of memory")
+    return mean, worst
