@@ -11,18 +11,19 @@ Every simulator runs in this one process, under the same torch thread count (def
 threads torch slows down many times over whenever another process holds a core of these 2-core
 machines) and the same allocator setting (spsp_sim.runtime).
 
-    make bench            # or: python bench/sim_throughput.py [--seconds 1.5] [--threads 1]
+    make bench     # or: python bench/sim_throughput.py [--seconds 0.5] [--rounds 3] [--threads 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 from collections.abc import Callable
 
 import torch
-
 from peers import pettingzoo_simple_spread_steps_per_s, vmas_simple_spread_steps_per_s
+
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.runtime import configure_simulation_process
@@ -65,9 +66,22 @@ def pymunk_steps_per_s(task: Task, seconds: float) -> float:
     return steps / elapsed
 
 
+def interleaved_medians(
+    columns: dict[str, Callable[[int, int], float]], n: int, b: int, rounds: int
+) -> dict[str, float]:
+    """Median rate of each simulator over `rounds` rounds that take turns: load spikes on a
+    noisy machine then hit every simulator alike instead of whichever ran at that moment."""
+    samples: dict[str, list[float]] = {name: [] for name in columns}
+    for _ in range(rounds):
+        for name, fn in columns.items():
+            samples[name].append(fn(n, b))
+    return {name: statistics.median(values) for name, values in samples.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=1.5, help="timed seconds per cell")
+    parser.add_argument("--seconds", type=float, default=0.5, help="timed seconds per round")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds per cell")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
     parser.add_argument("--batches", type=int, nargs="+", default=BATCHES)
@@ -82,14 +96,17 @@ def main() -> None:
             n, b, args.seconds
         ),
     }
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), {args.seconds} s/cell")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), median of "
+        f"{args.rounds} interleaved rounds of {args.seconds} s per cell"
+    )
     print("agent-steps per second (observations and rewards included)\n")
     header = ["n", "B", *columns, "food / VMAS"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for n in args.sizes:
         for b in args.batches:
-            rates = {name: fn(n, b) for name, fn in columns.items()}
+            rates = interleaved_medians(columns, n, b, args.rounds)
             ratio = rates["spsp food"] / rates["VMAS simple_spread"]
             cells = [f"{rate:,.0f}" for rate in rates.values()]
             print(f"| {n} | {b} | " + " | ".join(cells) + f" | {ratio:.1f}x |", flush=True)
@@ -97,8 +114,8 @@ def main() -> None:
     print("\npymunk world (one environment), environment steps per second\n")
     print("| n | food | wolves |\n|---|---|---|")
     for n in (3, 24):
-        food = pymunk_steps_per_s(FoodCollection(n), args.seconds)
-        wolves = pymunk_steps_per_s(wolves_task(n), args.seconds)
+        food = pymunk_steps_per_s(FoodCollection(n), args.seconds * args.rounds)
+        wolves = pymunk_steps_per_s(wolves_task(n), args.seconds * args.rounds)
         print(f"| {n} | {food:,.0f} | {wolves:,.0f} |", flush=True)
 
 

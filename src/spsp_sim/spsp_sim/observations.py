@@ -54,6 +54,8 @@ def _entity_features(
     0), so one broadcast subtraction gives relative position, relative velocity and the flag.
     `mask` [B, n, M] (both present) is narrowed to centre distances within `visible_radius`.
     """
+    if entities.shape[1] == 0:  # e.g. phi2 in food collection: skip the arithmetic
+        return entities.new_zeros(*observer.shape[:2], 0, C.ENTITY_FEATURES), mask
     mask = mask & (dist <= visible_radius)
     features = (entities[:, None, :, :] - observer[:, :, None, :]).mul_(mask[..., None])
     return features, mask

@@ -1,0 +1,305 @@
+"""The two policy networks: SPSP (the paper's section 3) and the TRANSFER baseline.
+
+Both read the same `Observation` and split the same way, so that a robot can run its part alone:
+
+    message = net.encode(obs)                     # per agent, from its own observation only
+    h = net.interact(message, adjacency, round)   # `net.interaction_rounds` times, each needing
+                                                  # the neighbours' output of the previous round
+    logits, value = net.heads(h)
+
+SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three rounds of
+inter-agent attention with shared weights. One set of weights serves every agent and every
+swarm size: nothing depends on the number of entities.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from spsp_sim import constants as C
+from spsp_sim.observations import Observation
+
+NEG_INF = -1e9  # masked attention score: finite, so that fully masked rows stay NaN-free
+
+
+def masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
+    """Softmax over the last dim restricted to `mask`; all-masked rows give all-zero weights."""
+    weights = torch.softmax(scores.masked_fill(~mask, NEG_INF), dim=-1)
+    return weights * mask
+
+
+class GraphAttention(nn.Module):
+    """One GAT layer in the form of the paper's eq. (1), with the sum over W h_j:
+
+    h_i' = ReLU( sum_j alpha_ij W h_j ),  alpha_ij = softmax_j LeakyReLU(a^T [W h_i || W h_j]).
+    """
+
+    def __init__(self, in_dim: int, out_dim: int) -> None:
+        super().__init__()
+        self.W = nn.Linear(in_dim, out_dim, bias=False)
+        self.a_query = nn.Linear(out_dim, 1, bias=False)  # a = [a_query; a_key]
+        self.a_key = nn.Linear(out_dim, 1, bias=False)
+
+    def forward(self, query: Tensor, keys: Tensor, mask: Tensor) -> Tensor:
+        """query [*, D], keys [*, M, D], mask [*, M] -> [*, out]."""
+        wq, wk = self.W(query), self.W(keys)
+        scores = F.leaky_relu(self.a_query(wq) + self.a_key(wk).squeeze(-1), 0.2)
+        alpha = masked_softmax(scores, mask)
+        return F.relu((alpha.unsqueeze(-1) * wk).sum(-2))
+
+    def forward_dense(self, h: Tensor, mask: Tensor) -> Tensor:
+        """Every node attends over the others: h [B, n, D], mask [B, n, n] -> [B, n, out].
+
+        Same result as `forward` with keys = all nodes, projecting each node once, not n times.
+        """
+        wh = self.W(h)
+        scores = F.leaky_relu(self.a_query(wh) + self.a_key(wh).transpose(-1, -2), 0.2)
+        return F.relu(masked_softmax(scores, mask) @ wh)
+
+
+class HeterogeneousGAT(nn.Module):
+    """HGAT: an individual-level GAT per entity group, then group-level attention.
+
+    h_m = GAT_m(self, group m); beta = softmax_m f(h_m) over the non-empty groups;
+    h_e = sum_m beta_m h_m; output ReLU(FC([h_e, own state])).
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.individual = nn.ModuleList(
+            GraphAttention(C.ENTITY_FEATURES, hidden) for _ in C.GROUPS
+        )
+        self.group_score = nn.Linear(hidden, 1)
+        self.out = nn.Linear(hidden + C.SELF_FEATURES, hidden)
+
+    def forward(self, obs: Observation) -> Tensor:
+        """-> [B, n, hidden]."""
+        query = obs.self_state  # shares W with the entities: both have 5 features
+        per_group, nonempty = [], []
+        for gat, (entities, mask) in zip(self.individual, obs.groups(), strict=True):
+            if entities.shape[-2] == 0:  # a group with no slots in this task
+                per_group.append(query.new_zeros(*query.shape[:-1], gat.W.out_features))
+                nonempty.append(query.new_zeros(query.shape[:-1], dtype=torch.bool))
+                continue
+            per_group.append(gat(query, entities, mask))
+            nonempty.append(mask.any(-1))
+        h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
+        beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
+        h_e = (beta.unsqueeze(-1) * h).sum(-2)
+        return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
+
+
+def entity_sequence(obs: Observation) -> tuple[Tensor, Tensor]:
+    """The observation as one masked entity sequence [B, n, M, 5], [B, n, M] (phi1, phi2, phi3)."""
+    entities = torch.cat([e for e, _ in obs.groups()], dim=-2)
+    mask = torch.cat([m for _, m in obs.groups()], dim=-1)
+    return entities, mask
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Everything that fixes a network's shapes; saved beside the weights and checked on load."""
+
+    method: str  # "spsp" or "transfer"
+    hidden: int = 128
+    num_actions: int = C.NUM_ACTIONS
+    factors: int = 8  # K, semantic factors of Z_d and Z_m (SPSP)
+    beta: float = 4.0  # beta of the beta-VAE loss (SPSP)
+    decoder_hidden: int = 32  # BiLSTM width of the VAE decoder (SPSP)
+    rounds: int = 3  # inter-agent attention rounds (TRANSFER)
+    self_features: int = C.SELF_FEATURES
+    entity_features: int = C.ENTITY_FEATURES
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PolicyOutput:
+    logits: Tensor  # [B, n, A]
+    value: Tensor  # [B, n]
+    semantic_loss: Tensor  # scalar L_ds (0 for TRANSFER)
+    message: Tensor  # [B, n, H] what the agent sends its neighbours (h_o for SPSP)
+
+
+class SwarmPolicy(nn.Module):
+    """Common interface of both networks (see the module docstring)."""
+
+    config: NetworkConfig
+    interaction_rounds: int
+
+    def encode(self, obs: Observation) -> dict[str, Tensor]:
+        raise NotImplementedError
+
+    def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
+        """One interaction round: own h [*, H], neighbours' h [*, M, H] (self included), mask."""
+        raise NotImplementedError
+
+    def heads(self, h: Tensor) -> tuple[Tensor, Tensor]:
+        return self.actor(h), self.critic(h).squeeze(-1)
+
+    def semantic_loss(self, obs: Observation, encoded: dict[str, Tensor]) -> Tensor:
+        return encoded["message"].new_zeros(())
+
+    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
+        """All rounds for every agent at once: h [B, n, H], adjacency [B, n, n].
+
+        Equal to calling `interact` per agent with its neighbours' h; the networks override it
+        with a dense form that projects each agent once.
+        """
+        for round_ in range(self.interaction_rounds):
+            neighbours = h.unsqueeze(1).expand(-1, h.shape[1], -1, -1)  # [B, n(i), n(j), H]
+            h = self.interact(h, neighbours, adjacency, round_)
+        return h
+
+    def forward(self, obs: Observation, with_semantic_loss: bool = False) -> PolicyOutput:
+        encoded = self.encode(obs)
+        h = self.interact_batched(encoded["message"], obs.adjacency)
+        logits, value = self.heads(h)
+        loss = self.semantic_loss(obs, encoded) if with_semantic_loss else logits.new_zeros(())
+        return PolicyOutput(logits, value, loss, encoded["message"])
+
+
+class SPSPNetwork(SwarmPolicy):
+    """Semantic Perception Swarm Policy.
+
+    Semantic perception: HGAT_d -> beta-VAE encoder (mu, log sigma^2 of K factors); HGAT_m ->
+    mixture module (Z_m, K factors); h_o = ReLU(FC([Z_d, Z_m])). Interaction: one GAT over the
+    h_o of the agents within D_I gives h_c. Actor and critic read h_c.
+
+    Z_d when acting is the posterior mean mu, in rollouts, in PPO updates and on robots alike:
+    PPO's probability ratio needs the policy at update time to be the function that collected
+    the data, and a sample would make pi depend on noise the buffer does not hold. The sample
+    Z_d = mu + sigma * eps (reparameterization trick) feeds the decoder, whose loss L1 +
+    beta * KL (eq. 4) trains the encoder through L_ds.
+    """
+
+    interaction_rounds = 1
+
+    def __init__(self, config: NetworkConfig) -> None:
+        super().__init__()
+        self.config = config
+        h, k = config.hidden, config.factors
+        self.hgat_disentangled = HeterogeneousGAT(h)
+        self.hgat_mixture = HeterogeneousGAT(h)
+        self.mu = nn.Linear(h, k)
+        self.logvar = nn.Linear(h, k)
+        self.mixture = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Linear(h, k))
+        self.fuse = nn.Linear(2 * k, h)
+        self.decoder = nn.LSTM(k, config.decoder_hidden, batch_first=True, bidirectional=True)
+        self.reconstruct = nn.Linear(2 * config.decoder_hidden, config.entity_features)
+        self.interaction = GraphAttention(h, h)
+        self.actor = nn.Linear(h, config.num_actions)
+        self.critic = nn.Linear(h, 1)
+
+    def encode(self, obs: Observation) -> dict[str, Tensor]:
+        h_d = self.hgat_disentangled(obs)
+        mu, logvar = self.mu(h_d), self.logvar(h_d).clamp(-10.0, 10.0)
+        z_m = self.mixture(self.hgat_mixture(obs))
+        h_o = F.relu(self.fuse(torch.cat([mu, z_m], dim=-1)))
+        return {"message": h_o, "z_disentangled": mu, "z_logvar": logvar, "z_mixture": z_m}
+
+    def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
+        return self.interaction(h, neighbours, mask)
+
+    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
+        return self.interaction.forward_dense(h, adjacency)
+
+    def semantic_loss(self, obs: Observation, encoded: dict[str, Tensor]) -> Tensor:
+        """L_ds = L1(o, o_hat) + beta * KL(q(Z_d | o) || N(0, I)), over the agents present."""
+        mu, logvar = encoded["z_disentangled"], encoded["z_logvar"]
+        agents = obs.agent_mask
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+        target, mask = entity_sequence(obs)
+        return vae_loss(self, z[agents], mu[agents], logvar[agents], target[agents], mask[agents])
+
+
+def vae_loss(
+    net: SPSPNetwork, z: Tensor, mu: Tensor, logvar: Tensor, target: Tensor, mask: Tensor
+) -> Tensor:
+    """beta-VAE loss of P agents: z, mu, logvar [P, K]; target [P, M, F]; mask [P, M].
+
+    The BiLSTM decoder reads Z_d at every position of the entity sequence and reconstructs each
+    entity; L1 is the mean absolute error over the entities present, KL is summed over factors
+    and averaged over agents.
+    """
+    if z.shape[0] == 0 or target.shape[1] == 0:
+        return z.new_zeros(())
+    seq, _ = net.decoder(z.unsqueeze(1).expand(-1, target.shape[1], -1))
+    recon = net.reconstruct(seq)
+    weight = mask.unsqueeze(-1).to(recon.dtype)
+    l1 = ((recon - target).abs() * weight).sum() / (weight.sum() * target.shape[-1]).clamp_min(1)
+    kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
+    return l1 + net.config.beta * kl
+
+
+class TransferNetwork(SwarmPolicy):
+    """TRANSFER (Agarwal, Kumar & Sycara 2019), on the same observations.
+
+    An agent encoder (own state) and an entity encoder (each entity's features plus a one-hot
+    of its group); entity attention with the agent as the query; three rounds of inter-agent
+    scaled dot-product attention within D_I, one set of weights shared by the rounds; policy and
+    value heads; orthogonal initialization.
+    """
+
+    def __init__(self, config: NetworkConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.interaction_rounds = config.rounds
+        h = config.hidden
+        self.agent_encoder = nn.Sequential(nn.Linear(config.self_features, h), nn.ReLU())
+        self.entity_encoder = nn.Sequential(
+            nn.Linear(config.entity_features + len(C.GROUPS), h), nn.ReLU()
+        )
+        self.entity_q, self.entity_k, self.entity_v = (nn.Linear(h, h) for _ in range(3))
+        self.combine = nn.Sequential(nn.Linear(2 * h, h), nn.ReLU())
+        self.agent_q, self.agent_k, self.agent_v = (nn.Linear(h, h) for _ in range(3))
+        self.update = nn.Sequential(nn.Linear(2 * h, h), nn.ReLU())
+        self.actor = nn.Linear(h, config.num_actions)
+        self.critic = nn.Linear(h, 1)
+        for module in self.modules():
+            if isinstance(module, nn.Linear):
+                nn.init.orthogonal_(module.weight, math.sqrt(2))
+                nn.init.zeros_(module.bias)
+        nn.init.orthogonal_(self.actor.weight, 0.01)
+        nn.init.orthogonal_(self.critic.weight, 1.0)
+
+    def encode(self, obs: Observation) -> dict[str, Tensor]:
+        agent = self.agent_encoder(obs.self_state)  # [B, n, H]
+        tagged = []
+        for g, (entities, _) in enumerate(obs.groups()):
+            tag = entities.new_zeros(*entities.shape[:-1], len(C.GROUPS))
+            tag[..., g] = 1.0
+            tagged.append(torch.cat([entities, tag], dim=-1))
+        entities = self.entity_encoder(torch.cat(tagged, dim=-2))  # [B, n, M, H]
+        mask = torch.cat([m for _, m in obs.groups()], dim=-1)
+        scale = 1.0 / math.sqrt(self.config.hidden)
+        scores = (self.entity_q(agent).unsqueeze(-2) * self.entity_k(entities)).sum(-1) * scale
+        context = (masked_softmax(scores, mask).unsqueeze(-1) * self.entity_v(entities)).sum(-2)
+        return {"message": self.combine(torch.cat([agent, context], dim=-1))}
+
+    def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
+        scale = 1.0 / math.sqrt(self.config.hidden)
+        scores = (self.agent_q(h).unsqueeze(-2) * self.agent_k(neighbours)).sum(-1) * scale
+        message = (masked_softmax(scores, mask).unsqueeze(-1) * self.agent_v(neighbours)).sum(-2)
+        return self.update(torch.cat([h, message], dim=-1))
+
+    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
+        scale = 1.0 / math.sqrt(self.config.hidden)
+        for _ in range(self.interaction_rounds):
+            scores = self.agent_q(h) @ self.agent_k(h).transpose(-1, -2) * scale
+            message = masked_softmax(scores, adjacency) @ self.agent_v(h)
+            h = self.update(torch.cat([h, message], dim=-1))
+        return h
+
+
+def build_network(config: NetworkConfig) -> SwarmPolicy:
+    networks = {"spsp": SPSPNetwork, "transfer": TransferNetwork}
+    if config.method not in networks:
+        raise ValueError(f"unknown method {config.method!r}; choose one of {sorted(networks)}")
+    return networks[config.method](config)

@@ -1,0 +1,538 @@
+"""PPO for swarm policies (SPSP or TRANSFER) on the batched simulator, in one readable file.
+
+In the manner of CleanRL's ppo.py: a dataclass of arguments, a rollout buffer of plain tensors,
+GAE, clipped surrogate, one loop. Every agent shares one network; each agent's reward, value and
+advantage are its own. The total loss is eq. (5) of the paper:
+
+    L = 0.5 L_V + 1 L_pi - 0.01 H + 0.01 L_ds
+
+Runs checkpoint at update boundaries and resume exactly (same parameters, optimizer, RNG and
+simulator state), so one run may span several sessions. `--init-from` starts from earlier
+weights: the curriculum by model reload (food n = 3 -> 6 -> 12 ..., wolves (3, 1) -> (6, 2) ...).
+
+    python -m spsp_policy.ppo --method spsp --task food --n-agents 3 --run-dir runs/spsp-food-3
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
+from spsp_policy.policy_io import load_policy, save_policy
+from spsp_sim.batched_env import BatchedSwarmEnv
+from spsp_sim.observations import Observation
+from spsp_sim.runtime import configure_simulation_process
+from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
+
+CHECKPOINT = "checkpoint.pt"
+POLICY = "policy.safetensors"
+
+
+@dataclass
+class Args:
+    """Training arguments. Every field is a command-line flag (--num-envs, --init-from, ...)."""
+
+    method: str = "spsp"
+    """network: spsp or transfer"""
+    task: str = "food"
+    """food (sheep food collection) or wolves (wolves predation)"""
+    n_agents: int = 3
+    """learners: sheep in food collection, wolves in predation"""
+    n_sheep: int = 1
+    """wolves task: prey sheep (m)"""
+    n_obstacles: int = 2
+    """wolves task: obstacles (l)"""
+    seed: int = 1
+    """seeds the simulator, the network initialization and the sampling"""
+    total_env_steps: int = 2_000_000
+    """environment steps to train for (one step of one environment, all its agents)"""
+    num_envs: int = 32
+    """parallel environments per rollout"""
+    num_steps: int = 128
+    """steps per environment per rollout (32 x 128 = 4096 per update, as in the paper)"""
+    learning_rate: float = 3e-4
+    """Adam learning rate"""
+    anneal_lr: bool = True
+    """decay the learning rate linearly to 0 over total_env_steps"""
+    gamma: float = 0.99
+    """discount"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    num_minibatches: int = 4
+    """minibatches per epoch (split over environment steps, each with all its agents)"""
+    update_epochs: int = 4
+    """optimization epochs per rollout"""
+    clip_coef: float = 0.2
+    """PPO ratio clipping"""
+    clip_value: bool = True
+    """clip the value update as CleanRL does"""
+    vf_coef: float = 0.5
+    """beta_1 of eq. (5): value loss weight"""
+    pi_coef: float = 1.0
+    """beta_2 of eq. (5): policy loss weight"""
+    ent_coef: float = 0.01
+    """beta_3 of eq. (5): entropy bonus weight"""
+    ds_coef: float = 0.01
+    """beta_4 of eq. (5): disentangled semantic (beta-VAE) loss weight; SPSP only"""
+    max_grad_norm: float = 0.5
+    """gradient norm limit"""
+    norm_reward: bool = True
+    """scale rewards by the running std of the discounted return"""
+    hidden: int = 128
+    """hidden size of the network"""
+    init_from: str | None = None
+    """policy file to start from (curriculum by model reload)"""
+    run_dir: str = "runs/default"
+    """where checkpoints, TensorBoard logs and the policy go"""
+    checkpoint_every: int = 10
+    """updates between checkpoints (a checkpoint is also written at the end)"""
+    threads: int = 1
+    """torch intra-op threads (1: other processes on a 2-core machine cannot stall it)"""
+    device: str = "cpu"
+    """torch device"""
+    progress: bool = True
+    """show a progress bar"""
+    tensorboard: bool = True
+    """write TensorBoard scalars to run_dir/tb"""
+
+    @property
+    def batch_env_steps(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_env_steps // self.batch_env_steps)
+
+
+def make_task(args: Args) -> Task:
+    if args.task == "food":
+        return FoodCollection(args.n_agents)
+    if args.task == "wolves":
+        return WolvesPredation(args.n_agents, args.n_sheep, args.n_obstacles)
+    raise ValueError(f"unknown task {args.task!r}; choose food or wolves")
+
+
+def task_record(args: Args) -> dict[str, Any]:
+    record: dict[str, Any] = {"name": args.task, "n_agents": args.n_agents}
+    if args.task == "wolves":
+        record.update(n_sheep=args.n_sheep, n_obstacles=args.n_obstacles)
+    return record
+
+
+class RunningMeanStd:
+    """Running variance of a stream (Welford, batched), for reward scaling."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.mean = torch.zeros((), dtype=torch.float64, device=device)
+        self.var = torch.ones((), dtype=torch.float64, device=device)
+        self.count = torch.tensor(1e-4, dtype=torch.float64, device=device)
+
+    def update(self, x: Tensor) -> None:
+        x = x.double().flatten()
+        if x.numel() == 0:
+            return
+        mean, var, n = x.mean(), x.var(unbiased=False), x.numel()
+        delta, total = mean - self.mean, self.count + n
+        self.mean = self.mean + delta * n / total
+        self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+
+    def state(self) -> dict[str, Tensor]:
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load(self, state: dict[str, Tensor]) -> None:
+        self.mean, self.var, self.count = state["mean"], state["var"], state["count"]
+
+
+def sample_actions(logits: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    """Categorical sample [B, n] from logits [B, n, A]."""
+    probs = torch.softmax(logits, dim=-1)
+    flat = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=generator)
+    return flat.reshape(probs.shape[:-1])
+
+
+def log_prob_entropy(logits: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+    logp = torch.log_softmax(logits, dim=-1)
+    chosen = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    entropy = -(logp.exp() * logp).sum(-1)
+    return chosen, entropy
+
+
+def stack_observations(observations: list[Observation]) -> Observation:
+    """[T] observations of [B, ...] into one of [T, B, ...]."""
+    return Observation(
+        **{
+            f.name: torch.stack([getattr(o, f.name) for o in observations])
+            for f in dataclasses.fields(Observation)
+        }
+    )
+
+
+def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
+    return (x * mask).sum() / mask.sum().clamp_min(1)
+
+
+@dataclass
+class Trainer:
+    """A PPO run: the network, the optimizer, the simulator and the counters."""
+
+    args: Args
+    net: SwarmPolicy = field(init=False)
+    optimizer: torch.optim.Optimizer = field(init=False)
+    env: BatchedSwarmEnv = field(init=False)
+
+    def __post_init__(self) -> None:
+        args = self.args
+        configure_simulation_process(args.threads)
+        self.device = torch.device(args.device)
+        torch.manual_seed(args.seed)
+        self.task = make_task(args)
+        config = NetworkConfig(
+            method=args.method, hidden=args.hidden, num_actions=self.task.num_actions
+        )
+        self.net = build_network(config).to(self.device)
+        self.init_record: dict[str, Any] | None = None
+        if args.init_from:
+            loaded, record = load_policy(args.init_from, expect_method=args.method)
+            if loaded.config != config:
+                raise ValueError(
+                    f"--init-from {args.init_from}: its network {loaded.config} differs from "
+                    f"this run's {config}"
+                )
+            self.net.load_state_dict(loaded.state_dict())
+            self.init_record = record
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
+        self.env = BatchedSwarmEnv(self.task, args.num_envs, self.device, seed=args.seed)
+        self.next_obs = self.env.reset()
+        n = self.env.state.num_learners
+        self.next_done = torch.zeros(args.num_envs, dtype=torch.bool, device=self.device)
+        self.return_rms = RunningMeanStd(self.device)
+        self.discounted = torch.zeros(args.num_envs, n, dtype=torch.float64, device=self.device)
+        self.update = 0
+        self.env_steps = 0
+        self.wall_seconds = 0.0
+        self.history: list[dict[str, float]] = []
+
+    # --- checkpoints ---------------------------------------------------------------------
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.args.run_dir)
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "args": dataclasses.asdict(self.args),
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "env_state": self.env.state.tensors(),
+            "env_totals": {
+                "reward": self.env.episode_reward,
+                "captures": self.env.episode_captures,
+            },
+            "env_generator": self.env.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "next_done": self.next_done,
+            "return_rms": self.return_rms.state(),
+            "discounted": self.discounted,
+            "update": self.update,
+            "env_steps": self.env_steps,
+            "wall_seconds": self.wall_seconds,
+            "history": json.dumps(self.history),
+        }
+
+    def save_checkpoint(self) -> None:
+        """Atomic: a session stopped mid-write leaves the previous checkpoint intact."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.run_dir / (CHECKPOINT + ".tmp")
+        torch.save(self.checkpoint_state(), tmp)
+        tmp.replace(self.run_dir / CHECKPOINT)
+        self.save_policy()
+
+    def load_checkpoint(self, path: Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=True)
+        saved_args = {k: v for k, v in state["args"].items() if k not in _RESUMABLE}
+        current = {k: v for k, v in dataclasses.asdict(self.args).items() if k not in _RESUMABLE}
+        if saved_args != current:
+            changed = {k for k in current if saved_args.get(k) != current[k]}
+            raise ValueError(f"{path}: was written with other arguments ({sorted(changed)})")
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        for name, value in state["env_state"].items():
+            setattr(self.env.state, name, value)
+        self.env.episode_reward = state["env_totals"]["reward"]
+        self.env.episode_captures = state["env_totals"]["captures"]
+        self.env.generator.set_state(state["env_generator"])
+        torch.set_rng_state(state["torch_rng"])
+        self.next_done = state["next_done"]
+        self.return_rms.load(state["return_rms"])
+        self.discounted = state["discounted"]
+        self.update, self.env_steps = state["update"], state["env_steps"]
+        self.wall_seconds = state["wall_seconds"]
+        self.history = json.loads(state["history"])
+        self.next_obs = self.env.observe()
+
+    def save_policy(self) -> Path:
+        meta = {
+            "task": task_record(self.args),
+            "training": {
+                "args": dataclasses.asdict(self.args),
+                "env_steps": self.env_steps,
+                "updates": self.update,
+                "wall_seconds": round(self.wall_seconds, 1),
+                "init_from": self.args.init_from,
+            },
+        }
+        return save_policy(self.run_dir / POLICY, self.net, meta)
+
+    # --- one update ----------------------------------------------------------------------
+    def collect(self) -> dict[str, Tensor]:
+        """One rollout of num_steps x num_envs, as plain [T, B, ...] tensors."""
+        args, T = self.args, self.args.num_steps
+        observations, actions, logprobs, values, rewards, dones = [], [], [], [], [], []
+        finished: dict[str, list[Tensor]] = {"reward": [], "length": [], "success": []}
+        for _ in range(T):
+            obs = self.next_obs
+            with torch.no_grad():
+                out = self.net(obs)
+            action = sample_actions(out.logits)
+            logp, _ = log_prob_entropy(out.logits, action)
+            result = self.env.step(action)
+            reward = result.reward.double()
+            if args.norm_reward:
+                self.discounted = self.discounted * args.gamma * (~result.done[:, None]) + reward
+                self.return_rms.update(self.discounted[obs.agent_mask])
+                reward = reward / torch.sqrt(self.return_rms.var + 1e-8)
+            observations.append(obs)
+            dones.append(self.next_done)
+            actions.append(action)
+            logprobs.append(logp)
+            values.append(out.value)
+            rewards.append(reward.float())
+            self.next_obs, self.next_done = result.observation, result.done
+            finished["reward"].append(result.episode_reward[result.done])
+            finished["length"].append(result.episode_length[result.done])
+            finished["success"].append(result.success[result.done])
+        with torch.no_grad():
+            next_value = self.net(self.next_obs).value
+        buffer = {
+            "obs": stack_observations(observations),
+            "actions": torch.stack(actions),
+            "logprobs": torch.stack(logprobs),
+            "values": torch.stack(values),
+            "rewards": torch.stack(rewards),
+            "dones": torch.stack(dones),
+        }
+        buffer["advantages"], buffer["returns"] = self.gae(buffer, next_value)
+        buffer["finished"] = {k: torch.cat(v).float() for k, v in finished.items()}
+        return buffer
+
+    def gae(self, buffer: dict[str, Any], next_value: Tensor) -> tuple[Tensor, Tensor]:
+        args = self.args
+        rewards, values, dones = buffer["rewards"], buffer["values"], buffer["dones"]
+        advantages = torch.zeros_like(rewards)
+        last = torch.zeros_like(next_value)
+        for t in reversed(range(args.num_steps)):
+            if t == args.num_steps - 1:
+                nonterminal, next_values = (~self.next_done).float()[:, None], next_value
+            else:
+                nonterminal, next_values = (~dones[t + 1]).float()[:, None], values[t + 1]
+            delta = rewards[t] + args.gamma * next_values * nonterminal - values[t]
+            last = delta + args.gamma * args.gae_lambda * nonterminal * last
+            advantages[t] = last
+        return advantages, advantages + values
+
+    def optimize(self, buffer: dict[str, Any]) -> dict[str, float]:
+        args = self.args
+        flat = args.batch_env_steps
+
+        def merge(x: Tensor) -> Tensor:
+            return x.reshape(flat, *x.shape[2:])
+
+        obs: Observation = buffer["obs"].map(merge)
+        actions, old_logp = merge(buffer["actions"]), merge(buffer["logprobs"])
+        advantages, returns = merge(buffer["advantages"]), merge(buffer["returns"])
+        old_values = merge(buffer["values"])
+        agents = obs.agent_mask.float()
+        size = flat // args.num_minibatches
+        stats: dict[str, list[float]] = {
+            k: [] for k in ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
+        }
+        for _ in range(args.update_epochs):
+            order = torch.randperm(flat, device=self.device)
+            for start in range(0, flat, size):
+                idx = order[start : start + size]
+                mb_obs = obs.map(lambda x, idx=idx: x[idx])
+                mask = agents[idx]
+                out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
+                logp, entropy = log_prob_entropy(out.logits, actions[idx])
+                log_ratio = logp - old_logp[idx]
+                ratio = log_ratio.exp()
+                adv = advantages[idx]
+                valid = mask.bool()
+                adv = (adv - adv[valid].mean()) / (adv[valid].std() + 1e-8)
+                loss_pi = masked_mean(
+                    torch.max(
+                        -adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                    ),
+                    mask,
+                )
+                if args.clip_value:
+                    v_clipped = old_values[idx] + (out.value - old_values[idx]).clamp(
+                        -args.clip_coef, args.clip_coef
+                    )
+                    loss_v = 0.5 * masked_mean(
+                        torch.max(
+                            (out.value - returns[idx]) ** 2, (v_clipped - returns[idx]) ** 2
+                        ),
+                        mask,
+                    )
+                else:
+                    loss_v = 0.5 * masked_mean((out.value - returns[idx]) ** 2, mask)
+                ent = masked_mean(entropy, mask)
+                loss = (
+                    args.vf_coef * loss_v
+                    + args.pi_coef * loss_pi
+                    - args.ent_coef * ent
+                    + args.ds_coef * out.semantic_loss
+                )
+                self.optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
+                self.optimizer.step()
+                with torch.no_grad():
+                    stats["approx_kl"].append(masked_mean((ratio - 1) - log_ratio, mask).item())
+                    clipped = ((ratio - 1).abs() > args.clip_coef).float()
+                    stats["clipfrac"].append(masked_mean(clipped, mask).item())
+                stats["loss_pi"].append(loss_pi.item())
+                stats["loss_v"].append(loss_v.item())
+                stats["entropy"].append(ent.item())
+                stats["loss_ds"].append(float(out.semantic_loss))
+        return {k: sum(v) / len(v) for k, v in stats.items()}
+
+    def train_one_update(self) -> dict[str, float]:
+        args = self.args
+        if args.anneal_lr:
+            frac = 1.0 - self.update / args.num_updates
+            self.optimizer.param_groups[0]["lr"] = frac * args.learning_rate
+        start = time.perf_counter()
+        buffer = self.collect()
+        stats = self.optimize(buffer)
+        elapsed = time.perf_counter() - start
+        self.update += 1
+        self.env_steps += args.batch_env_steps
+        self.wall_seconds += elapsed
+        fin = buffer["finished"]
+        stats.update(
+            episodes=float(fin["reward"].numel()),
+            episode_reward=float(fin["reward"].mean()) if fin["reward"].numel() else math.nan,
+            episode_length=float(fin["length"].mean()) if fin["length"].numel() else math.nan,
+            success_rate=float(fin["success"].mean()) if fin["success"].numel() else math.nan,
+            env_steps_per_s=args.batch_env_steps / elapsed,
+            env_steps=float(self.env_steps),
+            wall_seconds=self.wall_seconds,
+            learning_rate=self.optimizer.param_groups[0]["lr"],
+        )
+        self.history.append(
+            {k: round(v, 6) if math.isfinite(v) else None for k, v in stats.items()}
+        )
+        return stats
+
+
+_RESUMABLE = {"total_env_steps", "progress", "tensorboard", "checkpoint_every", "threads"}
+
+
+def train(args: Args) -> Trainer:
+    """Train, resuming from run_dir's checkpoint when there is one."""
+    trainer = Trainer(args)
+    checkpoint = trainer.run_dir / CHECKPOINT
+    if checkpoint.exists():
+        trainer.load_checkpoint(checkpoint)
+    writer = None
+    if args.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(trainer.run_dir / "tb"))
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=args.num_updates, initial=trainer.update, unit="update", dynamic_ncols=True
+        )
+    try:
+        while trainer.update < args.num_updates:
+            stats = trainer.train_one_update()
+            if writer is not None:
+                for key, value in stats.items():
+                    if math.isfinite(value):
+                        writer.add_scalar(f"train/{key}", value, trainer.env_steps)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(
+                    success=f"{stats['success_rate']:.2f}",
+                    reward=f"{stats['episode_reward']:.2f}",
+                    sps=f"{stats['env_steps_per_s']:.0f}",
+                )
+            if trainer.update % args.checkpoint_every == 0:
+                trainer.save_checkpoint()
+    finally:
+        trainer.save_checkpoint()
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+    return trainer
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """Command-line flags from the Args fields, with their docstrings as help."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    docs = _field_docs()
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        if isinstance(default, bool):
+            parser.add_argument(flag, type=_parse_bool, default=default, help=docs.get(f.name))
+        else:
+            kind = type(default) if default is not None else str
+            parser.add_argument(flag, type=kind, default=default, help=docs.get(f.name))
+    return Args(**vars(parser.parse_args(argv)))
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def _field_docs() -> dict[str, str]:
+    """The docstring under each Args field (CleanRL's style), read from this file's source."""
+    import ast
+    import inspect
+    import itertools
+
+    tree = ast.parse(inspect.getsource(Args))
+    docs, body = {}, tree.body[0].body
+    for node, nxt in itertools.pairwise(body):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def main(argv: list[str] | None = None) -> None:
+    train(parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""SPSP and TRANSFER: shapes and masks for variable n, permutation invariance, the VAE loss."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from spsp_policy.networks import NetworkConfig, SPSPNetwork, build_network, vae_loss
+from spsp_sim.batched_env import BatchedSwarmEnv
+from spsp_sim.observations import Observation
+from spsp_sim.tasks import FoodCollection, WolvesPredation
+
+METHODS = ["spsp", "transfer"]
+
+
+def small(method: str) -> NetworkConfig:
+    return NetworkConfig(method=method, hidden=32)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize(
+    "task",
+    [FoodCollection((2, 6)), WolvesPredation((2, 5), (1, 2), (0, 2))],
+    ids=["food", "wolves"],
+)
+def test_shapes_for_variable_counts(method: str, task) -> None:
+    torch.manual_seed(0)
+    net = build_network(small(method))
+    env = BatchedSwarmEnv(task, num_envs=16, seed=3)
+    obs = env.observe()
+    out = net(obs, with_semantic_loss=True)
+    n = obs.agent_mask.shape[1]
+    assert out.logits.shape == (16, n, 4) and out.value.shape == (16, n)
+    assert out.message.shape == (16, n, 32)
+    assert torch.isfinite(out.logits).all() and torch.isfinite(out.semantic_loss)
+
+
+def _permute_entities(
+    obs: Observation, perm: torch.Tensor, agent_perm: torch.Tensor
+) -> Observation:
+    """Relabel phi3 entities by `perm` and agents (phi1 slots, adjacency) by `agent_perm`."""
+    fields = {
+        "self_state": obs.self_state[:, agent_perm],
+        "homogeneous": obs.homogeneous[:, agent_perm][:, :, agent_perm],
+        "homogeneous_mask": obs.homogeneous_mask[:, agent_perm][:, :, agent_perm],
+        "heterogeneous": obs.heterogeneous[:, agent_perm],
+        "heterogeneous_mask": obs.heterogeneous_mask[:, agent_perm],
+        "non_agent": obs.non_agent[:, agent_perm][:, :, perm],
+        "non_agent_mask": obs.non_agent_mask[:, agent_perm][:, :, perm],
+        "adjacency": obs.adjacency[:, agent_perm][:, :, agent_perm],
+        "agent_mask": obs.agent_mask[:, agent_perm],
+    }
+    return Observation(**fields)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_policy_is_invariant_to_permuting_neighbours(method: str) -> None:
+    torch.manual_seed(1)
+    net = build_network(small(method)).eval()
+    obs = BatchedSwarmEnv(FoodCollection(5), num_envs=8, seed=0).observe()
+    perm, agent_perm = torch.tensor([3, 0, 4, 1, 2]), torch.tensor([2, 4, 0, 1, 3])
+    base = net(obs)
+    moved = net(_permute_entities(obs, perm, agent_perm))
+    assert torch.allclose(moved.logits, base.logits[:, agent_perm], atol=1e-5)
+    assert torch.allclose(moved.value, base.value[:, agent_perm], atol=1e-5)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_masked_entities_do_not_matter(method: str) -> None:
+    torch.manual_seed(2)
+    net = build_network(small(method)).eval()
+    obs = BatchedSwarmEnv(FoodCollection(4), num_envs=4, seed=1).observe()
+    obs.non_agent_mask[:, :, -1] = False
+    noisy = obs.map(torch.clone)
+    noisy.non_agent[:, :, -1] = torch.randn_like(noisy.non_agent[:, :, -1]) * 100
+    assert torch.allclose(net(obs).logits, net(noisy).logits, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_distributed_rounds_equal_the_batched_forward(method: str) -> None:
+    """What a robot computes from its neighbours' messages equals the batched forward."""
+    torch.manual_seed(3)
+    net = build_network(small(method)).eval()
+    obs = BatchedSwarmEnv(FoodCollection(4), num_envs=2, seed=2).observe()
+    h = net.encode(obs)["message"]
+    for round_ in range(net.interaction_rounds):
+        nxt = torch.empty_like(h)
+        for i in range(h.shape[1]):
+            nxt[:, i] = net.interact(h[:, i], h, obs.adjacency[:, i], round_)
+        h = nxt
+    logits, value = net.heads(h)
+    out = net(obs)
+    assert torch.allclose(logits, out.logits, atol=1e-5) and torch.allclose(
+        value, out.value, atol=1e-5
+    )
+
+
+def test_vae_loss_on_a_known_case() -> None:
+    net = SPSPNetwork(NetworkConfig(method="spsp", hidden=16, factors=2, decoder_hidden=4))
+    for p in net.decoder.parameters():
+        torch.nn.init.zeros_(p)
+    torch.nn.init.zeros_(net.reconstruct.weight)
+    torch.nn.init.constant_(net.reconstruct.bias, 0.5)  # decoder outputs 0.5 everywhere
+    mu = torch.tensor([[1.0, 0.0]])
+    logvar = torch.tensor([[0.0, 2.0]])
+    target = torch.tensor([[[1.5, 0.5, 0.5, 0.5, 0.5], [9.0, 9.0, 9.0, 9.0, 9.0]]])
+    mask = torch.tensor([[True, False]])
+    loss = vae_loss(net, mu, mu, logvar, target, mask)
+    l1 = 1.0 / 5  # one feature off by 1, over the 5 features of the one entity present
+    kl = -0.5 * ((1 + 0 - 1 - 1) + (1 + 2 - 0 - torch.e**2))
+    assert loss.item() == pytest.approx(l1 + 4.0 * kl, rel=1e-6)

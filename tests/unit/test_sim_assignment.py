@@ -1,0 +1,80 @@
+"""The batched C assignment solver against scipy, with masks and warm starts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from spsp_sim.assignment import batched_assignment
+from spsp_sim.tasks import FoodCollection, matched_food_distances
+
+
+def scipy_reference(cost, rows, cols):
+    mean, worst = np.zeros(len(cost)), np.zeros(len(cost))
+    for b in range(len(cost)):
+        c = cost[b][np.ix_(rows[b], cols[b])]
+        if c.size:
+            r, k = linear_sum_assignment(c)
+            mean[b], worst[b] = c[r, k].mean(), c[r, k].max()
+    return mean, worst
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(1, 1), (3, 3), (24, 24), (3, 5), (6, 4)])
+@pytest.mark.parametrize("masked", [False, True])
+def test_matches_scipy(rows: int, cols: int, masked: bool) -> None:
+    rng = np.random.default_rng(rows * 100 + cols)
+    cost = rng.random((200, rows, cols))
+    row_ok = rng.random((200, rows)) > (0.3 if masked else -1)
+    col_ok = rng.random((200, cols)) > (0.3 if masked else -1)
+    got = batched_assignment(cost, row_ok, col_ok)
+    want = scipy_reference(cost, row_ok, col_ok)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_any_warm_start_gives_the_exact_answer() -> None:
+    rng = np.random.default_rng(7)
+    cost = rng.random((100, 8, 8))
+    ok = np.ones((100, 8), dtype=bool)
+    want = scipy_reference(cost, ok, ok)
+    for potential in (np.zeros((100, 8)), rng.normal(size=(100, 8)) * 5):
+        for _ in range(3):  # duals carried over between calls, costs drifting
+            cost = cost + rng.normal(size=cost.shape) * 0.05
+            want = scipy_reference(cost, ok, ok)
+            np.testing.assert_allclose(
+                batched_assignment(cost, ok, ok, potential), want, atol=1e-12
+            )
+
+
+def test_bad_potential_buffer_is_refused() -> None:
+    ok = np.ones((2, 3), dtype=bool)
+    with pytest.raises(ValueError, match="float64 of shape"):
+        batched_assignment(np.zeros((2, 3, 3)), ok, ok, np.zeros((2, 4)))
+
+
+def test_scipy_fallback_agrees() -> None:
+    rng = np.random.default_rng(1)
+    cost, ok = rng.random((20, 5, 5)), np.ones((20, 5), dtype=bool)
+    np.testing.assert_allclose(
+        batched_assignment(cost, ok, ok, use_c=False), batched_assignment(cost, ok, ok)
+    )
+
+
+def test_task_matching_survives_dropouts_and_reuses_its_duals() -> None:
+    state = FoodCollection(6).sample(32, torch.Generator().manual_seed(0))
+    state.exists[:5, 2] = False  # robots dropped out
+    mean, _ = matched_food_distances(state)
+    cost = torch.cdist(state.pos, state.landmark_pos).double().numpy()
+    want, _ = scipy_reference(cost, state.exists.numpy(), state.landmark_exists.numpy())
+    np.testing.assert_allclose(mean.numpy(), want, atol=1e-6)
+    assert state.assignment_duals[5:].abs().sum() > 0  # square problems kept their duals
+
+
+def test_distance_cache_follows_position_writes() -> None:
+    state = FoodCollection(3).sample(1, torch.Generator().manual_seed(0))
+    first = state.distances().agent_agent.clone()
+    state.pos[0, 0] += 0.1  # in place
+    assert not torch.equal(state.distances().agent_agent, first)
+    state.pos = state.pos.clone()  # replaced: same values, recomputed equal
+    assert torch.allclose(state.distances().agent_agent, torch.cdist(state.pos, state.pos))
