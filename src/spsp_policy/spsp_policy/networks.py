@@ -46,11 +46,17 @@ class GraphAttention(nn.Module):
         self.a_key = nn.Linear(out_dim, 1, bias=False)
 
     def forward(self, query: Tensor, keys: Tensor, mask: Tensor) -> Tensor:
-        """query [*, D], keys [*, M, D], mask [*, M] -> [*, out]."""
-        wq, wk = self.W(query), self.W(keys)
-        scores = F.leaky_relu(self.a_query(wq) + self.a_key(wk).squeeze(-1), 0.2)
+        """query [*, D], keys [*, M, D], mask [*, M] -> [*, out].
+
+        W is linear, so a_key^T W h_j = (W^T a_key)^T h_j and sum_j alpha_ij W h_j =
+        W sum_j alpha_ij h_j: the keys are never projected, which makes attention over many
+        entities nearly free. The result is the same function.
+        """
+        key_vector = self.a_key.weight @ self.W.weight  # [1, D]
+        key_scores = (keys @ key_vector.T).squeeze(-1)  # [*, M]
+        scores = F.leaky_relu(self.a_query(self.W(query)) + key_scores, 0.2)
         alpha = masked_softmax(scores, mask)
-        return F.relu((alpha.unsqueeze(-1) * wk).sum(-2))
+        return F.relu(self.W((alpha.unsqueeze(-2) @ keys).squeeze(-2)))
 
     def forward_dense(self, h: Tensor, mask: Tensor) -> Tensor:
         """Every node attends over the others: h [B, n, D], mask [B, n, n] -> [B, n, out].
@@ -90,7 +96,7 @@ class HeterogeneousGAT(nn.Module):
             nonempty.append(mask.any(-1))
         h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
         beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
-        h_e = (beta.unsqueeze(-1) * h).sum(-2)
+        h_e = (beta.unsqueeze(-2) @ h).squeeze(-2)
         return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
 
 
@@ -278,15 +284,24 @@ class TransferNetwork(SwarmPolicy):
             tagged.append(torch.cat([entities, tag], dim=-1))
         entities = self.entity_encoder(torch.cat(tagged, dim=-2))  # [B, n, M, H]
         mask = torch.cat([m for _, m in obs.groups()], dim=-1)
+        # q . (W_k e + b_k) = (W_k^T q) . e + q . b_k, and the constant q . b_k cancels in the
+        # softmax; sum_j alpha_j (W_v e_j + b_v) = W_v (sum_j alpha_j e_j) + b_v sum_j alpha_j.
+        # Folding the projections onto the agent side computes the same attention without
+        # projecting every entity twice.
         scale = 1.0 / math.sqrt(self.config.hidden)
-        scores = (self.entity_q(agent).unsqueeze(-2) * self.entity_k(entities)).sum(-1) * scale
-        context = (masked_softmax(scores, mask).unsqueeze(-1) * self.entity_v(entities)).sum(-2)
+        query = self.entity_q(agent) @ self.entity_k.weight  # [B, n, H]
+        scores = (entities @ query.unsqueeze(-1)).squeeze(-1) * scale  # matmuls, not broadcasts
+        alpha = masked_softmax(scores, mask)
+        pooled = (alpha.unsqueeze(-2) @ entities).squeeze(-2)
+        weight_sum = alpha.sum(-1, keepdim=True)
+        context = pooled @ self.entity_v.weight.T + weight_sum * self.entity_v.bias
         return {"message": self.combine(torch.cat([agent, context], dim=-1))}
 
     def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
         scale = 1.0 / math.sqrt(self.config.hidden)
-        scores = (self.agent_q(h).unsqueeze(-2) * self.agent_k(neighbours)).sum(-1) * scale
-        message = (masked_softmax(scores, mask).unsqueeze(-1) * self.agent_v(neighbours)).sum(-2)
+        scores = (self.agent_k(neighbours) @ self.agent_q(h).unsqueeze(-1)).squeeze(-1) * scale
+        alpha = masked_softmax(scores, mask)
+        message = (alpha.unsqueeze(-2) @ self.agent_v(neighbours)).squeeze(-2)
         return self.update(torch.cat([h, message], dim=-1))
 
     def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:

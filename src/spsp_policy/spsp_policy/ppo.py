@@ -19,6 +19,9 @@ import argparse
 import dataclasses
 import json
 import math
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,8 +97,10 @@ class Args:
     """policy file to start from (curriculum by model reload)"""
     run_dir: str = "runs/default"
     """where checkpoints, TensorBoard logs and the policy go"""
-    checkpoint_every: int = 10
-    """updates between checkpoints (a checkpoint is also written at the end)"""
+    checkpoint_every: int = 5
+    """updates between checkpoints (one is also written at the end, and on SIGINT/SIGTERM)"""
+    stop_after_updates: int = 0
+    """updates to run in this invocation, then checkpoint and exit (0: until total_env_steps)"""
     threads: int = 1
     """torch intra-op threads (1: other processes on a 2-core machine cannot stall it)"""
     device: str = "cpu"
@@ -222,6 +227,7 @@ class Trainer:
         self.env_steps = 0
         self.wall_seconds = 0.0
         self.history: list[dict[str, float]] = []
+        self._saved_update = 0
 
     # --- checkpoints ---------------------------------------------------------------------
     @property
@@ -250,12 +256,20 @@ class Trainer:
         }
 
     def save_checkpoint(self) -> None:
-        """Atomic: a session stopped mid-write leaves the previous checkpoint intact."""
+        """Atomic: a crash or a full disk mid-write leaves the previous checkpoint intact."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         tmp = self.run_dir / (CHECKPOINT + ".tmp")
-        torch.save(self.checkpoint_state(), tmp)
-        tmp.replace(self.run_dir / CHECKPOINT)
-        self.save_policy()
+        try:
+            torch.save(self.checkpoint_state(), tmp)
+            tmp.replace(self.run_dir / CHECKPOINT)
+            self.save_policy()
+        except OSError as err:
+            tmp.unlink(missing_ok=True)
+            raise OSError(
+                f"could not write a checkpoint to {self.run_dir} ({err}); the previous "
+                f"checkpoint, at update {self._saved_update}, is intact"
+            ) from err
+        self._saved_update = self.update
 
     def load_checkpoint(self, path: Path) -> None:
         state = torch.load(path, map_location=self.device, weights_only=True)
@@ -279,6 +293,7 @@ class Trainer:
         self.wall_seconds = state["wall_seconds"]
         self.history = json.loads(state["history"])
         self.next_obs = self.env.observe()
+        self._saved_update = self.update
 
     def save_policy(self) -> Path:
         meta = {
@@ -415,7 +430,7 @@ class Trainer:
                 stats["loss_pi"].append(loss_pi.item())
                 stats["loss_v"].append(loss_v.item())
                 stats["entropy"].append(ent.item())
-                stats["loss_ds"].append(float(out.semantic_loss))
+                stats["loss_ds"].append(float(out.semantic_loss.detach()))
         return {k: sum(v) / len(v) for k, v in stats.items()}
 
     def train_one_update(self) -> dict[str, float]:
@@ -447,7 +462,37 @@ class Trainer:
         return stats
 
 
-_RESUMABLE = {"total_env_steps", "progress", "tensorboard", "checkpoint_every", "threads"}
+# Arguments that may change between the invocations of one run. total_env_steps is not among
+# them: it sets the learning-rate schedule.
+_RESUMABLE = {"progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates"}
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM ask the loop to stop after the current update; a second SIGINT aborts.
+
+    Checkpoints are only written between updates, where the state is consistent, so a stop
+    never costs more than the update in flight, and a resumed run continues exactly.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = {}
+
+    def __enter__(self) -> _StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this update (Ctrl-C again to abort)", file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def train(args: Args) -> Trainer:
@@ -465,31 +510,34 @@ def train(args: Args) -> Trainer:
     if args.progress:
         from tqdm import tqdm
 
-        bar = tqdm(
-            total=args.num_updates, initial=trainer.update, unit="update", dynamic_ncols=True
-        )
-    try:
-        while trainer.update < args.num_updates:
-            stats = trainer.train_one_update()
-            if writer is not None:
-                for key, value in stats.items():
-                    if math.isfinite(value):
-                        writer.add_scalar(f"train/{key}", value, trainer.env_steps)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(
-                    success=f"{stats['success_rate']:.2f}",
-                    reward=f"{stats['episode_reward']:.2f}",
-                    sps=f"{stats['env_steps_per_s']:.0f}",
-                )
-            if trainer.update % args.checkpoint_every == 0:
+        bar = tqdm(total=args.num_updates, initial=trainer.update, unit="update")
+    first = trainer.update
+    with _StopRequest() as stop:
+        try:
+            while trainer.update < args.num_updates and not stop.requested:
+                if args.stop_after_updates and trainer.update - first >= args.stop_after_updates:
+                    break
+                stats = trainer.train_one_update()
+                if writer is not None:
+                    for key, value in stats.items():
+                        if math.isfinite(value):
+                            writer.add_scalar(f"train/{key}", value, trainer.env_steps)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(
+                        success=f"{stats['success_rate']:.2f}",
+                        reward=f"{stats['episode_reward']:.2f}",
+                        sps=f"{stats['env_steps_per_s']:.0f}",
+                    )
+                if trainer.update % args.checkpoint_every == 0:
+                    trainer.save_checkpoint()
+            if trainer.update != trainer._saved_update:
                 trainer.save_checkpoint()
-    finally:
-        trainer.save_checkpoint()
-        if writer is not None:
-            writer.close()
-        if bar is not None:
-            bar.close()
+        finally:
+            if writer is not None:
+                writer.close()
+            if bar is not None:
+                bar.close()
     return trainer
 
 

@@ -105,5 +105,5 @@ def build_observations(
         non_agent=non_agent,
         non_agent_mask=non_agent_mask,
         adjacency=adjacency,
-        agent_mask=exists,
+        agent_mask=exists.clone(),  # not a view: resets write state.exists in place
     )

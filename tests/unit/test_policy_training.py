@@ -1,0 +1,129 @@
+"""PPO: a short run beats a random policy, checkpoints resume exactly, bad files are refused."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from spsp_policy.evaluate import EvalSpec, run_episodes
+from spsp_policy.networks import NetworkConfig, build_network
+from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
+from spsp_policy.ppo import Args, train
+
+TINY = Args(
+    method="transfer", task="food", n_agents=2, hidden=16, num_envs=8, num_steps=16,
+    num_minibatches=2, update_epochs=2, progress=False, tensorboard=False, checkpoint_every=1,
+)  # fmt: skip
+
+
+def mean_episode_reward(net, seed: int = 7) -> float:
+    spec = EvalSpec(task="food", n_agents=1, episodes=40, num_envs=20, seed=seed)
+    episodes = run_episodes(net, spec)
+    return sum(e.reward for e in episodes) / len(episodes)
+
+
+def test_short_training_beats_a_random_policy(tmp_path: Path) -> None:
+    # one sheep, one food: learnable in a few dozen updates
+    args = replace(
+        TINY, n_agents=1, hidden=32, num_envs=16, num_steps=64, num_minibatches=4,
+        update_epochs=4, learning_rate=1e-3, anneal_lr=False, total_env_steps=48 * 16 * 64,
+        run_dir=str(tmp_path),
+    )  # fmt: skip
+    torch.manual_seed(args.seed)
+    random_net = build_network(NetworkConfig(method="transfer", hidden=32)).eval()
+    trainer = train(args)
+    trained = mean_episode_reward(trainer.net.eval())
+    untrained = mean_episode_reward(random_net)
+    # the shaped reward is -(distance to the food) per step: a policy that heads for the food
+    # earns several times more than one that wanders
+    assert trained > 0.5 * untrained, (trained, untrained)
+
+
+@pytest.mark.parametrize("method", ["spsp", "transfer"])
+def test_resume_from_checkpoint_is_exact(tmp_path: Path, method: str) -> None:
+    args = replace(TINY, method=method, total_env_steps=4 * 8 * 16)
+    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    split_dir = str(tmp_path / "split")
+    first = train(replace(args, run_dir=split_dir, stop_after_updates=2))
+    assert first.update == 2
+    resumed = train(replace(args, run_dir=split_dir))
+    assert resumed.update == 4
+    resumed_state = resumed.net.state_dict()
+    for name, value in straight.net.state_dict().items():
+        assert torch.equal(value, resumed_state[name]), name
+    timing = {"env_steps_per_s", "wall_seconds"}
+
+    def untimed(history: list[dict]) -> list[dict]:
+        return [{k: v for k, v in h.items() if k not in timing} for h in history]
+
+    assert untimed(straight.history) == untimed(resumed.history)
+
+
+def test_resume_refuses_changed_arguments(tmp_path: Path) -> None:
+    train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path)))
+    with pytest.raises(ValueError, match="other arguments"):
+        train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path), gamma=0.9))
+
+
+def _saved(tmp_path: Path) -> Path:
+    net = build_network(NetworkConfig(method="spsp", hidden=16))
+    return save_policy(tmp_path / "p.safetensors", net, {"task": {"name": "food", "n_agents": 3}})
+
+
+def test_policy_file_round_trip(tmp_path: Path) -> None:
+    path = _saved(tmp_path)
+    net, record = load_policy(path, expect_method="spsp", expect_task="food")
+    assert record["network"]["hidden"] == 16 and not net.training
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda p: p.unlink(), "no such weights file"),
+        (lambda p: p.with_suffix(".json").unlink(), "config p.json is missing"),
+        (lambda p: p.write_bytes(b"not a safetensors file"), "not a readable safetensors"),
+        (lambda p: p.with_suffix(".json").write_text("{"), "not valid JSON"),
+        (
+            lambda p: p.with_suffix(".json").write_text(json.dumps({"format": "other/9"})),
+            "format is 'other/9'",
+        ),
+        (
+            lambda p: save_file({"x": torch.zeros(2)}, str(p)),
+            "tensors do not fit a spsp network",
+        ),
+    ],
+)
+def test_bad_policy_files_are_refused(tmp_path: Path, damage, message: str) -> None:
+    path = _saved(tmp_path)
+    damage(path)
+    with pytest.raises(PolicyFileError, match=message):
+        load_policy(path)
+
+
+def test_wrong_shape_and_nan_weights_are_refused(tmp_path: Path) -> None:
+    path = _saved(tmp_path)
+    record = json.loads(path.with_suffix(".json").read_text())
+    record["network"]["hidden"] = 32  # config no longer matches the tensors
+    path.with_suffix(".json").write_text(json.dumps(record))
+    with pytest.raises(PolicyFileError, match="has shape"):
+        load_policy(path)
+    path = _saved(tmp_path)
+    net = build_network(NetworkConfig(method="spsp", hidden=16))
+    tensors = {k: v.clone() for k, v in net.state_dict().items()}
+    tensors["actor.weight"][0, 0] = float("nan")
+    save_file(tensors, str(path))
+    with pytest.raises(PolicyFileError, match="NaN"):
+        load_policy(path)
+
+
+def test_wrong_method_or_task_is_refused(tmp_path: Path) -> None:
+    path = _saved(tmp_path)
+    with pytest.raises(PolicyFileError, match="not transfer"):
+        load_policy(path, expect_method="transfer")
+    with pytest.raises(PolicyFileError, match="not 'wolves'"):
+        load_policy(path, expect_task="wolves")
