@@ -11,6 +11,7 @@ simulator state), so one run may span several sessions. `--init-from` starts fro
 weights: the curriculum by model reload (food n = 3 -> 6 -> 12 ..., wolves (3, 1) -> (6, 2) ...).
 
     python -m spsp_policy.ppo --method spsp --task food --n-agents 3 --run-dir runs/spsp-food-3
+    python -m spsp_policy.ppo --resume runs/spsp-food-3     # continue it, in a later session
 """
 
 from __future__ import annotations
@@ -578,8 +579,30 @@ def _field_docs() -> dict[str, str]:
     return docs
 
 
+def resume_args(run_dir: Path | str, **overrides: Any) -> Args:
+    """The arguments a run was started with, read from its checkpoint, for `--resume`."""
+    path = Path(run_dir) / CHECKPOINT
+    if not path.is_file():
+        raise SystemExit(f"error: {path}: no checkpoint to resume")
+    saved = torch.load(path, map_location="cpu", weights_only=True)["args"]
+    unknown = set(saved) - {f.name for f in dataclasses.fields(Args)}
+    if unknown:
+        raise SystemExit(f"error: {path}: written by another version (fields {sorted(unknown)})")
+    return Args(**{**saved, "run_dir": str(run_dir), **overrides})
+
+
 def main(argv: list[str] | None = None) -> None:
-    train(parse_args(argv))
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--resume", metavar="RUN_DIR")
+    parser.add_argument("--stop-after-updates", type=int, default=0)
+    known, rest = parser.parse_known_args(argv)
+    if known.resume:
+        if rest:
+            raise SystemExit(f"error: --resume takes the run's own arguments; drop {rest}")
+        args = resume_args(known.resume, stop_after_updates=known.stop_after_updates)
+    else:
+        args = parse_args(argv)
+    train(args)
 
 
 if __name__ == "__main__":
