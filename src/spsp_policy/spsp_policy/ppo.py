@@ -106,6 +106,9 @@ class Args:
     """torch intra-op threads (1: other processes on a 2-core machine cannot stall it)"""
     device: str = "cpu"
     """torch device"""
+    bf16: bool = True
+    """bfloat16 matmuls through torch.autocast in rollouts and updates (about 2x faster on CPUs
+    with AMX, such as these); losses, softmaxes and the optimizer stay float32"""
     progress: bool = True
     """show a progress bar"""
     tensorboard: bool = True
@@ -230,6 +233,9 @@ class Trainer:
         self.history: list[dict[str, float]] = []
         self._saved_update = 0
 
+    def autocast(self) -> torch.autocast:
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.args.bf16)
+
     # --- checkpoints ---------------------------------------------------------------------
     @property
     def run_dir(self) -> Path:
@@ -317,10 +323,10 @@ class Trainer:
         finished: dict[str, list[Tensor]] = {"reward": [], "length": [], "success": []}
         for _ in range(T):
             obs = self.next_obs
-            with torch.no_grad():
+            with torch.no_grad(), self.autocast():
                 out = self.net(obs)
-            action = sample_actions(out.logits)
-            logp, _ = log_prob_entropy(out.logits, action)
+            action = sample_actions(out.logits.float())
+            logp, _ = log_prob_entropy(out.logits.float(), action)
             result = self.env.step(action)
             reward = result.reward.double()
             if args.norm_reward:
@@ -331,14 +337,14 @@ class Trainer:
             dones.append(self.next_done)
             actions.append(action)
             logprobs.append(logp)
-            values.append(out.value)
+            values.append(out.value.float())
             rewards.append(reward.float())
             self.next_obs, self.next_done = result.observation, result.done
             finished["reward"].append(result.episode_reward[result.done])
             finished["length"].append(result.episode_length[result.done])
             finished["success"].append(result.success[result.done])
-        with torch.no_grad():
-            next_value = self.net(self.next_obs).value
+        with torch.no_grad(), self.autocast():
+            next_value = self.net(self.next_obs).value.float()
         buffer = {
             "obs": stack_observations(observations),
             "actions": torch.stack(actions),
@@ -388,7 +394,10 @@ class Trainer:
                 idx = order[start : start + size]
                 mb_obs = obs.map(lambda x, idx=idx: x[idx])
                 mask = agents[idx]
-                out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
+                with self.autocast():
+                    out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
+                out.logits, out.value = out.logits.float(), out.value.float()
+                out.semantic_loss = out.semantic_loss.float()
                 logp, entropy = log_prob_entropy(out.logits, actions[idx])
                 log_ratio = logp - old_logp[idx]
                 ratio = log_ratio.exp()
