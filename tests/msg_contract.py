@@ -19,6 +19,7 @@ FIELDS: dict[str, dict[str, str]] = {
         "header": "std_msgs/Header",
         "tick": "uint64",
         "states": "sequence<spsp_msgs/RobotState>",
+        "episode": "uint32",
     },
     "SemanticVector": {
         "header": "std_msgs/Header",
@@ -30,6 +31,7 @@ FIELDS: dict[str, dict[str, str]] = {
         "z_disentangled": "sequence<float>",
         "z_disentangled_logvar": "sequence<float>",
         "z_mixture": "sequence<float>",
+        "round": "uint8",
     },
     "ForceCommand": {
         "header": "std_msgs/Header",

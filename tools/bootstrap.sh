@@ -87,5 +87,31 @@ if ((${#changed[@]})); then
   for pkg in "${!hashes[@]}"; do echo "${hashes[$pkg]}" > "$STAMPS/$pkg"; done
 fi
 
+# --- 3. the `ros2` command (tools/ros2lite) ---------------------------------------------------
+# $VENV/bin/ros2 runs `python -m ros2lite`, which hands over to a real ros2cli when one is
+# installed. Written atomically, and only when its text changes. It takes ros2lite from the
+# workspace env.sh activated (SPSP_ROOT), else the one holding the venv, else the last one that
+# bootstrapped it: a venv shared by checkouts (SPSP_VENV) follows the active checkout.
+launcher="$VENV/bin/ros2"
+launcher_tmp="$(mktemp "$VENV/bin/.ros2.XXXXXX")"
+{
+  printf '#!/usr/bin/env bash\n'
+  printf '# ros2lite-launcher: written by tools/bootstrap.sh; see tools/ros2lite/ros2lite.\n'
+  printf 'venv_python=%q\nvenv_parent=%q\nbootstrapped=%q\n' \
+    "$VENV/bin/python" "$(dirname "$VENV")" "$ROOT"
+  cat <<'EOF'
+for root in "${SPSP_ROOT:-}" "$venv_parent" "$bootstrapped"; do
+  [[ -n "$root" && -d "$root/tools/ros2lite/ros2lite" ]] && break
+done
+export ROS2LITE_LAUNCHER="${BASH_SOURCE[0]}"
+export PYTHONPATH="$root/tools/ros2lite${PYTHONPATH:+:$PYTHONPATH}"
+exec "$venv_python" -m ros2lite "$@"
+EOF
+} > "$launcher_tmp"
+chmod 755 "$launcher_tmp"
+if cmp -s "$launcher_tmp" "$launcher"; then rm -f "$launcher_tmp"; else
+  mv -f "$launcher_tmp" "$launcher"; log "wrote $launcher"
+fi
+
 elapsed_ms=$(($(date +%s%N) / 1000000 - started_ms))
 log "ready in $((elapsed_ms / 1000)).$(printf '%03d' $((elapsed_ms % 1000))) s"

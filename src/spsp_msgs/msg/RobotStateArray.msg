@@ -4,3 +4,4 @@
 std_msgs/Header header       # stamp: when the states were measured; frame_id: "arena"
 uint64 tick                  # control tick (lockstep mode), counts from 1; 0 in real-time mode
 RobotState[] states          # one entry per robot, including dead ones (alive = false)
+uint32 episode               # episode the states belong to (StaticEntities.episode), from 1

@@ -13,3 +13,5 @@ float32[] h_o                      # semantic perception vector, length = the ne
 float32[] z_disentangled           # Z_d as used when acting (K factors, the beta-VAE mean)
 float32[] z_disentangled_logvar    # log sigma^2 of the Z_d posterior (K), for inspection
 float32[] z_mixture                # Z_m, the mixture factors (K); empty for networks without them
+uint8 round                        # interaction round this vector feeds: 0 for h_o; TRANSFER
+                                   # sends its hidden state again for rounds 1 and 2

@@ -103,9 +103,22 @@ class PymunkSwarmWorld:
         self.state.exists[0, i] = False
         self._remove_body(i)
 
-    def step(self, actions: Tensor) -> StepOutcome:
-        """Advance one environment step; actions: [n] discrete indices of the learner slots."""
-        forces = self.task.action_forces(self.state, actions.reshape(1, -1))[0]
+    def step(self, actions: Tensor, forces: Tensor | None = None) -> StepOutcome:
+        """Advance one environment step.
+
+        actions: [n] discrete action indices of the learner slots; -1 marks a slot whose force
+        comes from `forces` [n, 2] instead (a continuous command, or zero for a robot whose
+        command did not arrive).
+        """
+        actions = actions.reshape(-1).long()
+        n = self.state.num_learners
+        forces_all = self.task.action_forces(self.state, actions.clamp_min(0).reshape(1, -1))[0]
+        custom = actions < 0
+        if custom.any():
+            given = forces if forces is not None else torch.zeros(n, 2)
+            given = torch.where(self.state.moving[0, :n, None], given.reshape(n, 2), 0.0)
+            forces_all[:n][custom] = given.to(forces_all.dtype)[custom]
+        forces = forces_all
         for i, body in enumerate(self.bodies):
             if body is None:
                 continue

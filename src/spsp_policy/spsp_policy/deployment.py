@@ -1,0 +1,184 @@
+"""One robot's share of a swarm policy, without ROS: what a policy node computes each tick.
+
+A robot knows the swarm's states (from the simulator or the hardware bridge) and receives its
+neighbours' messages; it never sees their observations. Each tick it
+
+1. builds its observation with `spsp_sim.observations.build_observations`, the function
+   training uses, from a `SwarmState` assembled from the robots' reported states;
+2. encodes it into its message (h_o for SPSP), which it publishes;
+3. for each interaction round, combines its own vector with those of the neighbours within
+   D_I that answered in time (`interact`), publishing the result when another round follows;
+4. turns the final vector into an action.
+
+`swarm_rollout_actions` runs the same steps for every robot in one process; the ROS parity test
+compares a swarm of nodes against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from spsp_policy.networks import SwarmPolicy
+from spsp_sim import constants as C
+from spsp_sim.observations import Observation, build_observations
+from spsp_sim.state import SwarmState
+
+
+@dataclass(frozen=True)
+class RobotReport:
+    """A robot's state as the swarm reports it (RobotState without the ROS types)."""
+
+    robot_id: int
+    role: int
+    alive: bool
+    x: float
+    y: float
+    vx: float
+    vy: float
+    radius: float
+
+    @property
+    def finite(self) -> bool:
+        return all(map(_finite, (self.x, self.y, self.vx, self.vy, self.radius)))
+
+
+@dataclass(frozen=True)
+class Landmark:
+    kind: int
+    x: float
+    y: float
+    radius: float
+
+
+class InvalidReport(ValueError):
+    """A state that cannot be used (NaN, infinite), naming the robot."""
+
+
+def assemble_state(
+    robots: list[RobotReport], landmarks: list[Landmark], learner_role: int
+) -> tuple[SwarmState, list[int]]:
+    """A SwarmState (batch of one) with the learner-role robots first, sorted by id.
+
+    Returns it and the robot id of each agent slot. Robots whose reported state is not finite
+    are left out (they cannot be placed); the caller decides how loudly to say so.
+    """
+    usable = [r for r in robots if r.finite]
+    learners = sorted((r for r in usable if r.role == learner_role), key=lambda r: r.robot_id)
+    others = sorted((r for r in usable if r.role != learner_role), key=lambda r: r.robot_id)
+    ordered = learners + others
+    n, slots = len(learners), len(ordered)
+    marks = [m for m in landmarks if all(map(_finite, (m.x, m.y, m.radius)))]
+
+    def column(values: list[float]) -> Tensor:
+        return torch.tensor(values, dtype=torch.float32).reshape(1, len(values))
+
+    state = SwarmState(
+        pos=torch.tensor([[[r.x, r.y] for r in ordered]], dtype=torch.float32).reshape(
+            1, slots, 2
+        ),
+        vel=torch.tensor([[[r.vx, r.vy] for r in ordered]], dtype=torch.float32).reshape(
+            1, slots, 2
+        ),
+        role=torch.tensor([[r.role for r in ordered]], dtype=torch.long).reshape(1, slots),
+        radius=column([r.radius for r in ordered]),
+        accel=torch.zeros(1, slots),  # unused by observations
+        max_speed=torch.full((1, slots), torch.inf),
+        exists=torch.ones(1, slots, dtype=torch.bool),
+        alive=torch.tensor([[r.alive for r in ordered]], dtype=torch.bool).reshape(1, slots),
+        landmark_pos=torch.tensor([[[m.x, m.y] for m in marks]], dtype=torch.float32).reshape(
+            1, len(marks), 2
+        ),
+        landmark_radius=column([m.radius for m in marks]),
+        landmark_kind=torch.tensor([[m.kind for m in marks]], dtype=torch.long).reshape(
+            1, len(marks)
+        ),
+        landmark_exists=torch.ones(1, len(marks), dtype=torch.bool),
+        step=torch.zeros(1, dtype=torch.long),
+        assignment_duals=torch.zeros(1, n, dtype=torch.float64),
+        num_learners=n,
+    )
+    return state, [r.robot_id for r in ordered]
+
+
+def _finite(value: float) -> bool:
+    return value == value and abs(value) != float("inf")
+
+
+@dataclass
+class Perception:
+    """A robot's view of one tick: its observation row and who its neighbours are."""
+
+    observation: Observation  # batch of one, the whole learner set (rows: slots)
+    slot: int  # this robot's agent slot
+    slot_ids: list[int]  # robot id of every slot
+    neighbours: list[int]  # ids of the learners within D_I, this robot excluded, sorted
+
+
+class RobotBrain:
+    """The policy as one robot runs it."""
+
+    def __init__(
+        self,
+        net: SwarmPolicy,
+        robot_id: int,
+        learner_role: int,
+        observation_radius: float = C.OBSERVATION_RADIUS,
+        interaction_radius: float = C.INTERACTION_RADIUS,
+    ) -> None:
+        self.net = net.eval()
+        self.robot_id, self.learner_role = robot_id, learner_role
+        self.observation_radius, self.interaction_radius = observation_radius, interaction_radius
+
+    @property
+    def rounds(self) -> int:
+        return self.net.interaction_rounds
+
+    def perceive(self, state: SwarmState, slot_ids: list[int]) -> Perception | None:
+        """None when this robot is not among the live learners of `state`."""
+        n = state.num_learners
+        if self.robot_id not in slot_ids[:n]:
+            return None
+        slot = slot_ids.index(self.robot_id)
+        if not bool(state.alive[0, slot]):
+            return None
+        obs = build_observations(state, self.observation_radius, self.interaction_radius)
+        row = obs.adjacency[0, slot]
+        neighbours = sorted(slot_ids[j] for j in range(n) if bool(row[j]) and j != slot)
+        return Perception(obs, slot, slot_ids, neighbours)
+
+    @torch.no_grad()
+    def encode(self, perception: Perception) -> dict[str, Tensor]:
+        """This robot's message (and, for SPSP, its semantic factors) from its own observation."""
+        own = perception.observation.map(lambda x: x[:, perception.slot : perception.slot + 1])
+        return {k: v[0, 0] for k, v in self.net.encode(own).items()}
+
+    @torch.no_grad()
+    def interact(self, round_: int, own: Tensor, neighbours: list[Tensor]) -> Tensor:
+        """One round from this robot's vector and its neighbours' (in id order)."""
+        keys = torch.stack([own, *neighbours])  # self first, then neighbours by id
+        mask = torch.ones(keys.shape[0], dtype=torch.bool)
+        return self.net.interact(own[None], keys[None], mask[None], round_)[0]
+
+    @torch.no_grad()
+    def act(self, h: Tensor) -> tuple[int, Tensor]:
+        """Greedy action (argmax) and the logits."""
+        logits, _ = self.net.heads(h)
+        return int(logits.argmax()), logits
+
+
+def swarm_rollout_actions(brains: dict[int, RobotBrain], state: SwarmState, slot_ids: list[int]):
+    """Every robot's action for one tick, computed in one process exactly as the nodes do."""
+    perceptions = {i: b.perceive(state, slot_ids) for i, b in brains.items()}
+    live = {i: p for i, p in perceptions.items() if p is not None}
+    vectors = {i: brains[i].encode(p)["message"] for i, p in live.items()}
+    for round_ in range(next(iter(brains.values())).rounds if brains else 0):
+        vectors = {
+            i: brains[i].interact(
+                round_, vectors[i], [vectors[j] for j in p.neighbours if j in vectors]
+            )
+            for i, p in live.items()
+        }
+    return {i: brains[i].act(vectors[i])[0] for i in live}

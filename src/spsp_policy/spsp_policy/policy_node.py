@@ -1,0 +1,264 @@
+"""One robot's policy node: observation, semantic vector exchange, GAT step, force command.
+
+    ros2 run spsp_policy policy_node --ros-args -r __ns:=/robot_0 -p robot_id:=0 \\
+        -p weights:=weights/spsp-food-6.safetensors
+
+Per tick (a /swarm/states message) it builds its observation from the robots within D_O with
+the training code (`spsp_policy.deployment`), publishes its message on `semantic` (h_o for
+SPSP), gathers the same tick's messages of the neighbours within D_I, runs the interaction
+step (one round for SPSP, three for TRANSFER, each round's vector published as `round` r), and
+publishes its `cmd_force`. A neighbour silent past `neighbour_timeout_s` is left out of that
+round, with a throttled warning; the node never waits longer than that per round.
+
+Before the first tick it reports ready (a tick-0 command) once it hears every other robot's
+semantic topic, so that a lockstep run starts with the whole swarm connected.
+"""
+
+from __future__ import annotations
+
+import time
+
+import rclpy
+import torch
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
+from spsp_policy.deployment import Landmark, Perception, RobotBrain, RobotReport, assemble_state
+from spsp_policy.policy_io import PolicyFileError, load_policy
+from spsp_sim import constants as C
+from spsp_sim import topics
+
+LATCHED = QoSProfile(
+    depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)  # fmt: skip
+# transient local: a neighbour whose subscription matched a moment late still gets the vectors
+EXCHANGE = QoSProfile(
+    depth=8, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)  # fmt: skip
+COMMANDS = QoSProfile(
+    depth=4, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)  # fmt: skip
+ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
+
+
+def reports_from_message(msg: RobotStateArray) -> list[RobotReport]:
+    """The robots of a states message, as the ROS-free deployment code takes them."""
+    return [
+        RobotReport(
+            r.id,
+            r.role,
+            r.alive,
+            r.position.x,
+            r.position.y,
+            r.velocity.x,
+            r.velocity.y,
+            r.radius,
+        )
+        for r in msg.states
+    ]
+
+
+class PolicyNode(Node):
+    def __init__(self) -> None:
+        super().__init__("policy")
+        self.declare_parameter("robot_id", 0)
+        self.declare_parameter("weights", "")
+        self.declare_parameter("role", "")
+        self.declare_parameter("observation_radius", C.OBSERVATION_RADIUS)
+        self.declare_parameter("interaction_radius", C.INTERACTION_RADIUS)
+        self.declare_parameter("neighbour_timeout_s", 0.25)
+        p = self.get_parameter
+        self.robot_id = int(p("robot_id").value)
+        weights = str(p("weights").value)
+        if not weights:
+            raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
+        net, record = load_policy(weights)
+        task = record.get("task", {}).get("name")
+        role = str(p("role").value) or ("wolf" if task == "wolves" else "sheep")
+        if role not in ROLES:
+            raise ValueError(f"role must be one of {sorted(ROLES)}, not {role!r}")
+        self.brain = RobotBrain(
+            net, self.robot_id, ROLES[role],
+            float(p("observation_radius").value), float(p("interaction_radius").value),
+        )  # fmt: skip
+        self.timeout = float(p("neighbour_timeout_s").value)
+
+        self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, EXCHANGE)
+        self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, COMMANDS)
+        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, LATCHED)
+        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, LATCHED)
+        self.neighbour_subs: dict[int, object] = {}
+        self.inbox: dict[tuple[int, int, int], SemanticVector] = {}  # (tick, round, sender)
+        self.landmarks: list[Landmark] = []
+        self.entities_seen = False
+        self.entities_episode = 0
+        self.held_states: RobotStateArray | None = None  # states of an episode whose entities
+        # have not arrived yet (two topics: no ordering between them)
+        self.pending: dict | None = None  # the tick in progress
+        self.ready_sent = False
+        self.states_seen = False
+        self.last_tick = -1
+        self.create_timer(0.005, self.on_timer)
+        self.get_logger().info(
+            f"robot {self.robot_id}: {net.config.method} policy from {weights}, role {role}"
+        )
+
+    # --- inputs --------------------------------------------------------------------------
+    def on_entities(self, msg: StaticEntities) -> None:
+        self.landmarks = [
+            Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in msg.entities
+        ]
+        self.entities_episode = msg.episode
+        self.entities_seen = True
+        held, self.held_states = self.held_states, None
+        if held is not None:
+            self.on_states(held)
+
+    def on_semantic(self, msg: SemanticVector) -> None:
+        if msg.tick + 2 < self.last_tick:
+            return  # too old to matter
+        self.inbox[(msg.tick, msg.round, msg.sender_id)] = msg
+        if self.pending is not None and msg.tick == self.pending["tick"]:
+            self.try_advance()
+
+    def ensure_subscriptions(self, robot_ids: list[int]) -> None:
+        for rid in robot_ids:
+            if rid != self.robot_id and rid not in self.neighbour_subs:
+                self.neighbour_subs[rid] = self.create_subscription(
+                    SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
+                    self.on_semantic, EXCHANGE,
+                )  # fmt: skip
+
+    def on_states(self, msg: RobotStateArray) -> None:
+        reports = reports_from_message(msg)
+        bad = [r.robot_id for r in reports if not r.finite]
+        if bad:
+            self.get_logger().warning(
+                f"tick {msg.tick}: non-finite state of robots {bad}, left out",
+                throttle_duration_sec=2.0,
+            )
+        learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
+        self.ensure_subscriptions(learners)
+        self.states_seen = True
+        if msg.tick == 0 or msg.tick <= self.last_tick:
+            return
+        if msg.episode != self.entities_episode:
+            self.held_states = msg
+            return
+        self.last_tick = msg.tick
+        state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
+        perception = self.brain.perceive(state, slot_ids)
+        if perception is None:
+            return  # not (or no longer) among the live robots
+        encoded = self.brain.encode(perception)
+        self.pending = {
+            "tick": msg.tick, "round": 0, "vector": encoded["message"],
+            "perception": perception, "started": time.monotonic(),
+        }  # fmt: skip
+        self.publish_vector(msg.tick, 0, encoded, perception)
+        self.try_advance()
+
+    # --- the tick ------------------------------------------------------------------------
+    def publish_vector(
+        self, tick: int, round_: int, encoded: dict, perception: Perception
+    ) -> None:
+        msg = SemanticVector()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = topics.ARENA_FRAME
+        msg.sender_id, msg.role, msg.tick, msg.round = (
+            self.robot_id,
+            self.brain.learner_role,
+            tick,
+            round_,
+        )
+        x, y = perception.observation.self_state[0, perception.slot, :2].tolist()
+        msg.sender_position.x, msg.sender_position.y = x, y
+        msg.h_o = encoded["message"].tolist()
+        if round_ == 0:
+            factors = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z_logvar"}
+            factors["z_mixture"] = "z_mixture"
+            for field, key in factors.items():
+                if key in encoded:
+                    setattr(msg, field, encoded[key].tolist())
+        self.semantic_pub.publish(msg)
+
+    def try_advance(self, deadline_passed: bool = False) -> None:
+        while self.pending is not None:
+            tick, round_ = self.pending["tick"], self.pending["round"]
+            neighbours = self.pending["perception"].neighbours
+            arrived = [j for j in neighbours if (tick, round_, j) in self.inbox]
+            if len(arrived) < len(neighbours) and not deadline_passed:
+                return
+            if len(arrived) < len(neighbours):
+                missing = sorted(set(neighbours) - set(arrived))
+                self.get_logger().warning(
+                    f"tick {tick} round {round_}: no vector from neighbours {missing} within "
+                    f"{self.timeout:.2f} s, left out", throttle_duration_sec=2.0,
+                )  # fmt: skip
+            vectors = [
+                torch.tensor(self.inbox[(tick, round_, j)].h_o, dtype=torch.float32)
+                for j in arrived
+            ]
+            h = self.brain.interact(round_, self.pending["vector"], vectors)
+            deadline_passed = False
+            if round_ + 1 < self.brain.rounds:
+                self.pending.update(round=round_ + 1, vector=h, started=time.monotonic())
+                self.publish_vector(tick, round_ + 1, {"message": h}, self.pending["perception"])
+                continue
+            action, _ = self.brain.act(h)
+            self.publish_command(tick, action)
+            self.pending = None
+            self.inbox = {k: v for k, v in self.inbox.items() if k[0] > tick}
+
+    def publish_command(self, tick: int, action: int) -> None:
+        msg = ForceCommand()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = topics.ARENA_FRAME
+        msg.id, msg.tick = self.robot_id, tick
+        if action >= 0:
+            dx, dy = C.ACTION_DIRECTIONS[action]
+            accel = self.accel()
+            msg.force.x, msg.force.y = dx * accel * C.MASS, dy * accel * C.MASS
+        msg.action = action
+        self.command_pub.publish(msg)
+
+    def accel(self) -> float:
+        return C.WOLF.accel if self.brain.learner_role == C.ROLE_WOLF else C.FOOD_SHEEP.accel
+
+    def on_timer(self) -> None:
+        if not self.ready_sent and self.states_seen and self.last_tick <= 0:
+            heard = all(sub.get_publisher_count() > 0 for sub in self.neighbour_subs.values())
+            connected = self.command_pub.get_subscription_count() > 0
+            if heard and connected and self.entities_seen:
+                ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
+                self.command_pub.publish(ready)
+                self.ready_sent = True
+        if self.pending is not None and time.monotonic() - self.pending["started"] > self.timeout:
+            self.try_advance(deadline_passed=True)
+
+
+def main(args: list[str] | None = None) -> None:
+    torch.set_num_threads(1)  # many nodes share few cores: one thread each
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PolicyFileError, ValueError) as err:
+        print(f"policy_node: error: {err}", flush=True)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

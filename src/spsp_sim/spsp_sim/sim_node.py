@@ -1,0 +1,299 @@
+"""The simulator node: a pymunk world of the swarm, stepped by the robots' force commands.
+
+    ros2 run spsp_sim sim_node --ros-args -p task:=food -p n_agents:=6 -p mode:=lockstep
+
+Publishes every robot's state (/swarm/states, transient local: a late node gets the latest
+tick), the static entities (/swarm/entities, transient local), the episode status
+(/swarm/episode), visualization markers (/swarm/markers) and /clock for use_sim_time. Subscribes
+to /robot_<id>/cmd_force of every learner. The sheep's escape, catches, rewards, success and
+resets are the shared task logic of `spsp_sim.tasks`.
+
+Modes:
+- lockstep: tick k is published, and the world steps when every live robot's command for tick
+  k has arrived or `command_timeout_s` has passed. Before tick 1 it waits (up to
+  `startup_timeout_s`) for every policy node to report ready with a tick-0 command. Runs are
+  reproducible: the same seed and weights give the same actions.
+- realtime: steps at `rate_hz` with each robot's latest command, as hardware would.
+
+A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
+in a row it is treated as gone (it leaves the world) and the rest carry on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import rclpy
+import torch
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from visualization_msgs.msg import Marker, MarkerArray
+
+from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
+from spsp_sim import constants as C
+from spsp_sim import topics
+from spsp_sim.pymunk_world import PymunkSwarmWorld
+from spsp_sim.ros_convert import entities_message, states_message
+from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
+
+LATCHED = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+COMMANDS = QoSProfile(
+    depth=4,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+BEST_EFFORT = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def make_task(name: str, n_agents: int, n_sheep: int, n_obstacles: int) -> Task:
+    if name == "food":
+        return FoodCollection(n_agents)
+    if name == "wolves":
+        return WolvesPredation(n_agents, n_sheep, n_obstacles)
+    raise ValueError(f"unknown task {name!r}; choose food or wolves")
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("sim")
+        self.declare_parameter("task", "food")
+        self.declare_parameter("n_agents", 3)
+        self.declare_parameter("n_sheep", 1)
+        self.declare_parameter("n_obstacles", 2)
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("mode", "lockstep")
+        self.declare_parameter("rate_hz", 10.0)
+        self.declare_parameter("command_timeout_s", 2.0)
+        self.declare_parameter("startup_timeout_s", 60.0)
+        self.declare_parameter("drop_after_missed", 3)
+        self.declare_parameter("episodes", 0)
+        self.declare_parameter("markers", True)
+        p = self.get_parameter
+        self.mode = p("mode").value
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be lockstep or realtime, not {self.mode!r}")
+        self.task_name = p("task").value
+        self.task = make_task(
+            self.task_name, p("n_agents").value, p("n_sheep").value, p("n_obstacles").value
+        )
+        self.world = PymunkSwarmWorld(self.task, seed=p("seed").value)
+        self.n = self.world.state.num_learners
+        self.timeout = float(p("command_timeout_s").value)
+        self.drop_after = int(p("drop_after_missed").value)
+        self.max_episodes = int(p("episodes").value)
+
+        self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, LATCHED)
+        self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, LATCHED)
+        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, STREAM)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, BEST_EFFORT)
+        self.markers_pub = (
+            self.create_publisher(MarkerArray, topics.MARKERS, STREAM)
+            if p("markers").value
+            else None
+        )
+        self.commands: dict[int, ForceCommand] = {}
+        self.received_at: dict[int, float] = {}
+        self.ready: set[int] = set()
+        self.missed = [0] * self.n
+        for i in range(self.n):
+            self.create_subscription(
+                ForceCommand, topics.robot_topic(i, topics.COMMAND),
+                lambda msg, i=i: self.on_command(i, msg), COMMANDS,
+            )  # fmt: skip
+
+        self.tick = 0
+        self.sim_steps = 0  # across episodes, for /clock
+        self.episode = 1
+        self.finished = False
+        self.started = time.monotonic()
+        self.tick_started = time.monotonic()
+        self.publish_episode_start()
+        self.publish_tick()
+        period = 1.0 / float(p("rate_hz").value) if self.mode == "realtime" else 0.002
+        self.timer = self.create_timer(period, self.on_timer)
+        self.get_logger().info(
+            f"{self.task_name} with {self.n} robots, {self.mode} mode, episode {self.episode}"
+        )
+
+    # --- time and publishing -------------------------------------------------------------
+    def sim_stamp(self):
+        nanoseconds = self.sim_steps * round(C.DT * 1e9)  # integer: no drift over long runs
+        stamp = Clock().clock
+        stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
+        return stamp
+
+    def publish_episode_start(self) -> None:
+        self.entities_pub.publish(
+            entities_message(self.world.state, self.episode, self.sim_stamp())
+        )
+
+    def publish_tick(self) -> None:
+        stamp = self.sim_stamp()
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.states_pub.publish(states_message(self.world.state, self.tick, stamp, self.episode))
+        if self.markers_pub is not None:
+            self.markers_pub.publish(self.markers(stamp))
+        self.tick_started = time.monotonic()
+
+    def markers(self, stamp) -> MarkerArray:
+        out = MarkerArray()
+        s = self.world.state
+        colour = {C.ROLE_SHEEP: (0.2, 0.8, 0.2), C.ROLE_WOLF: (0.3, 0.3, 0.9)}
+        for i in range(s.pos.shape[1]):
+            if not s.exists[0, i]:
+                continue
+            rgb = colour[int(s.role[0, i])] if s.alive[0, i] else (0.5, 0.5, 0.5)
+            out.markers.append(
+                self._disc("robots", i, s.pos[0, i], float(s.radius[0, i]), rgb, stamp)
+            )
+        for k in range(s.landmark_pos.shape[1]):
+            if not s.landmark_exists[0, k]:
+                continue
+            food = int(s.landmark_kind[0, k]) == C.KIND_FOOD
+            rgb = (0.9, 0.2, 0.2) if food else (0.1, 0.1, 0.1)
+            radius = float(s.landmark_radius[0, k])
+            out.markers.append(self._disc("entities", k, s.landmark_pos[0, k], radius, rgb, stamp))
+        return out
+
+    def _disc(self, ns: str, ident: int, pos, radius: float, rgb, stamp) -> Marker:
+        m = Marker()
+        m.header.frame_id, m.header.stamp = topics.ARENA_FRAME, stamp
+        m.ns, m.id, m.type, m.action = ns, ident, Marker.CYLINDER, Marker.ADD
+        m.pose.position.x, m.pose.position.y = float(pos[0]), float(pos[1])
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = 2.0 * radius
+        m.scale.z = 0.02
+        m.color.r, m.color.g, m.color.b = rgb
+        m.color.a = 1.0
+        return m
+
+    # --- commands ------------------------------------------------------------------------
+    def on_command(self, robot: int, msg: ForceCommand) -> None:
+        if msg.id != robot:
+            self.get_logger().warning(
+                f"command on robot {robot}'s topic claims id {msg.id}: ignored",
+                throttle_duration_sec=5.0,
+            )
+            return
+        force = (msg.force.x, msg.force.y)
+        if not all(map(math.isfinite, force)):
+            self.get_logger().warning(
+                f"robot {robot}: non-finite force {force} ignored", throttle_duration_sec=5.0
+            )
+            return
+        if msg.tick == 0:
+            self.ready.add(robot)
+            return
+        if self.mode == "realtime" or msg.tick == self.tick:
+            self.commands[robot] = msg
+            self.received_at[robot] = time.monotonic()
+
+    def live_robots(self) -> list[int]:
+        s = self.world.state
+        return [i for i in range(self.n) if bool(s.exists[0, i]) and bool(s.alive[0, i])]
+
+    def on_timer(self) -> None:
+        if self.finished:
+            return
+        if self.tick == 0:  # lockstep start: wait for every policy node to be ready
+            waited = time.monotonic() - self.started
+            if self.mode == "lockstep" and len(self.ready) < self.n:
+                if waited < float(self.get_parameter("startup_timeout_s").value):
+                    return
+                missing = sorted(set(range(self.n)) - self.ready)
+                self.get_logger().warning(f"starting without robots {missing}: not ready")
+            self.tick = 1
+            self.publish_tick()
+            return
+        if self.mode == "lockstep":
+            live = self.live_robots()
+            complete = all(i in self.commands for i in live)
+            if not complete and time.monotonic() - self.tick_started < self.timeout:
+                return
+        self.advance()
+
+    def advance(self) -> None:
+        actions = torch.full((self.n,), -1, dtype=torch.long)
+        forces = torch.zeros(self.n, 2)
+        now = time.monotonic()
+        for i in self.live_robots():
+            cmd = self.commands.get(i)
+            if cmd is not None and now - self.received_at.get(i, now) > self.timeout:
+                cmd = None  # realtime: a command older than the timeout is not obeyed
+            if cmd is None:
+                self.missed[i] += 1
+                if self.missed[i] >= self.drop_after:
+                    self.get_logger().warning(
+                        f"robot {i} silent for {self.missed[i]} ticks: treated as gone"
+                    )
+                    self.world.remove_agent(i)
+                continue
+            self.missed[i] = 0
+            if cmd.action >= 0:
+                actions[i] = cmd.action
+            else:
+                forces[i] = torch.tensor([cmd.force.x, cmd.force.y])
+        if self.mode == "lockstep":
+            self.commands.clear()
+        outcome = self.world.step(actions, forces)
+        self.sim_steps += 1
+        status = EpisodeStatus()
+        status.header.stamp, status.header.frame_id = self.sim_stamp(), topics.ARENA_FRAME
+        status.task, status.episode = self.task_name, self.episode
+        status.step = int(self.world.state.step[0])
+        present = self.world.state.exists[0, : self.n]
+        reward = float((outcome.reward[0] * present).sum() / max(int(present.sum()), 1))
+        status.step_reward, status.episode_reward = reward, self.world.episode_reward
+        status.success, status.done = self.world.success, self.world.done
+        status.captures = self.world.episode_captures
+        status.agents_alive = len(self.live_robots())
+        self.episode_pub.publish(status)
+        if self.world.done:
+            self.get_logger().info(
+                f"episode {self.episode}: success={self.world.success} "
+                f"reward={self.world.episode_reward:.3f} length={status.step}"
+            )
+            if self.max_episodes and self.episode >= self.max_episodes:
+                self.finished = True
+                return
+            self.episode += 1
+            self.world.reset()
+            for i in range(self.n):  # robots that were dropped stay gone
+                if self.missed[i] >= self.drop_after:
+                    self.world.remove_agent(i)
+            self.publish_episode_start()
+        self.tick += 1
+        self.publish_tick()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        while rclpy.ok() and not node.finished:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        if node.finished:  # let the last status reach its subscribers
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

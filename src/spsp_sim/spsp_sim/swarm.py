@@ -1,0 +1,226 @@
+"""Start a simulated swarm: the sim node and one policy node per robot, as separate processes.
+
+    ros2 run spsp_sim swarm --task food --robots 6 --weights weights/spsp-food-6.safetensors \\
+        --episodes 5 --record runs/bags/demo
+
+Each process starts with `ros2 run`, as a launch file would: the sim node, then
+`policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot,
+and, with --record, `ros2 bag record -a`. Episode results are printed as they come (from
+/swarm/episode). Ctrl-C (or the sim node finishing its episodes) stops every process with
+SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every child exited cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from spsp_sim import topics
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    process: subprocess.Popen | None = None
+    stopped_by_us: bool = False
+    log: list[str] = field(default_factory=list)
+
+
+def ros2_run(package: str, executable: str, *ros_args: str) -> list[str]:
+    return ["ros2", "run", package, executable, *(("--ros-args", *ros_args) if ros_args else ())]
+
+
+def plan(args: argparse.Namespace) -> list[Child]:
+    sim_params = [
+        "-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
+        "-p", f"n_sheep:={args.sheep}", "-p", f"n_obstacles:={args.obstacles}",
+        "-p", f"seed:={args.seed}", "-p", f"mode:={args.mode}",
+        "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
+    ]  # fmt: skip
+    children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
+    for i in range(args.robots):
+        children.append(
+            Child(
+                f"robot_{i}",
+                ros2_run(
+                    "spsp_policy",
+                    "policy_node",
+                    "-r",
+                    f"__ns:={topics.robot_namespace(i)}",
+                    "-p",
+                    f"robot_id:={i}",
+                    "-p",
+                    f"weights:={args.weights}",
+                ),
+            )
+        )
+    if args.record:
+        children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))
+    return children
+
+
+def start(child: Child, env: dict[str, str]) -> None:
+    child.process = subprocess.Popen(child.argv, env=env, start_new_session=True)
+
+
+def stop_all(children: list[Child], grace_s: float = 10.0) -> None:
+    """SIGINT every live child (the recorder last, so it keeps the final messages), then
+    escalate for those that do not exit."""
+    order = [c for c in children if c.name != "recorder"] + [
+        c for c in children if c.name == "recorder"
+    ]
+    for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        live = [c for c in order if c.process is not None and c.process.poll() is None]
+        if not live:
+            return
+        for child in live:
+            child.stopped_by_us = True
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child.process.pid, sig)
+            if child.name == "recorder":
+                break  # stop the recorder only after the others are gone
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and any(c.process.poll() is None for c in live):
+            time.sleep(0.05)
+    for child in order:  # the recorder, if it was held back
+        if child.process is not None and child.process.poll() is None:
+            child.stopped_by_us = True
+            os.killpg(child.process.pid, signal.SIGINT)
+            try:
+                child.process.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.process.pid, signal.SIGKILL)
+                child.process.wait()
+
+
+def exit_code(children: list[Child]) -> int:
+    """0 when every child exited with 0 (or was stopped by us and then exited cleanly)."""
+    bad = [
+        (c.name, c.process.returncode)
+        for c in children
+        if c.process is not None and c.process.returncode not in (0, -signal.SIGINT)
+    ]
+    for name, code in bad:
+        print(f"swarm: {name} exited with {code}", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    children = plan(args)
+    if args.record and Path(args.record).exists():
+        print(f"swarm: {args.record} exists; choose a new bag folder", file=sys.stderr)
+        return 2
+    if not Path(args.weights).is_file():
+        print(f"swarm: no weights file {args.weights}", file=sys.stderr)
+        return 2
+    recorder = [c for c in children if c.name == "recorder"]
+    for child in recorder:  # record from the first tick
+        start(child, env)
+    time.sleep(1.0 if recorder else 0.0)
+    for child in children:
+        if child.process is None:
+            start(child, env)
+    episodes = EpisodePrinter(args.episodes)
+    interrupted = False
+    try:
+        import rclpy
+
+        rclpy.init()
+        node = rclpy.create_node("swarm_launcher")
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from spsp_msgs.msg import EpisodeStatus
+
+        node.create_subscription(
+            EpisodeStatus, topics.EPISODE, episodes.on_status,
+            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
+        )  # fmt: skip
+        sim = children[0]
+        while sim.process.poll() is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            failed = [c for c in children[1:] if c.process.poll() not in (None, 0)]
+            for child in failed:
+                if not child.log:
+                    child.log.append("failed")
+                    print(
+                        f"swarm: {child.name} exited with {child.process.returncode}",
+                        file=sys.stderr,
+                    )
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\nswarm: stopping", file=sys.stderr)
+    finally:
+        stop_all(children)
+    episodes.summary()
+    code = exit_code(children)
+    return 130 if interrupted and code == 0 else code
+
+
+class EpisodePrinter:
+    """Prints each finished episode's result and a summary."""
+
+    def __init__(self, expected: int) -> None:
+        self.expected, self.results = expected, []
+
+    def on_status(self, msg) -> None:
+        if not msg.done:
+            return
+        self.results.append((msg.episode, msg.success, msg.episode_reward, msg.step, msg.captures))
+        line = (
+            f"episode {msg.episode}: S={int(msg.success)} reward={msg.episode_reward:.3f} "
+            f"length={msg.step}"
+        )
+        if msg.task == "wolves":
+            line += f" captures={msg.captures}"
+        print(line, flush=True)
+
+    def summary(self) -> None:
+        if not self.results:
+            print("swarm: no episode finished", flush=True)
+            return
+        wins = sum(r[1] for r in self.results)
+        mean = sum(r[2] for r in self.results) / len(self.results)
+        print(
+            f"swarm: {len(self.results)} episodes, S% {100.0 * wins / len(self.results):.1f}, "
+            f"mean reward {mean:.3f}",
+            flush=True,
+        )
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", choices=["food", "wolves"], default="food")
+    p.add_argument("--robots", type=int, default=6, help="learning robots (sheep or wolves)")
+    p.add_argument("--sheep", type=int, default=1, help="wolves task: prey sheep")
+    p.add_argument("--obstacles", type=int, default=2, help="wolves task: obstacles")
+    p.add_argument("--weights", required=True, help="policy .safetensors file")
+    p.add_argument("--episodes", type=int, default=5, help="0: run until Ctrl-C")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="realtime mode step rate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--record", type=Path, help="record every topic to this new bag folder")
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    sys.exit(run(parser().parse_args(argv)))
+
+
+if __name__ == "__main__":
+    main()

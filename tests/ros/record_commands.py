@@ -1,0 +1,46 @@
+"""Records every robot's force commands (tick, id, action) as JSON lines until SIGINT."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from spsp_msgs.msg import ForceCommand, RobotStateArray
+from spsp_sim import topics
+
+
+def main() -> None:
+    robots = int(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node("command_recorder")
+    qos = QoSProfile(
+        depth=50, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )  # fmt: skip
+
+    def on_command(msg: ForceCommand) -> None:
+        if msg.tick > 0:
+            print(json.dumps({"tick": msg.tick, "id": msg.id, "action": msg.action}), flush=True)
+
+    def on_states(msg: RobotStateArray) -> None:
+        ids = [r.id for r in msg.states if r.role == 0]
+        print(json.dumps({"states": msg.tick, "ids": ids}), flush=True)
+
+    for i in range(robots):
+        node.create_subscription(
+            ForceCommand, topics.robot_topic(i, topics.COMMAND), on_command, qos
+        )
+    node.create_subscription(RobotStateArray, topics.STATES, on_states, qos)
+    print(json.dumps({"ready": True}), flush=True)
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+        rclpy.spin(node)
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

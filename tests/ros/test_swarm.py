@@ -1,0 +1,173 @@
+"""A swarm of real processes over DDS: lockstep parity with an in-process rollout, and a robot
+killed mid-episode."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+import torch
+from ament_index_python.packages import get_package_prefix
+
+from spsp_policy.deployment import RobotBrain, assemble_state, swarm_rollout_actions
+from spsp_policy.networks import NetworkConfig, build_network
+from spsp_policy.policy_io import load_policy, save_policy
+from spsp_policy.policy_node import reports_from_message
+from spsp_sim import constants as C
+from spsp_sim.pymunk_world import PymunkSwarmWorld
+from spsp_sim.ros_convert import states_message
+from spsp_sim.tasks import FoodCollection
+
+RECORDER = Path(__file__).with_name("record_commands.py")
+ROBOTS = 3
+
+
+def executable(package: str, name: str) -> str:
+    return str(Path(get_package_prefix(package)) / "lib" / package / name)
+
+
+def policy_file(tmp_path: Path, method: str) -> Path:
+    torch.manual_seed(5)
+    net = build_network(NetworkConfig(method=method, hidden=32))
+    return save_policy(tmp_path / f"{method}.safetensors", net, {"task": {"name": "food"}})
+
+
+class Swarm:
+    """sim node + policy nodes + command recorder, each its own process."""
+
+    def __init__(
+        self,
+        env: dict[str, str],
+        weights: Path,
+        seed: int,
+        episodes: int,
+        neighbour_timeout_s: float = 10.0,
+        **sim: object,
+    ) -> None:
+        self.env, self.procs = env, {}
+        self.recorder = subprocess.Popen(
+            [sys.executable, str(RECORDER), str(ROBOTS)], env=env, stdout=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        assert json.loads(self.recorder.stdout.readline()) == {"ready": True}
+        params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
+        sim_args = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+        self.procs["sim"] = subprocess.Popen(
+            [executable("spsp_sim", "sim_node"), "--ros-args", *sim_args], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        for i in range(ROBOTS):
+            self.procs[f"robot_{i}"] = subprocess.Popen(
+                [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
+                 f"__ns:=/robot_{i}", "-p", f"robot_id:={i}", "-p", f"weights:={weights}",
+                 "-p", f"neighbour_timeout_s:={neighbour_timeout_s}"],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            )  # fmt: skip
+
+    def wait_sim(self, timeout: float) -> str:
+        out, _ = self.procs["sim"].communicate(timeout=timeout)
+        return out
+
+    def stop(self) -> tuple[dict[int, dict[int, int]], list[dict]]:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        self.recorder.send_signal(signal.SIGINT)
+        out, _ = self.recorder.communicate(timeout=20)
+        actions: dict[int, dict[int, int]] = defaultdict(dict)
+        states = []
+        for line in out.splitlines():
+            record = json.loads(line)
+            if "action" in record:
+                actions[record["tick"]][record["id"]] = record["action"]
+            elif "states" in record:
+                states.append(record)
+        return dict(actions), states
+
+
+def reference_actions(weights: Path, seed: int, ticks: int) -> dict[int, dict[int, int]]:
+    """The same pymunk world and policy, every robot computed in this process."""
+    net, _ = load_policy(weights)
+    world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=seed)
+    brains = {i: RobotBrain(net, i, C.ROLE_SHEEP) for i in range(ROBOTS)}
+    from builtin_interfaces.msg import Time
+
+    out = {}
+    for tick in range(1, ticks + 1):
+        reports = reports_from_message(states_message(world.state, tick, Time()))
+        landmarks = _landmarks(world)
+        state, slot_ids = assemble_state(reports, landmarks, C.ROLE_SHEEP)
+        actions = swarm_rollout_actions(brains, state, slot_ids)
+        out[tick] = actions
+        world.step(torch.tensor([actions[i] for i in range(ROBOTS)]))
+        if world.done:
+            break
+    return out
+
+
+def _landmarks(world: PymunkSwarmWorld):
+    from spsp_policy.deployment import Landmark
+
+    s = world.state
+    return [
+        Landmark(
+            int(s.landmark_kind[0, k]),
+            *s.landmark_pos[0, k].tolist(),
+            float(s.landmark_radius[0, k]),
+        )
+        for k in range(s.landmark_pos.shape[1])
+    ]
+
+
+@pytest.mark.parametrize("method", ["spsp", "transfer"])
+def test_lockstep_swarm_matches_in_process_rollout(ros_env, tmp_path: Path, method: str) -> None:
+    weights = policy_file(tmp_path, method)
+    swarm = Swarm(ros_env, weights, seed=3, episodes=1, command_timeout_s=30.0)
+    try:
+        log = swarm.wait_sim(timeout=240)
+    finally:
+        actions, _ = swarm.stop()
+    assert "episode 1:" in log, log
+    expected = reference_actions(weights, seed=3, ticks=C.MAX_EPISODE_STEPS)
+    assert len(expected) >= 10
+    assert sorted(actions) == sorted(expected)
+    for tick, per_robot in expected.items():
+        assert actions[tick] == per_robot, f"tick {tick}"
+
+
+def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    # neighbours give up on the dead robot's vector long before the sim gives up on its command
+    swarm = Swarm(
+        ros_env, weights, seed=1, episodes=2, neighbour_timeout_s=0.3, command_timeout_s=8.0,
+        drop_after_missed=3,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        line = ""
+        while time.monotonic() < deadline:  # let the swarm run a few ticks
+            line = swarm.recorder.stdout.readline()
+            if '"states": 8' in line:
+                break
+        assert '"states": 8' in line
+        swarm.procs["robot_2"].send_signal(signal.SIGKILL)
+        log = swarm.wait_sim(timeout=240)
+    finally:
+        actions, states = swarm.stop()
+    assert "robot 2 silent for 3 ticks: treated as gone" in log, log
+    assert "episode 2:" in log, log
+    assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
+    assert states[-1]["ids"] == [0, 1], (log, states[-3:])
+    late = [tick for tick in actions if tick > 20]
+    assert late and all(set(actions[t]) == {0, 1} for t in late)

@@ -1,0 +1,488 @@
+"""`ros2 topic list | echo | hz`, with ros2cli's options and output.
+
+echo prints `yaml_format.echo_text` per message; its QoS follows ros2cli's rule: the
+`--qos-profile` preset (sensor_data), with reliability and durability adapted to what every
+publisher offers unless a `--qos-*` override is given. hz prints ros2cli's rate blocks,
+measured on the node clock (ROS time) or, with --wall-time, the system clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+from collections import deque
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
+from rclpy.node import Node
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSLivelinessPolicy,
+    QoSPresetProfiles,
+    QoSProfile,
+    QoSReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.task import Future
+
+from . import graph
+from .yaml_format import DEFAULT_TRUNCATE_LENGTH, echo_text, select_field, split_field_path
+
+DEFAULT_WINDOW_SIZE = 10000
+
+
+def _unsigned_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError("value must be non-negative integer")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value <= 0:
+        raise argparse.ArgumentTypeError("value must be a positive integer")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if value <= 0:
+        raise argparse.ArgumentTypeError("value must be a positive float")
+    return value
+
+
+def _add_spin_time(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--spin-time",
+        type=float,
+        default=graph.DEFAULT_SPIN_TIME,
+        help="Spin time to wait for discovery (in seconds; ros2lite also waits for the graph to "
+        "settle)",
+    )
+
+
+def add_qos_arguments(parser: argparse.ArgumentParser, default_profile: str) -> None:
+    """ros2cli's --qos-* options for subscribing."""
+    parser.add_argument(
+        "--qos-profile",
+        choices=QoSPresetProfiles.short_keys(),
+        default=default_profile,
+        help=f"Quality of service preset profile to subscribe with (default: {default_profile})",
+    )
+    history = graph.preset(default_profile).history.short_key
+    parser.add_argument(
+        "--qos-depth",
+        metavar="N",
+        type=int,
+        help="Queue size setting to subscribe with (overrides depth value of --qos-profile "
+        "option)",
+    )
+    parser.add_argument(
+        "--qos-history",
+        choices=QoSHistoryPolicy.short_keys(),
+        help="History of samples setting to subscribe with (overrides history value of "
+        f"--qos-profile option, default: {history})",
+    )
+    parser.add_argument(
+        "--qos-reliability",
+        choices=QoSReliabilityPolicy.short_keys(),
+        help="Quality of service reliability setting to subscribe with (overrides reliability "
+        "value of --qos-profile option, default: Compatible profile with running endpoints )",
+    )
+    parser.add_argument(
+        "--qos-durability",
+        choices=QoSDurabilityPolicy.short_keys(),
+        help="Quality of service durability setting to subscribe with (overrides durability "
+        "value of --qos-profile option, default: Compatible profile with running endpoints )",
+    )
+    parser.add_argument(
+        "--qos-liveliness",
+        choices=QoSLivelinessPolicy.short_keys(),
+        help="Quality of service liveliness setting to subscribe with (overrides liveliness "
+        "value of --qos-profile option",
+    )
+    parser.add_argument(
+        "--qos-liveliness-lease-duration-seconds",
+        type=float,
+        help="Quality of service liveliness lease duration setting to subscribe with (overrides "
+        "liveliness lease duration value of --qos-profile option",
+    )
+
+
+def qos_from_args(node: Node, topic: str, args: argparse.Namespace) -> QoSProfile:
+    """The subscription QoS: the preset with the user's overrides, or adapted to publishers."""
+    overrides = (
+        args.qos_reliability,
+        args.qos_durability,
+        args.qos_depth,
+        args.qos_history,
+        args.qos_liveliness,
+        args.qos_liveliness_lease_duration_seconds,
+    )
+    profile = graph.preset(args.qos_profile)
+    if all(o is None for o in overrides):
+        return graph.adapt_to_publishers(node, topic, profile)
+    if args.qos_history:
+        profile.history = QoSHistoryPolicy.get_from_short_key(args.qos_history)
+    if args.qos_durability:
+        profile.durability = QoSDurabilityPolicy.get_from_short_key(args.qos_durability)
+    if args.qos_reliability:
+        profile.reliability = QoSReliabilityPolicy.get_from_short_key(args.qos_reliability)
+    if args.qos_liveliness:
+        profile.liveliness = QoSLivelinessPolicy.get_from_short_key(args.qos_liveliness)
+    lease = args.qos_liveliness_lease_duration_seconds
+    if lease and lease >= 0:
+        profile.liveliness_lease_duration = Duration(nanoseconds=int(lease * 1e9))
+    if args.qos_depth and args.qos_depth >= 0:
+        profile.depth = args.qos_depth
+    elif profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
+        profile.depth = 1
+    return profile
+
+
+# --- list ----------------------------------------------------------------------------------
+
+
+def _list(args: argparse.Namespace) -> int:
+    with graph.cli_node() as node:
+        topics = graph.visible(graph.settled_topics(node, args.spin_time), args.include_hidden)
+        counts = {
+            name: (node.count_publishers(name), node.count_subscribers(name)) for name, _ in topics
+        }
+    if args.count_topics:
+        print(len(topics))
+        return 0
+    if not topics:
+        return 0
+    if args.verbose:
+        for is_publisher in (True, False):
+            role = "publisher" if is_publisher else "subscriber"
+            lines = ["Published topics:" if is_publisher else "Subscribed topics:"]
+            for name, types in topics:
+                count = counts[name][0 if is_publisher else 1]
+                if count:
+                    plural = "s" if count > 1 else ""
+                    lines.append(f" * {name} [{', '.join(types)}] {count} {role}{plural}")
+            print("\n".join(lines) + "\n")
+        return 0
+    for name, types in topics:
+        print(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    return 0
+
+
+# --- echo ----------------------------------------------------------------------------------
+
+
+class _Echo:
+    """The subscription callback of echo: filter, format, print, and --once / --timeout."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.field = split_field_path(args.field) if args.field is not None else None
+        self.truncate_length = None if args.full_length else args.truncate_length
+        self.no_arr, self.no_str, self.flow_style = args.no_arr, args.no_str, args.flow_style
+        self.raw = args.raw
+        self.once = args.once
+        self.include_info = args.include_message_info
+        self.filter = compile(args.filter_expr, "<filter>", "eval") if args.filter_expr else None
+        self.future: Future | None = Future() if (args.once or args.timeout) else None
+
+    def on_message(self, msg: Any, info: Any) -> None:
+        value = msg if self.raw or not self.field else select_field(msg, self.field)
+        if self.filter is not None and not eval(self.filter, {}, {"m": value}):
+            return
+        if self.future is not None and self.once:
+            self.future.set_result(True)
+        if self.raw:
+            if self.include_info:
+                print("---Got new message, message info:---")
+                print(info)
+                print("---Message data:---")
+            sys.stdout.write(f"{value}\n---\n")
+        else:
+            if self.include_info:
+                sys.stdout.write(yaml.dump(info) + "---\n")
+            sys.stdout.write(
+                echo_text(
+                    value,
+                    truncate_length=self.truncate_length,
+                    no_arr=self.no_arr,
+                    no_str=self.no_str,
+                    flow_style=self.flow_style,
+                )
+            )
+        sys.stdout.flush()
+
+    def timed_out(self) -> None:
+        if self.future is not None and not self.future.done():
+            self.future.set_result(True)
+
+
+def _on_message_lost(status: Any) -> None:
+    print(
+        "A message was lost!!!\n\ttotal count change:"
+        f"{status.total_count_change}\n\ttotal count: {status.total_count}",
+        end="---\n",
+        flush=True,
+    )
+
+
+def _echo(args: argparse.Namespace) -> int:
+    echo = _Echo(args)
+    with graph.cli_node() as node:
+        topic = graph.full_topic_name(node, args.topic_name)
+        if args.message_type is None:
+            type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
+            if type_name is None:
+                return 0
+            try:
+                cls = graph.message_class(type_name)
+            except ValueError:
+                raise RuntimeError(f"The message type '{type_name}' is invalid") from None
+        else:
+            try:
+                cls = graph.message_class(args.message_type)
+            except ValueError:
+                raise RuntimeError("The passed message type is invalid") from None
+            graph.wait_for_publishers(node, topic, args.spin_time)
+        qos = qos_from_args(node, topic, args)
+        events = None
+        if not args.no_lost_messages:
+            events = SubscriptionEventCallbacks(message_lost=_on_message_lost)
+        try:
+            node.create_subscription(
+                cls, topic, echo.on_message, qos, event_callbacks=events, raw=args.raw
+            )
+        except UnsupportedEventTypeError:
+            node.create_subscription(cls, topic, echo.on_message, qos, raw=args.raw)
+        if args.timeout is not None:
+            node.create_timer(args.timeout, echo.timed_out)
+        if echo.future is not None:
+            rclpy.spin_until_future_complete(node, echo.future)
+        else:
+            rclpy.spin(node)
+    return 0
+
+
+# --- hz ------------------------------------------------------------------------------------
+
+
+class RateMeter:
+    """Receive intervals of one topic, and ros2cli's report of them once a second."""
+
+    def __init__(self, clock: Clock, window_size: int, filter_expr: str | None = None) -> None:
+        self.clock = clock
+        self.lock = threading.Lock()
+        self.times: deque[int] = deque(maxlen=window_size)
+        self.msg_t0 = -1
+        self.msg_tn = 0
+        self.last_printed_tn = 0
+        self.filter = compile(filter_expr, "<filter>", "eval") if filter_expr else None
+
+    def on_message(self, msg: Any) -> None:
+        if self.filter is not None and not eval(self.filter, {}, {"m": msg}):
+            return
+        with self.lock:
+            now = self.clock.now().nanoseconds
+            if now == 0:  # ROS time not started (or reset)
+                if self.times:
+                    print("time has reset, resetting counters", flush=True)
+                    self.times.clear()
+                return
+            if self.msg_t0 < 0 or self.msg_t0 > now:
+                self.msg_t0 = self.msg_tn = now
+                self.times.clear()
+            else:
+                self.times.append(now - self.msg_tn)
+                self.msg_tn = now
+
+    def report(self) -> tuple[float, int, int, float, int] | None:
+        """(rate, min, max, std dev, window) in ns, at most once a second of received time."""
+        if not self.times:
+            return None
+        if self.last_printed_tn == 0:
+            self.last_printed_tn = self.msg_tn
+            return None
+        if self.msg_tn < self.last_printed_tn + 1e9:
+            return None
+        with self.lock:
+            times = list(self.times)
+            n = len(times)
+            mean = sum(times) / n
+            rate = 1.0 / mean if mean > 0.0 else 0.0
+            std_dev = math.sqrt(sum((x - mean) ** 2 for x in times) / n)
+            self.last_printed_tn = self.msg_tn
+        return rate, min(times), max(times), std_dev, n
+
+
+def format_hz(rate: float, min_delta: int, max_delta: int, std_dev: float, window: int) -> str:
+    """One report block exactly as ros2cli prints it."""
+    return (
+        f"average rate: {rate * 1e9:.3f}\n\tmin: {min_delta * 1e-9:.3f}s "
+        f"max: {max_delta * 1e-9:.3f}s std dev: {std_dev * 1e-9:.5f}s window: {window}"
+    )
+
+
+def _hz(args: argparse.Namespace) -> int:
+    with graph.cli_node() as node:
+        topic = graph.full_topic_name(node, args.topic_name)
+        type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
+        if type_name is None:
+            return 0
+        try:
+            cls = graph.message_class(type_name)
+        except ValueError:
+            raise RuntimeError(f"The message type '{type_name}' is invalid") from None
+        clock = Clock(clock_type=ClockType.SYSTEM_TIME) if args.use_wtime else node.get_clock()
+        meter = RateMeter(clock, args.window_size, args.filter_expr)
+        node.create_subscription(
+            cls, topic, meter.on_message, qos_profile_sensor_data, raw=args.filter_expr is None
+        )
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+            result = meter.report()
+            if result is not None:
+                print(format_hz(*result), flush=True)
+    return 0
+
+
+# --- parser --------------------------------------------------------------------------------
+
+
+def add_parser(subparsers: Any) -> None:
+    """`ros2 topic` and its verbs."""
+    topic = subparsers.add_parser("topic", help="Various topic related sub-commands")
+    verbs = topic.add_subparsers(title="Commands", dest="verb", metavar="")
+    verbs.required = True
+
+    p = verbs.add_parser("list", help="Output a list of available topics")
+    _add_spin_time(p)
+    p.add_argument(
+        "-t", "--show-types", action="store_true", help="Additionally show the topic type"
+    )
+    p.add_argument(
+        "-c",
+        "--count-topics",
+        "--count",
+        action="store_true",
+        help="Only display the number of topics discovered",
+    )
+    p.add_argument(
+        "--include-hidden-topics",
+        "-a",
+        "--all",
+        dest="include_hidden",
+        action="store_true",
+        help="Consider hidden topics as well",
+    )
+    p.add_argument(
+        "-v", "--verbose", action="store_true", help="List full details about each topic"
+    )
+    p.set_defaults(handler=_list)
+
+    p = verbs.add_parser("echo", help="Output messages from a topic")
+    _add_spin_time(p)
+    p.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
+    p.add_argument(
+        "message_type", nargs="?", help="Type of the ROS message (e.g. 'std_msgs/msg/String')"
+    )
+    add_qos_arguments(p, "sensor_data")
+    p.add_argument(
+        "--field",
+        type=str,
+        default=None,
+        help="Echo a selected field of a message. Use '.' to select sub-fields. For example, "
+        "to echo the position field of a nav_msgs/msg/Odometry message: "
+        "'ros2 topic echo /odom --field pose.pose.position'",
+    )
+    p.add_argument(
+        "--full-length",
+        "-f",
+        action="store_true",
+        help="Output all elements for arrays, bytes, and string with a length > "
+        "'--truncate-length', by default they are truncated after '--truncate-length' elements "
+        "with '...'",
+    )
+    p.add_argument(
+        "--truncate-length",
+        "-l",
+        type=_unsigned_int,
+        default=DEFAULT_TRUNCATE_LENGTH,
+        help=f"The length to truncate arrays, bytes, and string to "
+        f"(default: {DEFAULT_TRUNCATE_LENGTH})",
+    )
+    p.add_argument("--no-arr", action="store_true", help="Don't print array fields of messages")
+    p.add_argument("--no-str", action="store_true", help="Don't print string fields of messages")
+    p.add_argument("--flow-style", action="store_true", help="Print collections in the flow style")
+    p.add_argument(
+        "--no-lost-messages", action="store_true", help="Don't report when a message is lost"
+    )
+    p.add_argument("--raw", action="store_true", help="Echo the raw binary representation")
+    p.add_argument(
+        "--filter",
+        dest="filter_expr",
+        help="Python expression to filter messages that are printed. Expression can use "
+        "Python builtins as well as m (the message).",
+    )
+    p.add_argument(
+        "--once", action="store_true", help="Print the first message received and then exit."
+    )
+    p.add_argument(
+        "--timeout",
+        metavar="N",
+        type=_positive_float,
+        default=None,
+        help="Set a timeout in seconds for waiting",
+    )
+    p.add_argument(
+        "--include-message-info",
+        "-i",
+        action="store_true",
+        help="Shows the associated message info.",
+    )
+    p.set_defaults(handler=_echo)
+
+    p = verbs.add_parser("hz", help="Print the average receiving rate to screen")
+    _add_spin_time(p)
+    p.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
+    p.add_argument(
+        "--window",
+        "-w",
+        dest="window_size",
+        type=_positive_int,
+        default=DEFAULT_WINDOW_SIZE,
+        metavar="WINDOW",
+        help=f"window size, in # of messages, for calculating rate "
+        f"(default: {DEFAULT_WINDOW_SIZE})",
+    )
+    p.add_argument(
+        "--filter",
+        dest="filter_expr",
+        default=None,
+        metavar="EXPR",
+        help="only measure messages matching the specified Python expression",
+    )
+    p.add_argument(
+        "--wall-time",
+        dest="use_wtime",
+        action="store_true",
+        help="calculates rate using wall time which can be helpful when clock is not published "
+        "during simulation",
+    )
+    p.set_defaults(handler=_hz)
