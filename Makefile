@@ -20,9 +20,10 @@ lint: setup
 format: setup
 	@$(ENV) ruff format . && ruff check --fix .
 
-## demo: the project's main job, the simulated swarm (filled in by the ROS 2 swarm work)
+## demo: the project's main job: a simulated swarm (food, 6 robots, SPSP), recorded and plotted
+DEMO_ARGS ?=
 demo: setup
-	@echo "make demo: the simulated swarm demo is not built yet (see the open issues)." >&2; exit 1
+	@$(ENV) python -m spsp_sim.demo $(DEMO_ARGS)
 
 ## bench: every benchmark script, figures printed as markdown tables (installs bench extras)
 bench:

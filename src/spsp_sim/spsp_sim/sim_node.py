@@ -78,6 +78,7 @@ class SimNode(Node):
         self.declare_parameter("drop_after_missed", 3)
         self.declare_parameter("episodes", 0)
         self.declare_parameter("markers", True)
+        self.declare_parameter("stats_path", "")  # JSON of tick latencies, written at exit
         p = self.get_parameter
         self.mode = p("mode").value
         if self.mode not in ("lockstep", "realtime"):
@@ -102,6 +103,8 @@ class SimNode(Node):
             else None
         )
         self.commands: dict[int, ForceCommand] = {}
+        self.tick_latencies: list[float] = []  # states published -> last command received
+        self.last_command_at = 0.0
         self.received_at: dict[int, float] = {}
         self.ready: set[int] = set()
         self.missed = [0] * self.n
@@ -115,7 +118,7 @@ class SimNode(Node):
         self.sim_steps = 0  # across episodes, for /clock
         self.episode = 1
         self.finished = False
-        self.started = time.monotonic()
+        self.started = self.first_tick_at = time.monotonic()
         self.tick_started = time.monotonic()
         self.publish_episode_start()
         self.publish_tick()
@@ -131,6 +134,17 @@ class SimNode(Node):
         stamp = Clock().clock
         stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
         return stamp
+
+    def write_stats(self) -> None:
+        path = str(self.get_parameter("stats_path").value)
+        if not path:
+            return
+        import json
+
+        stats = {"tick_latency_s": self.tick_latencies, "ticks": self.tick,
+                 "wall_s": time.monotonic() - self.first_tick_at}  # fmt: skip
+        with open(path, "w") as f:
+            json.dump(stats, f)
 
     def publish_episode_start(self) -> None:
         self.entities_pub.publish(
@@ -196,7 +210,7 @@ class SimNode(Node):
             return
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
-            self.received_at[robot] = time.monotonic()
+            self.received_at[robot] = self.last_command_at = time.monotonic()
 
     def live_robots(self) -> list[int]:
         s = self.world.state
@@ -213,6 +227,7 @@ class SimNode(Node):
                 missing = sorted(set(range(self.n)) - self.ready)
                 self.get_logger().warning(f"starting without robots {missing}: not ready")
             self.tick = 1
+            self.first_tick_at = time.monotonic()
             self.publish_tick()
             return
         if self.mode == "lockstep":
@@ -244,6 +259,8 @@ class SimNode(Node):
             else:
                 forces[i] = torch.tensor([cmd.force.x, cmd.force.y])
         if self.mode == "lockstep":
+            if self.commands and all(i in self.commands for i in self.live_robots()):
+                self.tick_latencies.append(self.last_command_at - self.tick_started)
             self.commands.clear()
         outcome = self.world.step(actions, forces)
         self.sim_steps += 1
@@ -283,6 +300,7 @@ def main(args: list[str] | None = None) -> None:
         node = SimNode()
         while rclpy.ok() and not node.finished:
             rclpy.spin_once(node, timeout_sec=0.05)
+        node.write_stats()
         if node.finished:  # let the last status reach its subscribers
             end = time.monotonic() + 0.5
             while time.monotonic() < end:
