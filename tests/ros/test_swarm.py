@@ -171,3 +171,37 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     assert states[-1]["ids"] == [0, 1], (log, states[-3:])
     late = [tick for tick in actions if tick > 20]
     assert late and all(set(actions[t]) == {0, 1} for t in late)
+
+
+def _swarm_command(weights: Path, *extra: str) -> list[str]:
+    return ["ros2", "run", "spsp_sim", "swarm", "--robots", "2", "--weights", str(weights),
+            "--episodes", "1", *extra]  # fmt: skip
+
+
+def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(ros_env, tmp_path: Path) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    done = subprocess.run(
+        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20"),
+        env=ros_env, capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "episode 1: S=" in done.stdout and "swarm: 1 episodes" in done.stdout
+
+
+def test_launcher_reports_a_failed_child(ros_env, tmp_path: Path) -> None:
+    broken = tmp_path / "broken.safetensors"
+    policy_file(tmp_path, "spsp").rename(broken)  # weights without their .json config
+    done = subprocess.run(
+        _swarm_command(broken), env=ros_env, capture_output=True, text=True, timeout=240
+    )
+    assert done.returncode != 0
+    assert "robot_0 exited with 2" in done.stderr, done.stderr
+
+
+def test_nan_states_are_left_out_of_observations() -> None:
+    from spsp_policy.deployment import RobotReport
+
+    good = RobotReport(0, C.ROLE_SHEEP, True, 0.1, 0.2, 0.0, 0.0, 0.05)
+    bad = RobotReport(1, C.ROLE_SHEEP, True, float("nan"), 0.2, 0.0, 0.0, 0.05)
+    state, ids = assemble_state([good, bad], [], C.ROLE_SHEEP)
+    assert ids == [0] and state.num_learners == 1 and torch.isfinite(state.pos).all()

@@ -52,6 +52,13 @@ COMMANDS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# episode status: a late subscriber (a launcher, ros2 topic echo) still gets the recent steps
+STATUS = QoSProfile(
+    depth=60,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 BEST_EFFORT = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
@@ -95,7 +102,7 @@ class SimNode(Node):
 
         self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, LATCHED)
         self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, LATCHED)
-        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, STREAM)
+        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, STATUS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, BEST_EFFORT)
         self.markers_pub = (
             self.create_publisher(MarkerArray, topics.MARKERS, STREAM)

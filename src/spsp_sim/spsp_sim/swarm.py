@@ -124,39 +124,35 @@ def run(args: argparse.Namespace) -> int:
     if not Path(args.weights).is_file():
         print(f"swarm: no weights file {args.weights}", file=sys.stderr)
         return 2
-    recorder = [c for c in children if c.name == "recorder"]
-    for child in recorder:  # record from the first tick
-        start(child, env)
-    time.sleep(1.0 if recorder else 0.0)
-    for child in children:
-        if child.process is None:
-            start(child, env)
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from spsp_msgs.msg import EpisodeStatus
+
     episodes = EpisodePrinter(args.episodes)
     interrupted = False
     try:
-        import rclpy
-
         rclpy.init()
-        node = rclpy.create_node("swarm_launcher")
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        from spsp_msgs.msg import EpisodeStatus
-
-        node.create_subscription(
-            EpisodeStatus, topics.EPISODE, episodes.on_status,
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
+        node = rclpy.create_node("swarm_launcher")  # before the children: no status is missed
+        qos = QoSProfile(
+            depth=60, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )  # fmt: skip
+        node.create_subscription(EpisodeStatus, topics.EPISODE, episodes.on_status, qos)
+        recorder = [c for c in children if c.name == "recorder"]
+        for child in recorder:  # record from the first tick
+            start(child, env)
+        time.sleep(1.0 if recorder else 0.0)
+        for child in children:
+            if child.process is None:
+                start(child, env)
         sim = children[0]
-        while sim.process.poll() is None:
+        failed = None
+        while sim.process.poll() is None and failed is None:
             rclpy.spin_once(node, timeout_sec=0.1)
-            failed = [c for c in children[1:] if c.process.poll() not in (None, 0)]
-            for child in failed:
-                if not child.log:
-                    child.log.append("failed")
-                    print(
-                        f"swarm: {child.name} exited with {child.process.returncode}",
-                        file=sys.stderr,
-                    )
+            failed = next((c for c in children[1:] if c.process.poll() not in (None, 0)), None)
+        if failed is not None:  # a robot that cannot run fails the swarm: stop, and say so
+            print(f"swarm: {failed.name} failed; stopping the swarm", file=sys.stderr)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -179,8 +175,8 @@ class EpisodePrinter:
         self.expected, self.results = expected, []
 
     def on_status(self, msg) -> None:
-        if not msg.done:
-            return
+        if not msg.done or any(r[0] == msg.episode for r in self.results):
+            return  # not an end, or replayed (the topic is transient local)
         self.results.append((msg.episode, msg.success, msg.episode_reward, msg.step, msg.captures))
         line = (
             f"episode {msg.episode}: S={int(msg.success)} reward={msg.episode_reward:.3f} "
