@@ -22,27 +22,13 @@ import rclpy
 import torch
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import Landmark, Perception, RobotBrain, RobotReport, assemble_state
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
-from spsp_sim import topics
+from spsp_sim import qos, topics
 
-LATCHED = QoSProfile(
-    depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
-# transient local: a neighbour whose subscription matched a moment late still gets the vectors
-EXCHANGE = QoSProfile(
-    depth=8, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
-COMMANDS = QoSProfile(
-    depth=4, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
 
 
@@ -88,10 +74,10 @@ class PolicyNode(Node):
         )  # fmt: skip
         self.timeout = float(p("neighbour_timeout_s").value)
 
-        self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, EXCHANGE)
-        self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, COMMANDS)
-        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, LATCHED)
-        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, LATCHED)
+        self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
+        self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
+        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
         self.neighbour_subs: dict[int, object] = {}
         self.inbox: dict[tuple[int, int, int], SemanticVector] = {}  # (tick, round, sender)
         self.landmarks: list[Landmark] = []
@@ -131,7 +117,7 @@ class PolicyNode(Node):
             if rid != self.robot_id and rid not in self.neighbour_subs:
                 self.neighbour_subs[rid] = self.create_subscription(
                     SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
-                    self.on_semantic, EXCHANGE,
+                    self.on_semantic, qos.SEMANTIC,
                 )  # fmt: skip
 
     def on_states(self, msg: RobotStateArray) -> None:

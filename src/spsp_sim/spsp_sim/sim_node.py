@@ -28,38 +28,15 @@ import rclpy
 import torch
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
 
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import constants as C
-from spsp_sim import topics
+from spsp_sim import qos, topics
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.ros_convert import entities_message, states_message
 from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
-
-LATCHED = QoSProfile(
-    depth=1,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-COMMANDS = QoSProfile(
-    depth=4,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-# episode status: a late subscriber (a launcher, ros2 topic echo) still gets the recent steps
-STATUS = QoSProfile(
-    depth=60,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-BEST_EFFORT = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def make_task(name: str, n_agents: int, n_sheep: int, n_obstacles: int) -> Task:
@@ -100,12 +77,12 @@ class SimNode(Node):
         self.drop_after = int(p("drop_after_missed").value)
         self.max_episodes = int(p("episodes").value)
 
-        self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, LATCHED)
-        self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, LATCHED)
-        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, STATUS)
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, BEST_EFFORT)
+        self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, qos.STATES)
+        self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, qos.ENTITIES)
+        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, qos.EPISODE)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self.markers_pub = (
-            self.create_publisher(MarkerArray, topics.MARKERS, STREAM)
+            self.create_publisher(MarkerArray, topics.MARKERS, qos.MARKERS)
             if p("markers").value
             else None
         )
@@ -118,7 +95,7 @@ class SimNode(Node):
         for i in range(self.n):
             self.create_subscription(
                 ForceCommand, topics.robot_topic(i, topics.COMMAND),
-                lambda msg, i=i: self.on_command(i, msg), COMMANDS,
+                lambda msg, i=i: self.on_command(i, msg), qos.COMMAND,
             )  # fmt: skip
 
         self.tick = 0

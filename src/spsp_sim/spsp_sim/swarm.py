@@ -125,20 +125,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"swarm: no weights file {args.weights}", file=sys.stderr)
         return 2
     import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from spsp_msgs.msg import EpisodeStatus
+    from spsp_sim import qos
 
     episodes = EpisodePrinter(args.episodes)
     interrupted = False
     try:
         rclpy.init()
         node = rclpy.create_node("swarm_launcher")  # before the children: no status is missed
-        qos = QoSProfile(
-            depth=60, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )  # fmt: skip
-        node.create_subscription(EpisodeStatus, topics.EPISODE, episodes.on_status, qos)
+        node.create_subscription(EpisodeStatus, topics.EPISODE, episodes.on_status, qos.EPISODE)
         recorder = [c for c in children if c.name == "recorder"]
         for child in recorder:  # record from the first tick
             start(child, env)
