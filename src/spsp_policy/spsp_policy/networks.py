@@ -133,6 +133,19 @@ class PolicyOutput:
     message: Tensor  # [B, n, H] what the agent sends its neighbours (h_o for SPSP)
 
 
+def init_orthogonal(net: nn.Module) -> None:
+    """PPO's usual initialization, for both networks alike: orthogonal linear layers (gain
+    sqrt 2), zero biases, a near-uniform initial policy (actor gain 0.01) and a unit-gain
+    critic. Giving SPSP the same start as TRANSFER keeps the comparison about the networks."""
+    for module in net.modules():
+        if isinstance(module, nn.Linear):
+            nn.init.orthogonal_(module.weight, math.sqrt(2))
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+    nn.init.orthogonal_(net.actor.weight, 0.01)
+    nn.init.orthogonal_(net.critic.weight, 1.0)
+
+
 class SwarmPolicy(nn.Module):
     """Common interface of both networks (see the module docstring)."""
 
@@ -202,6 +215,7 @@ class SPSPNetwork(SwarmPolicy):
         self.interaction = GraphAttention(h, h)
         self.actor = nn.Linear(h, config.num_actions)
         self.critic = nn.Linear(h, 1)
+        init_orthogonal(self)
 
     def encode(self, obs: Observation) -> dict[str, Tensor]:
         h_d = self.hgat_disentangled(obs)
@@ -250,7 +264,7 @@ class TransferNetwork(SwarmPolicy):
     An agent encoder (own state) and an entity encoder (each entity's features plus a one-hot
     of its group); entity attention with the agent as the query; three rounds of inter-agent
     scaled dot-product attention within D_I, one set of weights shared by the rounds; policy and
-    value heads; orthogonal initialization.
+    value heads; orthogonal initialization (`init_orthogonal`).
     """
 
     def __init__(self, config: NetworkConfig) -> None:
@@ -268,12 +282,7 @@ class TransferNetwork(SwarmPolicy):
         self.update = nn.Sequential(nn.Linear(2 * h, h), nn.ReLU())
         self.actor = nn.Linear(h, config.num_actions)
         self.critic = nn.Linear(h, 1)
-        for module in self.modules():
-            if isinstance(module, nn.Linear):
-                nn.init.orthogonal_(module.weight, math.sqrt(2))
-                nn.init.zeros_(module.bias)
-        nn.init.orthogonal_(self.actor.weight, 0.01)
-        nn.init.orthogonal_(self.critic.weight, 1.0)
+        init_orthogonal(self)
 
     def encode(self, obs: Observation) -> dict[str, Tensor]:
         agent = self.agent_encoder(obs.self_state)  # [B, n, H]
