@@ -13,6 +13,8 @@ import torch
 
 from spsp_policy.ppo import CHECKPOINT
 
+MILESTONES = (0.95, 0.99)  # success rates whose first update is reported (training rollouts)
+
 
 def summary(run_dir: Path, every: int) -> str:
     path = run_dir / CHECKPOINT
@@ -30,6 +32,13 @@ def summary(run_dir: Path, every: int) -> str:
             f"{_fmt(h, 'episode_reward', '15.2f')}  {_fmt(h, 'episode_length', '7.1f')}  "
             f"{_fmt(h, 'env_steps_per_s', '12.0f')}"
         )
+    for target in MILESTONES:
+        first = next((h for h in history if (h.get("success_rate") or 0) >= target), None)
+        if first is not None:
+            lines.append(
+                f"  training success >= {target:.0%} first at {int(first['env_steps']):,} env "
+                f"steps, {first['wall_seconds'] / 60:.1f} min"
+            )
     return "\n".join(lines)
 
 
