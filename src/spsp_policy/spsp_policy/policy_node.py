@@ -89,7 +89,8 @@ class PolicyNode(Node):
         self.ready_sent = False
         self.states_seen = False
         self.last_tick = -1
-        self.create_timer(0.005, self.on_timer)
+        # deadlines and the ready check only: vectors arriving drive the rounds themselves
+        self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
         self.get_logger().info(
             f"robot {self.robot_id}: {net.config.method} policy from {weights}, role {role}"
         )

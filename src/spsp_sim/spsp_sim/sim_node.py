@@ -106,7 +106,9 @@ class SimNode(Node):
         self.tick_started = time.monotonic()
         self.publish_episode_start()
         self.publish_tick()
-        period = 1.0 / float(p("rate_hz").value) if self.mode == "realtime" else 0.002
+        # realtime: the step clock. lockstep: only deadlines and start-up; a tick whose last
+        # command arrives advances at once, in on_command, not at the next timer wake-up
+        period = 1.0 / float(p("rate_hz").value) if self.mode == "realtime" else 0.02
         self.timer = self.create_timer(period, self.on_timer)
         self.get_logger().info(
             f"{self.task_name} with {self.n} robots, {self.mode} mode, episode {self.episode}"
@@ -195,6 +197,9 @@ class SimNode(Node):
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
             self.received_at[robot] = self.last_command_at = time.monotonic()
+        if self.mode == "lockstep" and self.tick > 0 and not self.finished:
+            if all(i in self.commands for i in self.live_robots()):
+                self.advance()
 
     def live_robots(self) -> list[int]:
         s = self.world.state
