@@ -25,10 +25,12 @@ DEMO_ARGS ?=
 demo: setup
 	@$(ENV) python -m spsp_sim.demo $(DEMO_ARGS)
 
-## bench: every benchmark script, figures printed as markdown tables (installs bench extras)
+## bench: every benchmark, figures printed as markdown tables (installs the bench extras);
+## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency)
+BENCH ?= sim_throughput ppo_throughput swarm_latency
 bench:
 	@tools/bootstrap.sh bench
-	@$(ENV) python bench/sim_throughput.py
+	@$(ENV) for b in $(BENCH); do echo "== bench/$$b.py"; python bench/$$b.py || exit 1; done
 
 clean:
 	rm -rf build install log

@@ -197,9 +197,9 @@ class SimNode(Node):
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
             self.received_at[robot] = self.last_command_at = time.monotonic()
-        if self.mode == "lockstep" and self.tick > 0 and not self.finished:
-            if all(i in self.commands for i in self.live_robots()):
-                self.advance()
+        lockstep_running = self.mode == "lockstep" and self.tick > 0 and not self.finished
+        if lockstep_running and all(i in self.commands for i in self.live_robots()):
+            self.advance()
 
     def live_robots(self) -> list[int]:
         s = self.world.state

@@ -38,34 +38,25 @@ from .yaml_format import DEFAULT_TRUNCATE_LENGTH, echo_text, select_field, split
 DEFAULT_WINDOW_SIZE = 10000
 
 
-def _unsigned_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError("value must be non-negative integer")
-    return value
+def _bounded(kind: type, low: float, strict: bool, message: str) -> Any:
+    """An argparse type: `kind` values above `low` (at or above it unless `strict`), with
+    ros2cli's error text."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(message) from None
+        if value < low or (strict and value == low):
+            raise argparse.ArgumentTypeError(message)
+        return value
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value <= 0:
-        raise argparse.ArgumentTypeError("value must be a positive integer")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if value <= 0:
-        raise argparse.ArgumentTypeError("value must be a positive float")
-    return value
+_unsigned_int = _bounded(int, 0, False, "value must be non-negative integer")
+_positive_int = _bounded(int, 0, True, "value must be a positive integer")
+_positive_float = _bounded(float, 0.0, True, "value must be a positive float")
 
 
 def _add_spin_time(parser: argparse.ArgumentParser) -> None:
