@@ -139,10 +139,18 @@ def run(args: argparse.Namespace) -> int:
         for child in recorder:  # record from the first tick
             start(child, env)
         time.sleep(1.0 if recorder else 0.0)
+        sim = children[0]
+        start(sim, env)
+        # robots only after the launcher hears the sim: a lockstep sim waits for the robots,
+        # so no episode status is published before this subscription is connected
+        deadline = time.monotonic() + 30.0
+        while node.count_publishers(topics.EPISODE) == 0 and time.monotonic() < deadline:
+            if sim.process.poll() is not None:
+                break
+            rclpy.spin_once(node, timeout_sec=0.05)
         for child in children:
             if child.process is None:
                 start(child, env)
-        sim = children[0]
         failed = None
         while sim.process.poll() is None and failed is None:
             rclpy.spin_once(node, timeout_sec=0.1)
