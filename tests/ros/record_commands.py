@@ -31,12 +31,23 @@ def main() -> None:
         ids = [r.id for r in msg.states if r.role == 0]
         print(json.dumps({"states": msg.tick, "ids": ids}), flush=True)
 
-    for i in range(robots):
+    subs = [
         node.create_subscription(
             ForceCommand, topics.robot_topic(i, topics.COMMAND), on_command, qos
         )
+        for i in range(robots)
+    ]
     node.create_subscription(RobotStateArray, topics.STATES, on_states, qos)
     print(json.dumps({"ready": True}), flush=True)
+    connected = False
+
+    def check_connected() -> None:  # every robot's command publisher matched: nothing is missed
+        nonlocal connected
+        if not connected and all(sub.get_publisher_count() > 0 for sub in subs):
+            connected = True
+            print(json.dumps({"connected": True}), flush=True)
+
+    node.create_timer(0.05, check_connected)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         rclpy.spin(node)
     rclpy.try_shutdown()

@@ -56,12 +56,6 @@ class Swarm:
             text=True,
         )  # fmt: skip
         assert json.loads(self.recorder.stdout.readline()) == {"ready": True}
-        params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
-        sim_args = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-        self.procs["sim"] = subprocess.Popen(
-            [executable("spsp_sim", "sim_node"), "--ros-args", *sim_args], env=env,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
         for i in range(ROBOTS):
             self.procs[f"robot_{i}"] = subprocess.Popen(
                 [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
@@ -69,6 +63,14 @@ class Swarm:
                  "-p", f"neighbour_timeout_s:={neighbour_timeout_s}"],
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             )  # fmt: skip
+        # the sim starts once the recorder hears every robot, so it records from tick 1
+        assert json.loads(self.recorder.stdout.readline()) == {"connected": True}
+        params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
+        sim_args = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+        self.procs["sim"] = subprocess.Popen(
+            [executable("spsp_sim", "sim_node"), "--ros-args", *sim_args], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
 
     def wait_sim(self, timeout: float) -> str:
         out, _ = self.procs["sim"].communicate(timeout=timeout)
@@ -205,3 +207,12 @@ def test_nan_states_are_left_out_of_observations() -> None:
     bad = RobotReport(1, C.ROLE_SHEEP, True, float("nan"), 0.2, 0.0, 0.0, 0.05)
     state, ids = assemble_state([good, bad], [], C.ROLE_SHEEP)
     assert ids == [0] and state.num_learners == 1 and torch.isfinite(state.pos).all()
+
+
+def test_malformed_neighbour_vectors_are_recognised() -> None:
+    from spsp_policy.deployment import vector_problem
+
+    assert vector_problem([0.0] * 4, 4) is None
+    assert "has 3 values" in vector_problem([0.0] * 3, 4)
+    assert "NaN" in vector_problem([0.0, float("nan"), 0.0, 0.0], 4)
+    assert "NaN or infinite" in vector_problem([float("inf")] * 4, 4)

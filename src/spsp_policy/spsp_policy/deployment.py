@@ -103,6 +103,15 @@ def assemble_state(
     return state, [r.robot_id for r in ordered]
 
 
+def vector_problem(values: list[float], size: int) -> str | None:
+    """Why a neighbour's vector cannot be used (wrong length, NaN, infinite), or None."""
+    if len(values) != size:
+        return f"has {len(values)} values, this network exchanges {size}"
+    if not all(map(_finite, values)):
+        return "holds NaN or infinite values"
+    return None
+
+
 def _finite(value: float) -> bool:
     return value == value and abs(value) != float("inf")
 

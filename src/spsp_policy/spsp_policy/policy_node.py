@@ -24,7 +24,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import Landmark, Perception, RobotBrain, RobotReport, assemble_state
+from spsp_policy.deployment import (
+    Landmark,
+    Perception,
+    RobotBrain,
+    RobotReport,
+    assemble_state,
+    vector_problem,
+)
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
@@ -109,6 +116,13 @@ class PolicyNode(Node):
     def on_semantic(self, msg: SemanticVector) -> None:
         if msg.tick + 2 < self.last_tick:
             return  # too old to matter
+        problem = vector_problem(msg.h_o, self.brain.net.config.hidden)
+        if problem is not None:  # leave the neighbour out rather than crash the robot
+            self.get_logger().warning(
+                f"vector from robot {msg.sender_id} (tick {msg.tick}) {problem}: ignored",
+                throttle_duration_sec=2.0,
+            )
+            return
         self.inbox[(msg.tick, msg.round, msg.sender_id)] = msg
         if self.pending is not None and msg.tick == self.pending["tick"]:
             self.try_advance()
