@@ -21,6 +21,7 @@ in a row it is treated as gone (it leaves the world) and the rest carry on.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 
@@ -125,8 +126,6 @@ class SimNode(Node):
         path = str(self.get_parameter("stats_path").value)
         if not path:
             return
-        import json
-
         stats = {"tick_latency_s": self.tick_latencies, "ticks": self.tick,
                  "wall_s": time.monotonic() - self.first_tick_at}  # fmt: skip
         with open(path, "w") as f:

@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from spsp_sim import topics
@@ -30,8 +30,6 @@ class Child:
     name: str
     argv: list[str]
     process: subprocess.Popen | None = None
-    stopped_by_us: bool = False
-    log: list[str] = field(default_factory=list)
 
 
 def ros2_run(package: str, executable: str, *ros_args: str) -> list[str]:
@@ -71,38 +69,29 @@ def start(child: Child, env: dict[str, str]) -> None:
     child.process = subprocess.Popen(child.argv, env=env, start_new_session=True)
 
 
-def stop_all(children: list[Child], grace_s: float = 10.0) -> None:
-    """SIGINT every live child (the recorder last, so it keeps the final messages), then
-    escalate for those that do not exit."""
-    order = [c for c in children if c.name != "recorder"] + [
-        c for c in children if c.name == "recorder"
-    ]
+def _stop(group: list[Child], grace_s: float) -> None:
+    """SIGINT the live processes of `group`; SIGTERM, then SIGKILL, those that do not exit."""
     for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        live = [c for c in order if c.process is not None and c.process.poll() is None]
+        live = [c for c in group if c.process is not None and c.process.poll() is None]
         if not live:
             return
         for child in live:
-            child.stopped_by_us = True
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(child.process.pid, sig)
-            if child.name == "recorder":
-                break  # stop the recorder only after the others are gone
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline and any(c.process.poll() is None for c in live):
             time.sleep(0.05)
-    for child in order:  # the recorder, if it was held back
-        if child.process is not None and child.process.poll() is None:
-            child.stopped_by_us = True
-            os.killpg(child.process.pid, signal.SIGINT)
-            try:
-                child.process.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                os.killpg(child.process.pid, signal.SIGKILL)
-                child.process.wait()
+
+
+def stop_all(children: list[Child], grace_s: float = 10.0) -> None:
+    """Stop every child; the recorder only once the others are gone, so it keeps their final
+    messages."""
+    _stop([c for c in children if c.name != "recorder"], grace_s)
+    _stop([c for c in children if c.name == "recorder"], grace_s)
 
 
 def exit_code(children: list[Child]) -> int:
-    """0 when every child exited with 0 (or was stopped by us and then exited cleanly)."""
+    """0 when every child exited with 0, or on the SIGINT that stopped it."""
     bad = [
         (c.name, c.process.returncode)
         for c in children
@@ -129,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     from spsp_msgs.msg import EpisodeStatus
     from spsp_sim import qos
 
-    episodes = EpisodePrinter(args.episodes)
+    episodes = EpisodePrinter()
     interrupted = False
     try:
         rclpy.init()
@@ -175,8 +164,8 @@ def run(args: argparse.Namespace) -> int:
 class EpisodePrinter:
     """Prints each finished episode's result and a summary."""
 
-    def __init__(self, expected: int) -> None:
-        self.expected, self.results = expected, []
+    def __init__(self) -> None:
+        self.results: list[tuple] = []
 
     def on_status(self, msg) -> None:
         if not msg.done or any(r[0] == msg.episode for r in self.results):

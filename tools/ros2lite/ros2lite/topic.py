@@ -234,6 +234,14 @@ def _on_message_lost(status: Any) -> None:
     )
 
 
+def _discovered_class(type_name: str) -> Any:
+    """The class of a type found on the graph, with ros2cli's error when it is not importable."""
+    try:
+        return graph.message_class(type_name)
+    except ValueError:
+        raise RuntimeError(f"The message type '{type_name}' is invalid") from None
+
+
 def _echo(args: argparse.Namespace) -> int:
     echo = _Echo(args)
     with graph.cli_node() as node:
@@ -242,10 +250,7 @@ def _echo(args: argparse.Namespace) -> int:
             type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
             if type_name is None:
                 return 0
-            try:
-                cls = graph.message_class(type_name)
-            except ValueError:
-                raise RuntimeError(f"The message type '{type_name}' is invalid") from None
+            cls = _discovered_class(type_name)
         else:
             try:
                 cls = graph.message_class(args.message_type)
@@ -336,10 +341,7 @@ def _hz(args: argparse.Namespace) -> int:
         type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
         if type_name is None:
             return 0
-        try:
-            cls = graph.message_class(type_name)
-        except ValueError:
-            raise RuntimeError(f"The message type '{type_name}' is invalid") from None
+        cls = _discovered_class(type_name)
         clock = Clock(clock_type=ClockType.SYSTEM_TIME) if args.use_wtime else node.get_clock()
         meter = RateMeter(clock, args.window_size, args.filter_expr)
         node.create_subscription(
