@@ -66,6 +66,20 @@ def test_policy_is_invariant_to_permuting_neighbours(method: str) -> None:
 
 
 @pytest.mark.parametrize("method", METHODS)
+def test_agents_that_see_each_other_can_act_differently(method: str) -> None:
+    """A GAT without the agent's own term ranks neighbours alike for every agent, so a fully
+    connected swarm gets one h_c and identical actions (what sank SPSP's first training run)."""
+    torch.manual_seed(2)
+    net = build_network(small(method)).eval()
+    obs = BatchedSwarmEnv(FoodCollection(3), num_envs=8, seed=4).observe()
+    obs = Observation(**{**vars(obs), "adjacency": torch.ones_like(obs.adjacency)})
+    with torch.no_grad():
+        h = net.interact_batched(net.encode(obs)["message"], obs.adjacency)  # what heads read
+    gap = (h[:, 0] - h[:, 1]).norm(dim=-1) / h[:, 0].norm(dim=-1)
+    assert (gap > 0.05).all(), gap
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_masked_entities_do_not_matter(method: str) -> None:
     torch.manual_seed(2)
     net = build_network(small(method)).eval()

@@ -36,14 +36,25 @@ def masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
 class GraphAttention(nn.Module):
     """One GAT layer in the form of the paper's eq. (1), with the sum over W h_j:
 
-    h_i' = ReLU( sum_j alpha_ij W h_j ),  alpha_ij = softmax_j LeakyReLU(a^T [W h_i || W h_j]).
+    h_i' = ReLU( sum_j alpha_ij W h_j [+ W_self h_i] ),
+    alpha_ij = softmax_j LeakyReLU(a^T [W h_i || W h_j]).
+
+    `skip` adds the node's own term W_self h_i. The interaction GAT needs it: a^T [W h_i || W h_j]
+    splits into a query part, the same for every j, and a key part, so every agent ranks its
+    neighbours alike ("static attention", Brody et al. 2022). Agents that all see each other
+    then get the same h_c and act identically; without the skip, SPSP trained to exactly equal
+    action distributions for all three sheep and never covered three foods.
     """
 
-    def __init__(self, in_dim: int, out_dim: int) -> None:
+    def __init__(self, in_dim: int, out_dim: int, skip: bool = False) -> None:
         super().__init__()
         self.W = nn.Linear(in_dim, out_dim, bias=False)
         self.a_query = nn.Linear(out_dim, 1, bias=False)  # a = [a_query; a_key]
         self.a_key = nn.Linear(out_dim, 1, bias=False)
+        self.W_self = nn.Linear(in_dim, out_dim, bias=False) if skip else None
+
+    def _own_term(self, h: Tensor) -> Tensor | float:
+        return self.W_self(h) if self.W_self is not None else 0.0
 
     def forward(self, query: Tensor, keys: Tensor, mask: Tensor) -> Tensor:
         """query [*, D], keys [*, M, D], mask [*, M] -> [*, out].
@@ -56,7 +67,7 @@ class GraphAttention(nn.Module):
         key_scores = (keys @ key_vector.T).squeeze(-1)  # [*, M]
         scores = F.leaky_relu(self.a_query(self.W(query)) + key_scores, 0.2)
         alpha = masked_softmax(scores, mask)
-        return F.relu(self.W((alpha.unsqueeze(-2) @ keys).squeeze(-2)))
+        return F.relu(self.W((alpha.unsqueeze(-2) @ keys).squeeze(-2)) + self._own_term(query))
 
     def forward_dense(self, h: Tensor, mask: Tensor) -> Tensor:
         """Every node attends over the others: h [B, n, D], mask [B, n, n] -> [B, n, out].
@@ -65,7 +76,7 @@ class GraphAttention(nn.Module):
         """
         wh = self.W(h)
         scores = F.leaky_relu(self.a_query(wh) + self.a_key(wh).transpose(-1, -2), 0.2)
-        return F.relu(masked_softmax(scores, mask) @ wh)
+        return F.relu(masked_softmax(scores, mask) @ wh + self._own_term(h))
 
 
 class HeterogeneousGAT(nn.Module):
@@ -189,7 +200,8 @@ class SPSPNetwork(SwarmPolicy):
 
     Semantic perception: HGAT_d -> beta-VAE encoder (mu, log sigma^2 of K factors); HGAT_m ->
     mixture module (Z_m, K factors); h_o = ReLU(FC([Z_d, Z_m])). Interaction: one GAT over the
-    h_o of the agents within D_I gives h_c. Actor and critic read h_c.
+    h_o of the agents within D_I, with the agent's own skip term (see `GraphAttention`), gives
+    h_c. Actor and critic read h_c.
 
     Z_d when acting is the posterior mean mu, in rollouts, in PPO updates and on robots alike:
     PPO's probability ratio needs the policy at update time to be the function that collected
@@ -212,7 +224,7 @@ class SPSPNetwork(SwarmPolicy):
         self.fuse = nn.Linear(2 * k, h)
         self.decoder = nn.LSTM(k, config.decoder_hidden, batch_first=True, bidirectional=True)
         self.reconstruct = nn.Linear(2 * config.decoder_hidden, config.entity_features)
-        self.interaction = GraphAttention(h, h)
+        self.interaction = GraphAttention(h, h, skip=True)
         self.actor = nn.Linear(h, config.num_actions)
         self.critic = nn.Linear(h, 1)
         init_orthogonal(self)
