@@ -16,5 +16,10 @@ setup(
     maintainer_email="spsp@example.org",
     description="Bridge from spsp force commands and mocap poses to real robots.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={
+        "console_scripts": [
+            "bridge_node = spsp_bridge.bridge_node:main",
+            "fake_robot = spsp_bridge.fake_robot:main",
+        ]
+    },
 )

@@ -15,12 +15,13 @@ import pytest
 import torch
 from ament_index_python.packages import get_package_prefix
 
-from spsp_policy.deployment import RobotBrain, assemble_state, swarm_rollout_actions
+from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
 from spsp_policy.policy_node import reports_from_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
+from spsp_sim.reports import Landmark, RobotReport, assemble_state
 from spsp_sim.ros_convert import states_message
 from spsp_sim.tasks import FoodCollection
 
@@ -119,8 +120,6 @@ def reference_actions(weights: Path, seed: int, ticks: int) -> dict[int, dict[in
 
 
 def _landmarks(world: PymunkSwarmWorld):
-    from spsp_policy.deployment import Landmark
-
     s = world.state
     return [
         Landmark(
@@ -201,8 +200,6 @@ def test_launcher_reports_a_failed_child(ros_env, tmp_path: Path) -> None:
 
 
 def test_nan_states_are_left_out_of_observations() -> None:
-    from spsp_policy.deployment import RobotReport
-
     good = RobotReport(0, C.ROLE_SHEEP, True, 0.1, 0.2, 0.0, 0.0, 0.05)
     bad = RobotReport(1, C.ROLE_SHEEP, True, float("nan"), 0.2, 0.0, 0.0, 0.05)
     state, ids = assemble_state([good, bad], [], C.ROLE_SHEEP)

@@ -24,96 +24,17 @@ from torch import Tensor
 from spsp_policy.networks import SwarmPolicy
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
+from spsp_sim.reports import finite
 from spsp_sim.state import SwarmState
-
-
-@dataclass(frozen=True)
-class RobotReport:
-    """A robot's state as the swarm reports it (RobotState without the ROS types)."""
-
-    robot_id: int
-    role: int
-    alive: bool
-    x: float
-    y: float
-    vx: float
-    vy: float
-    radius: float
-
-    @property
-    def finite(self) -> bool:
-        return all(map(_finite, (self.x, self.y, self.vx, self.vy, self.radius)))
-
-
-@dataclass(frozen=True)
-class Landmark:
-    kind: int
-    x: float
-    y: float
-    radius: float
-
-
-class InvalidReport(ValueError):
-    """A state that cannot be used (NaN, infinite), naming the robot."""
-
-
-def assemble_state(
-    robots: list[RobotReport], landmarks: list[Landmark], learner_role: int
-) -> tuple[SwarmState, list[int]]:
-    """A SwarmState (batch of one) with the learner-role robots first, sorted by id.
-
-    Returns it and the robot id of each agent slot. Robots whose reported state is not finite
-    are left out (they cannot be placed); the caller decides how loudly to say so.
-    """
-    usable = [r for r in robots if r.finite]
-    learners = sorted((r for r in usable if r.role == learner_role), key=lambda r: r.robot_id)
-    others = sorted((r for r in usable if r.role != learner_role), key=lambda r: r.robot_id)
-    ordered = learners + others
-    n, slots = len(learners), len(ordered)
-    marks = [m for m in landmarks if all(map(_finite, (m.x, m.y, m.radius)))]
-
-    def column(values: list[float]) -> Tensor:
-        return torch.tensor(values, dtype=torch.float32).reshape(1, len(values))
-
-    state = SwarmState(
-        pos=torch.tensor([[[r.x, r.y] for r in ordered]], dtype=torch.float32).reshape(
-            1, slots, 2
-        ),
-        vel=torch.tensor([[[r.vx, r.vy] for r in ordered]], dtype=torch.float32).reshape(
-            1, slots, 2
-        ),
-        role=torch.tensor([[r.role for r in ordered]], dtype=torch.long).reshape(1, slots),
-        radius=column([r.radius for r in ordered]),
-        accel=torch.zeros(1, slots),  # unused by observations
-        max_speed=torch.full((1, slots), torch.inf),
-        exists=torch.ones(1, slots, dtype=torch.bool),
-        alive=torch.tensor([[r.alive for r in ordered]], dtype=torch.bool).reshape(1, slots),
-        landmark_pos=torch.tensor([[[m.x, m.y] for m in marks]], dtype=torch.float32).reshape(
-            1, len(marks), 2
-        ),
-        landmark_radius=column([m.radius for m in marks]),
-        landmark_kind=torch.tensor([[m.kind for m in marks]], dtype=torch.long).reshape(
-            1, len(marks)
-        ),
-        landmark_exists=torch.ones(1, len(marks), dtype=torch.bool),
-        step=torch.zeros(1, dtype=torch.long),
-        assignment_duals=torch.zeros(1, n, dtype=torch.float64),
-        num_learners=n,
-    )
-    return state, [r.robot_id for r in ordered]
 
 
 def vector_problem(values: list[float], size: int) -> str | None:
     """Why a neighbour's vector cannot be used (wrong length, NaN, infinite), or None."""
     if len(values) != size:
         return f"has {len(values)} values, this network exchanges {size}"
-    if not all(map(_finite, values)):
+    if not all(map(finite, values)):
         return "holds NaN or infinite values"
     return None
-
-
-def _finite(value: float) -> bool:
-    return value == value and abs(value) != float("inf")
 
 
 @dataclass

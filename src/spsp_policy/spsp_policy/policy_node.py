@@ -24,17 +24,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import (
-    Landmark,
-    Perception,
-    RobotBrain,
-    RobotReport,
-    assemble_state,
-    vector_problem,
-)
+from spsp_policy.deployment import Perception, RobotBrain, vector_problem
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
+from spsp_sim.reports import Landmark, RobotReport, assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
 

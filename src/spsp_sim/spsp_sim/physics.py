@@ -59,14 +59,22 @@ def contact_forces(state: SwarmState, obstacles_collide: bool) -> Tensor:
     return force + torch.where(moving[..., None], push_in - push_out, 0.0)
 
 
+def next_velocity(vel: Tensor, force: Tensor, max_speed: Tensor) -> Tensor:
+    """The double integrator of one step: damped velocity plus F/m dt, capped at max_speed.
+
+    vel, force [..., 2]; max_speed [...] (inf where uncapped). The hardware bridge turns force
+    commands into velocities with this same function.
+    """
+    vel = vel * (1.0 - C.DAMPING) + force / C.MASS * C.DT
+    speed = vel.norm(dim=-1, keepdim=True)
+    cap = max_speed[..., None]
+    return torch.where(speed > cap, vel / speed.clamp_min(1e-12) * cap, vel)
+
+
 def integrate(state: SwarmState, force: Tensor) -> None:
     """Advance `state` by one step under the total force [B, N, 2], in place."""
     moving = state.moving[..., None]
-    vel = state.vel * (1.0 - C.DAMPING) + force / C.MASS * C.DT
-    speed = vel.norm(dim=-1, keepdim=True)
-    cap = state.max_speed[..., None]
-    vel = torch.where(speed > cap, vel / speed.clamp_min(1e-12) * cap, vel)
-    vel = torch.where(moving, vel, 0.0)
+    vel = torch.where(moving, next_velocity(state.vel, force, state.max_speed), 0.0)
     pos = state.pos + vel * C.DT
 
     limit = C.ARENA_HALF_SIDE - state.radius[..., None]

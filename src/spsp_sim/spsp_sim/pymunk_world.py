@@ -18,6 +18,7 @@ from torch import Tensor
 
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
+from spsp_sim.physics import next_velocity
 from spsp_sim.state import SwarmState
 from spsp_sim.tasks import StepOutcome, Task
 
@@ -119,17 +120,13 @@ class PymunkSwarmWorld:
             given = torch.where(self.state.moving[0, :n, None], given.reshape(n, 2), 0.0)
             forces_all[:n][custom] = given.to(forces_all.dtype)[custom]
         forces = forces_all
-        for i, body in enumerate(self.bodies):
-            if body is None:
-                continue
-            vx, vy = body.velocity
-            fx, fy = forces[i].tolist()
-            vx = vx * (1.0 - C.DAMPING) + fx / C.MASS * C.DT
-            vy = vy * (1.0 - C.DAMPING) + fy / C.MASS * C.DT
-            speed, cap = math.hypot(vx, vy), float(self.state.max_speed[0, i])
-            if speed > cap:
-                vx, vy = vx / speed * cap, vy / speed * cap
-            body.velocity = (vx, vy)
+        live = [i for i, body in enumerate(self.bodies) if body is not None]
+        if live:  # the double integrator of the batched simulator, in float64 like pymunk
+            vel = torch.tensor([self.bodies[i].velocity for i in live], dtype=torch.float64)
+            cap = self.state.max_speed[0, live].double()
+            new = next_velocity(vel, forces[live].double(), cap).tolist()
+            for i, v in zip(live, new, strict=True):
+                self.bodies[i].velocity = tuple(v)
         for _ in range(SUBSTEPS):
             self.space.step(C.DT / SUBSTEPS)
         self._read_back()

@@ -2,6 +2,8 @@
 
     ros2 run spsp_sim swarm --task food --robots 6 --weights weights/spsp-food-6.safetensors \\
         --episodes 5 --record runs/bags/demo
+    ros2 run spsp_sim swarm --backend bridge --robots 3 --weights ...   # fake robots
+    ros2 run spsp_sim swarm --backend bridge --real-robots --bridge-params fleet.yaml ...
 
 Each process starts with `ros2 run`, as a launch file would: the sim node, then
 `policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot,
@@ -37,13 +39,18 @@ def ros2_run(package: str, executable: str, *ros_args: str) -> list[str]:
 
 
 def plan(args: argparse.Namespace) -> list[Child]:
-    sim_params = [
-        "-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
-        "-p", f"n_sheep:={args.sheep}", "-p", f"n_obstacles:={args.obstacles}",
-        "-p", f"seed:={args.seed}", "-p", f"mode:={args.mode}",
-        "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
-    ]  # fmt: skip
-    children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
+    """The processes to start; the first is the world (sim node or bridge), whose exit ends
+    the run."""
+    if args.backend == "bridge":
+        children = plan_bridge(args)
+    else:
+        sim_params = [
+            "-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
+            "-p", f"n_sheep:={args.sheep}", "-p", f"n_obstacles:={args.obstacles}",
+            "-p", f"seed:={args.seed}", "-p", f"mode:={args.mode}",
+            "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
+        ]  # fmt: skip
+        children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
     for i in range(args.robots):
         children.append(
             Child(
@@ -63,6 +70,49 @@ def plan(args: argparse.Namespace) -> list[Child]:
     if args.record:
         children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))
     return children
+
+
+def plan_bridge(args: argparse.Namespace) -> list[Child]:
+    """The bridge, and unless --real-robots one fake robot driver per robot, placed where the
+    simulator would place the robots of episode 1 (the layout file is written beside)."""
+    params = ["-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
+              "-p", f"arena_side_m:={float(args.arena_side_m)}"]  # fmt: skip
+    if args.bridge_params:
+        params += ["--params-file", str(args.bridge_params)]
+    if args.real_robots:
+        if args.entities:
+            params += ["-p", f"entities_file:={args.entities}"]
+        return [Child("bridge", ros2_run("spsp_bridge", "bridge_node", *params))]
+    starts, entities = fake_layout(args)
+    children = [Child("bridge", ros2_run("spsp_bridge", "bridge_node", *params,
+                                         "-p", f"entities_file:={entities}"))]  # fmt: skip
+    for i, (x, y) in enumerate(starts):
+        fake = ["-p", f"robot_id:={i}", "-p", f"x_m:={x}", "-p", f"y_m:={y}",
+                "-p", f"yaw_rad:={0.7 * i}",  # headings differ: body-frame cmd_vel matters
+                "-p", f"latency_s:={args.latency_ms / 1000.0}",
+                "-p", f"position_noise_m:={args.pose_noise_m}",
+                "-p", f"seed:={args.seed}"]  # fmt: skip
+        children.append(Child(f"fake_robot_{i}", ros2_run("spsp_bridge", "fake_robot", *fake)))
+    return children
+
+
+def fake_layout(args: argparse.Namespace) -> tuple[list[tuple[float, float]], Path]:
+    """Robot starts and a layout file (metres) for a fake-robot run, from the task's sampler."""
+    import tempfile
+
+    import torch
+
+    from spsp_bridge.frames import ArenaFrame
+    from spsp_bridge.layout import write_layout
+    from spsp_sim.tasks import FoodCollection
+
+    state = FoodCollection(args.robots).sample(1, torch.Generator().manual_seed(args.seed))
+    frame = ArenaFrame(float(args.arena_side_m))
+    starts = [frame.to_metres(*xy) for xy in state.pos[0].tolist()]
+    food = [frame.to_metres(*xy) for xy in state.landmark_pos[0].tolist()]
+    folder = Path(tempfile.mkdtemp(prefix="spsp-fake-arena-"))
+    write_layout(folder / "arena.yaml", food, [])
+    return starts, folder / "arena.yaml"
 
 
 def start(child: Child, env: dict[str, str]) -> None:
@@ -204,11 +254,25 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-hz", type=float, default=10.0, help="realtime mode step rate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--record", type=Path, help="record every topic to this new bag folder")
+    bridge = p.add_argument_group("robots (--backend bridge: the hardware bridge, not the sim)")
+    bridge.add_argument("--backend", choices=["sim", "bridge"], default="sim")
+    bridge.add_argument("--real-robots", action="store_true",
+                        help="drive a real fleet: start no fake robot drivers")  # fmt: skip
+    bridge.add_argument("--bridge-params", type=Path, help="ROS parameter YAML for the bridge")
+    bridge.add_argument("--entities", type=Path, help="arena layout YAML (with --real-robots)")
+    bridge.add_argument("--arena-side-m", type=float, default=2.0, help="real arena side, m")
+    bridge.add_argument("--latency-ms", type=float, default=0.0, help="fake robots' pose delay")
+    bridge.add_argument("--pose-noise-m", type=float, default=0.0, help="fake robots' noise")
     return p
 
 
 def main(argv: list[str] | None = None) -> None:
-    sys.exit(run(parser().parse_args(argv)))
+    args = parser().parse_args(argv)
+    if args.backend == "bridge" and args.task != "food":
+        parser().error("--backend bridge runs the food task only")
+    if args.backend == "bridge" and args.episodes != 1:
+        args.episodes = 1  # real robots cannot be teleported to a new layout
+    sys.exit(run(args))
 
 
 if __name__ == "__main__":

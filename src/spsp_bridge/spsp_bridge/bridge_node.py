@@ -1,0 +1,366 @@
+"""The hardware bridge: real (or fake) holonomic robots in place of the sim node.
+
+    ros2 run spsp_bridge bridge_node --ros-args -p n_agents:=3 \\
+        -p entities_file:=arena.yaml -p arena_side_m:=3.0 -p pose_pattern:=/vrpn_mocap/{name}/pose
+
+Policy nodes run unchanged: the bridge publishes the same /swarm/states, /swarm/entities and
+/swarm/episode the sim node does (arena units, so policies see what they were trained on), and
+takes their /robot_<id>/cmd_force. Per control tick (`rate_hz`, 10 Hz = the training dt) it
+integrates each robot's latest force through the training dynamics into a velocity, applies the
+safety rules (`RobotChannel`) and publishes a geometry_msgs/Twist on the robot's cmd_vel, in the
+body frame by default. Poses come from geometry_msgs/PoseStamped topics (`pose_pattern`), as
+vrpn_mocap or motion_capture_tracking publish them; velocities are estimated from them.
+
+The emergency stop (/swarm/estop, std_msgs/Bool) latches: `true` stops every robot until a
+`false` clears it. A robot whose commands or poses stop for longer than their timeouts gets zero
+velocity (the watchdog). Real robots cannot be teleported, so a run is one episode: it ends on
+success (or after `max_steps`, if set), every robot is stopped, and the node exits.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
+
+from spsp_bridge.frames import ArenaFrame, yaw_from_quaternion
+from spsp_bridge.layout import LayoutEntity, LayoutError, load_layout
+from spsp_bridge.robot_channel import ESTOP, FINISHED, NOT_STARTED, OK, RobotChannel
+from spsp_bridge.safety import SafetyLimits
+from spsp_bridge.velocity_estimate import VelocityEstimator
+from spsp_msgs.msg import (
+    EpisodeStatus,
+    ForceCommand,
+    RobotState,
+    RobotStateArray,
+    StaticEntities,
+    StaticEntity,
+)
+from spsp_sim import constants as C
+from spsp_sim import qos, topics
+from spsp_sim.reports import Landmark, RobotReport, assemble_state
+from spsp_sim.tasks import FoodCollection, Task
+
+ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}
+ENTITY_REPUBLISH_M = 0.01  # a tracked entity that moved this far is published again
+
+
+def scoring_task(name: str, n_agents: int) -> Task:
+    if name == "food":
+        return FoodCollection(n_agents)
+    if name == "wolves":  # the catches need the prey's escape on a robot: not built yet
+        raise ValueError("the bridge runs the food task only: wolves needs a prey-sheep driver")
+    raise ValueError(f"unknown task {name!r}; the bridge runs the food task")
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class BridgeNode(Node):
+    def __init__(self) -> None:
+        super().__init__("bridge")
+        declare = self.declare_parameter
+        declare("task", "food")
+        declare("n_agents", 3)
+        declare("role", "")  # sheep or wolf; default: the task's learners
+        declare("robot_names", [""])  # {name} in the patterns; default robot_<id>
+        declare("pose_pattern", topics.POSE_PATTERN)
+        declare("cmd_vel_pattern", topics.CMD_VEL_PATTERN)
+        declare("twist_frame", "body")  # body (rotated by the measured yaw) or world
+        declare("arena_side_m", 2 * C.ARENA_HALF_SIDE)
+        declare("arena_origin_x_m", 0.0)
+        declare("arena_origin_y_m", 0.0)
+        declare("entities_file", "")
+        declare("rate_hz", 1.0 / C.DT)
+        defaults = SafetyLimits()
+        for name in ("max_speed_mps", "max_accel_mps2", "max_force", "command_timeout_s",
+                     "pose_timeout_s", "geofence_inset_m"):  # fmt: skip
+            declare(name, float(getattr(defaults, name)))
+        declare("velocity_window_s", 0.1)
+        declare("velocity_filter_alpha", 0.5)
+        declare("startup_timeout_s", 60.0)
+        declare("max_steps", 0)  # 0: run until success
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+
+        self.task_name = str(p("task"))
+        self.n = int(p("n_agents"))
+        self.task = scoring_task(self.task_name, self.n)
+        role = str(p("role")) or ("wolf" if self.task_name == "wolves" else "sheep")
+        if role not in ROLES:
+            raise ValueError(f"role must be one of {sorted(ROLES)}, not {role!r}")
+        self.role, body = ROLES[role]
+        self.radius = body.radius
+        if p("twist_frame") not in ("body", "world"):
+            raise ValueError(f"twist_frame must be body or world, not {p('twist_frame')!r}")
+        self.body_frame = p("twist_frame") == "body"
+        self.frame = ArenaFrame(
+            float(p("arena_side_m")), float(p("arena_origin_x_m")), float(p("arena_origin_y_m"))
+        )
+        limits = SafetyLimits(**{k: float(p(k)) for k in defaults.__dataclass_fields__})
+        self.dt = 1.0 / float(p("rate_hz"))
+        self.max_steps = int(p("max_steps"))
+        self.startup_timeout = float(p("startup_timeout_s"))
+        names = [s for s in p("robot_names") if s]
+        if names and len(names) != self.n:
+            raise ValueError(f"robot_names has {len(names)} names for {self.n} robots")
+        if not p("entities_file"):
+            raise LayoutError("parameter 'entities_file' is empty: give the arena's layout YAML")
+        self.entities: list[LayoutEntity] = load_layout(p("entities_file"), self.frame.scale)
+
+        cap = body.max_speed if body.max_speed is not None else math.inf
+        self.robots: dict[int, RobotChannel] = {}
+        self.cmd_vel_pubs = {}
+        for i in range(self.n):
+            name = names[i] if names else None
+            estimator = VelocityEstimator(
+                float(p("velocity_window_s")), float(p("velocity_filter_alpha"))
+            )
+            self.robots[i] = RobotChannel(i, self.frame, limits, self.dt, cap, estimator)
+            self.cmd_vel_pubs[i] = self.create_publisher(
+                Twist, topics.robot_pattern(str(p("cmd_vel_pattern")), i, name), qos.CMD_VEL
+            )
+            self.create_subscription(
+                PoseStamped, topics.robot_pattern(str(p("pose_pattern")), i, name),
+                lambda msg, i=i: self.on_pose(i, msg), qos.POSE,
+            )  # fmt: skip
+            self.create_subscription(
+                ForceCommand, topics.robot_topic(i, topics.COMMAND),
+                lambda msg, i=i: self.on_command(i, msg), qos.COMMAND,
+            )  # fmt: skip
+        for entity in self.entities:
+            if entity.pose_topic is not None:
+                self.create_subscription(
+                    PoseStamped, entity.pose_topic,
+                    lambda msg, e=entity: self.on_entity_pose(e, msg), qos.POSE,
+                )  # fmt: skip
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, qos.ESTOP)
+        self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, qos.STATES)
+        self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, qos.ENTITIES)
+        self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, qos.EPISODE)
+
+        self.estopped = False
+        self.ready: set[int] = set()
+        self.tick = 0
+        self.episode_reward = 0.0
+        self.finished = False
+        self.published_entities: list[tuple[float, float]] | None = None
+        self.last_status = {i: "" for i in self.robots}
+        self.started = time.monotonic()
+        self.timer = self.create_timer(self.dt, self.on_timer)
+        self.get_logger().info(
+            f"{self.task_name} with {self.n} robots, arena {self.frame.side_m} m at "
+            f"({self.frame.origin_x_m}, {self.frame.origin_y_m}), {p('twist_frame')}-frame "
+            f"cmd_vel at {1 / self.dt:g} Hz"
+        )
+
+    # --- inputs --------------------------------------------------------------------------
+    def on_pose(self, robot: int, msg: PoseStamped) -> None:
+        q, pos = msg.pose.orientation, msg.pose.position
+        now = time.monotonic()
+        stamp = stamp_seconds(msg.header.stamp)
+        if stamp == 0.0:  # unstamped source: use the arrival time
+            stamp = self.get_clock().now().nanoseconds * 1e-9
+        problem = self.robots[robot].on_pose(
+            now, stamp, pos.x, pos.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        )
+        if problem is not None:
+            self.get_logger().warning(
+                f"robot {robot}: pose refused: {problem}", throttle_duration_sec=2.0
+            )
+
+    def on_entity_pose(self, entity: LayoutEntity, msg: PoseStamped) -> None:
+        x, y = msg.pose.position.x, msg.pose.position.y
+        if math.isfinite(x) and math.isfinite(y):
+            entity.position_m = (x, y)
+
+    def on_command(self, robot: int, msg: ForceCommand) -> None:
+        if msg.id != robot:
+            problem = f"claims id {msg.id}"
+        elif msg.header.frame_id not in ("", topics.ARENA_FRAME):
+            problem = f"frame {msg.header.frame_id!r} is not {topics.ARENA_FRAME!r}"
+        elif msg.tick == 0:
+            self.ready.add(robot)  # the policy node's ready report
+            return
+        else:
+            problem = self.robots[robot].on_command(
+                time.monotonic(), msg.tick, msg.force.x, msg.force.y
+            )
+        if problem is not None:
+            self.get_logger().warning(
+                f"robot {robot}: command refused: {problem}", throttle_duration_sec=2.0
+            )
+
+    def on_estop(self, msg: Bool) -> None:
+        if bool(msg.data) != self.estopped:
+            self.estopped = bool(msg.data)
+            if self.estopped:
+                self.get_logger().error("EMERGENCY STOP: every robot held at zero until cleared")
+            else:
+                self.get_logger().warning("emergency stop cleared")
+        if self.estopped:
+            self.send_velocities()
+
+    # --- the control tick ----------------------------------------------------------------
+    def send_velocities(self) -> None:
+        now = time.monotonic()
+        hold = ESTOP if self.estopped else FINISHED if self.finished else None
+        if hold is None and self.tick == 0:
+            hold = NOT_STARTED
+        for i, robot in self.robots.items():
+            vx, vy = robot.control(now, hold)
+            status = robot.status
+            if status != self.last_status[i]:  # rclpy wants one severity per call site
+                if status == OK:
+                    self.get_logger().info(f"robot {i}: commanded")
+                else:
+                    self.get_logger().warning(f"robot {i}: {status}, zero velocity")
+                self.last_status[i] = status
+            twist = Twist()
+            twist.linear.x, twist.linear.y = robot.twist(vx, vy, self.body_frame)
+            self.cmd_vel_pubs[i].publish(twist)
+
+    def publish_entities(self) -> bool:
+        """Publish the layout when every entity is known and it changed; False while waiting."""
+        if any(e.position_m is None for e in self.entities):
+            return False
+        positions = [e.position_m for e in self.entities]
+        if self.published_entities is not None and all(
+            math.dist(a, b) < ENTITY_REPUBLISH_M
+            for a, b in zip(positions, self.published_entities, strict=True)
+        ):
+            return True
+        msg = StaticEntities()
+        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), topics.ARENA_FRAME
+        msg.episode = 1
+        for e in self.entities:
+            entity = StaticEntity(id=e.index, kind=e.kind, radius=e.radius_m / self.frame.scale)
+            entity.position.x, entity.position.y = self.frame.to_arena(*e.position_m)
+            msg.entities.append(entity)
+        self.entities_pub.publish(msg)
+        self.published_entities = positions
+        return True
+
+    def reports(self, now: float) -> list[RobotReport]:
+        out = []
+        for i, robot in self.robots.items():
+            state = robot.arena_state(now)
+            if state is not None:
+                out.append(RobotReport(i, self.role, True, *state, self.radius))
+        return out
+
+    def on_timer(self) -> None:
+        if self.finished:
+            return
+        now = time.monotonic()
+        if not self.publish_entities():
+            self.get_logger().info("waiting for tracked entities", throttle_duration_sec=5.0)
+            self.send_velocities()
+            return
+        reports = self.reports(now)
+        if self.tick == 0:
+            waited = now - self.started
+            missing = sorted(set(self.robots) - self.ready)
+            if missing and waited < self.startup_timeout:
+                self.publish_states(reports)  # tick 0: policy nodes connect and report ready
+                self.send_velocities()
+                return
+            if missing:
+                self.get_logger().warning(f"starting without robots {missing}: not ready")
+            self.get_logger().info("all robots ready: run starts")
+        else:
+            self.send_velocities()  # the commands answering the previous tick
+            self.score(reports)
+            if self.finished:
+                return
+        self.tick += 1
+        self.publish_states(self.reports(time.monotonic()))
+
+    def publish_states(self, reports: list[RobotReport]) -> None:
+        msg = RobotStateArray()
+        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), topics.ARENA_FRAME
+        msg.tick, msg.episode = self.tick, 1
+        for r in reports:
+            state = RobotState(id=r.robot_id, role=r.role, alive=r.alive, tick=self.tick)
+            state.header = msg.header
+            state.position.x, state.position.y = r.x, r.y
+            state.velocity.x, state.velocity.y = r.vx, r.vy
+            state.radius = r.radius
+            msg.states.append(state)
+        self.states_pub.publish(msg)
+
+    def landmarks(self) -> list[Landmark]:
+        return [
+            Landmark(e.kind, *self.frame.to_arena(*e.position_m), e.radius_m / self.frame.scale)
+            for e in self.entities
+        ]
+
+    def score(self, reports: list[RobotReport]) -> None:
+        """The shared task logic on the measured states: reward, success, the end of the run."""
+        status = EpisodeStatus()
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id, status.task, status.episode = topics.ARENA_FRAME, self.task_name, 1
+        status.step, status.agents_alive = self.tick, len(reports)
+        if reports:
+            state, _ = assemble_state(reports, self.landmarks(), self.role)
+            outcome = self.task.outcome(state)
+            status.step_reward = float(outcome.reward[0].mean())
+            status.success = bool(outcome.success[0])
+            status.captures = int(outcome.captures[0])
+        self.episode_reward += status.step_reward
+        status.episode_reward = self.episode_reward
+        status.done = status.success or (0 < self.max_steps <= self.tick)
+        self.episode_pub.publish(status)
+        if status.done:
+            self.finished = True
+            self.send_velocities()  # every robot to zero
+            self.get_logger().info(
+                f"episode 1: success={status.success} reward={self.episode_reward:.3f} "
+                f"length={self.tick}"
+            )
+
+    def stop_robots(self) -> None:
+        for pub in self.cmd_vel_pubs.values():
+            pub.publish(Twist())
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(args: list[str] | None = None) -> None:
+    # our own SIGINT/SIGTERM handling: rclpy's would shut the context down before the zero
+    # velocities below could be published
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    try:
+        node = BridgeNode()
+        while rclpy.ok() and not node.finished:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        end = time.monotonic() + 0.5  # let the last status and the zero velocities go out
+        while time.monotonic() < end:
+            node.stop_robots()
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (LayoutError, ValueError) as err:
+        print(f"bridge_node: error: {err}", flush=True)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            if rclpy.ok():
+                node.stop_robots()  # never leave a robot driving
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
