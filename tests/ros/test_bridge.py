@@ -1,0 +1,162 @@
+"""The hardware bridge over real DDS: a swarm of policy nodes drives fake robots through it,
+and its safety rules hold against a live probe node."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Bool
+
+from spsp_bridge.layout import write_layout
+from spsp_msgs.msg import ForceCommand, RobotStateArray
+from spsp_sim import qos, topics
+
+WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
+
+
+@pytest.mark.parametrize(
+    "faults", [[], ["--latency-ms", "50", "--pose-noise-m", "0.005"]], ids=["clean", "late-noisy"]
+)
+def test_policy_nodes_complete_the_food_task_through_bridge_and_fake_robots(
+    ros_env, faults: list[str]
+) -> None:
+    """3 policy nodes + bridge + 3 fake robots, 7 processes, started by the launcher."""
+    done = subprocess.run(
+        ["ros2", "run", "spsp_sim", "swarm", "--backend", "bridge", "--robots", "3",
+         "--weights", str(WEIGHTS), "--seed", "2", *faults],
+        env=ros_env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    log = done.stdout + done.stderr
+    assert done.returncode == 0, log
+    assert "episode 1: S=1" in done.stdout, log
+    assert "all robots ready: run starts" in log
+
+
+class Probe:
+    """A live node standing in for the mocap and the policy node of robot 0."""
+
+    def __init__(self, env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> None:
+        for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
+            monkeypatch.setenv(key, env[key])
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.pose = (0.0, 0.0, 0.0)  # x, y, yaw
+        self.force: tuple[float, float] | None = (5.0, 0.0)  # None: send no commands
+        self.tick = 0
+        self.twists: list[tuple[float, float]] = []
+        self.pose_pub = self.node.create_publisher(PoseStamped, "/robot_0/pose", qos.POSE)
+        self.command_pub = self.node.create_publisher(
+            ForceCommand, topics.robot_topic(0, topics.COMMAND), qos.COMMAND
+        )
+        self.estop_pub = self.node.create_publisher(Bool, topics.ESTOP, qos.ESTOP)
+        self.node.create_subscription(Twist, "/robot_0/cmd_vel", self.on_twist, qos.CMD_VEL)
+        self.node.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        self.node.create_timer(0.02, self.publish_pose)
+
+    def publish_pose(self) -> None:
+        msg = PoseStamped()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.pose.position.x, msg.pose.position.y = self.pose[0], self.pose[1]
+        msg.pose.orientation.z = math.sin(self.pose[2] / 2)
+        msg.pose.orientation.w = math.cos(self.pose[2] / 2)
+        self.pose_pub.publish(msg)
+
+    def on_states(self, msg: RobotStateArray) -> None:
+        if msg.tick == 0:
+            self.command_pub.publish(ForceCommand(id=0, tick=0, action=-1))  # ready
+        elif msg.tick > self.tick and self.force is not None:
+            cmd = ForceCommand(id=0, tick=msg.tick, action=-1)
+            cmd.force.x, cmd.force.y = self.force
+            self.command_pub.publish(cmd)
+        self.tick = max(self.tick, msg.tick)
+
+    def on_twist(self, msg: Twist) -> None:
+        self.twists.append((msg.linear.x, msg.linear.y))
+
+    def spin(self, seconds: float) -> list[tuple[float, float]]:
+        """The twists received over the next `seconds`."""
+        start = len(self.twists)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+        return self.twists[start:]
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
+    layout = tmp_path / "arena.yaml"
+    write_layout(layout, [(0.5, 0.5)], [])
+    params = {"n_agents": 1, "entities_file": layout, "rate_hz": 20.0, "command_timeout_s": 0.4,
+              "pose_timeout_s": 0.4, "geofence_inset_m": 0.1, "max_steps": 0}  # fmt: skip
+    argv = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    bridge = subprocess.Popen(
+        ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", *argv], env=ros_env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    probe = Probe(ros_env, monkeypatch)
+    try:
+        deadline = time.monotonic() + 90
+        while probe.tick < 3 and time.monotonic() < deadline:
+            probe.spin(0.2)
+        assert probe.tick >= 3, "the bridge never started its run"
+
+        def moving(twists) -> bool:
+            return any(math.hypot(*t) > 0.05 for t in twists)
+
+        def still(twists) -> bool:
+            return bool(twists) and all(t == (0.0, 0.0) for t in twists)
+
+        assert moving(probe.spin(1.0))  # commanded +x: drives east
+
+        probe.force = None  # the policy falls silent: the watchdog stops the robot
+        probe.spin(0.6)
+        assert still(probe.spin(0.5))
+        probe.force = (5.0, 0.0)
+        assert moving(probe.spin(1.0))
+
+        probe.estop_pub.publish(Bool(data=True))  # one message latches the stop
+        probe.spin(0.3)
+        assert still(probe.spin(1.0)), "commands kept coming, the stop must hold"
+        probe.estop_pub.publish(Bool(data=False))
+        assert moving(probe.spin(1.0))
+
+        probe.force = (float("nan"), 0.0)  # refused: the last good command ages out
+        probe.spin(0.6)
+        assert still(probe.spin(0.5))
+        probe.force = (500.0, 0.0)
+        probe.spin(0.6)
+        assert still(probe.spin(0.5))
+
+        probe.force = (5.0, 5.0)  # at the east fence (0.9 m): north only
+        probe.pose = (0.9, 0.0, 0.0)
+        probe.spin(1.0)
+        twists = probe.spin(1.0)
+        assert all(t[0] <= 1e-9 for t in twists) and moving(twists)
+
+        probe.force = (5.0, 0.0)  # facing north, driving east is to the robot's right (-y)
+        probe.pose = (0.0, 0.0, math.pi / 2)
+        twists = probe.spin(2.0)
+        x, y = twists[-1]  # settled (the turn from northwards decays through the damping)
+        assert abs(x) < 0.01 and y < -1.0, twists[-5:]
+    finally:
+        probe.close()
+        bridge.send_signal(2)
+        out, _ = bridge.communicate(timeout=30)
+    assert "robot 0: no command, zero velocity" in out, out
+    assert "EMERGENCY STOP" in out and "emergency stop cleared" in out, out
+    assert "command refused: non-finite force" in out, out
+    assert "command refused: force (500, 0) beyond the 10 N limit" in out, out
+    assert bridge.returncode == 0, out
