@@ -20,6 +20,7 @@ setup(
         "console_scripts": [
             "bridge_node = spsp_bridge.bridge_node:main",
             "fake_robot = spsp_bridge.fake_robot:main",
+            "estop = spsp_bridge.estop:main",
         ]
     },
 )

@@ -12,7 +12,6 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
-from std_msgs.msg import Bool
 
 from spsp_bridge.layout import write_layout
 from spsp_msgs.msg import ForceCommand, RobotStateArray
@@ -58,7 +57,6 @@ class Probe:
         self.command_pub = self.node.create_publisher(
             ForceCommand, topics.robot_topic(0, topics.COMMAND), qos.COMMAND
         )
-        self.estop_pub = self.node.create_publisher(Bool, topics.ESTOP, qos.ESTOP)
         self.node.create_subscription(Twist, "/robot_0/cmd_vel", self.on_twist, qos.CMD_VEL)
         self.node.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
         self.node.create_timer(0.02, self.publish_pose)
@@ -96,6 +94,18 @@ class Probe:
         rclpy.shutdown(context=self.context)
 
 
+def estop(action: str, env: dict[str, str], probe: Probe) -> None:
+    """`ros2 run spsp_bridge estop ACTION`, the probe spinning meanwhile (poses keep coming)."""
+    argv = ["ros2", "run", "spsp_bridge", "estop", action]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        probe.spin(0.1)
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0 and f"estop: {action}d" in out, out
+
+
 def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
     layout = tmp_path / "arena.yaml"
     write_layout(layout, [(0.5, 0.5)], [])
@@ -127,10 +137,10 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
         probe.force = (5.0, 0.0)
         assert moving(probe.spin(1.0))
 
-        probe.estop_pub.publish(Bool(data=True))  # one message latches the stop
+        estop("engage", ros_env, probe)  # one message latches the stop
         probe.spin(0.3)
         assert still(probe.spin(1.0)), "commands kept coming, the stop must hold"
-        probe.estop_pub.publish(Bool(data=False))
+        estop("clear", ros_env, probe)
         assert moving(probe.spin(1.0))
 
         probe.force = (float("nan"), 0.0)  # refused: the last good command ages out

@@ -24,7 +24,8 @@ MARKERS = _reliable(10, latched=False)
 CLOCK = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # only the newest matters
 SEMANTIC = _reliable(8, latched=True)  # every round's vector; a late-matched neighbour gets it
 COMMAND = _reliable(4, latched=True)  # a command must arrive, or the sim times it out
-ESTOP = _reliable(1, latched=True)  # a bridge started after the stop still sees it
+ESTOP = _reliable(10, latched=False)  # volatile: `ros2 topic pub`'s default matches; the
+# bridge itself latches the stop until a clear arrives
 CMD_VEL = _reliable(1, latched=False)  # drivers subscribe with the default (reliable) profile
 # poses: best effort matches both best-effort (sensor data) and reliable mocap publishers
 POSE = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
