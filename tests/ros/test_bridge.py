@@ -4,12 +4,14 @@ and its safety rules hold against a live probe node."""
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
 import rclpy
+import yaml
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 
@@ -18,6 +20,7 @@ from spsp_msgs.msg import ForceCommand, RobotStateArray
 from spsp_sim import qos, topics
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
+POSE, CMD_VEL = "/mocap/{name}/pose", "/{name}/cmd_vel"  # a fleet's names, not the defaults
 
 
 @pytest.mark.parametrize(
@@ -53,11 +56,11 @@ class Probe:
         self.force: tuple[float, float] | None = (5.0, 0.0)  # None: send no commands
         self.tick = 0
         self.twists: list[tuple[float, float]] = []
-        self.pose_pub = self.node.create_publisher(PoseStamped, "/robot_0/pose", qos.POSE)
+        self.pose_pub = self.node.create_publisher(PoseStamped, "/mocap/alpha/pose", qos.POSE)
         self.command_pub = self.node.create_publisher(
             ForceCommand, topics.robot_topic(0, topics.COMMAND), qos.COMMAND
         )
-        self.node.create_subscription(Twist, "/robot_0/cmd_vel", self.on_twist, qos.CMD_VEL)
+        self.node.create_subscription(Twist, "/alpha/cmd_vel", self.on_twist, qos.CMD_VEL)
         self.node.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
         self.node.create_timer(0.02, self.publish_pose)
 
@@ -109,11 +112,15 @@ def estop(action: str, env: dict[str, str], probe: Probe) -> None:
 def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
     layout = tmp_path / "arena.yaml"
     write_layout(layout, [(0.5, 0.5)], [])
-    params = {"n_agents": 1, "entities_file": layout, "rate_hz": 20.0, "command_timeout_s": 0.4,
-              "pose_timeout_s": 0.4, "geofence_inset_m": 0.1, "max_steps": 0}  # fmt: skip
-    argv = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    params = {"n_agents": 1, "entities_file": str(layout), "rate_hz": 20.0,
+              "command_timeout_s": 0.4, "pose_timeout_s": 0.4, "geofence_inset_m": 0.1,
+              "robot_names": ["alpha"], "pose_pattern": POSE,
+              "cmd_vel_pattern": CMD_VEL}  # fmt: skip
+    params_file = tmp_path / "fleet.yaml"  # as a user configures a real fleet
+    params_file.write_text(yaml.safe_dump({"bridge": {"ros__parameters": params}}))
     bridge = subprocess.Popen(
-        ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", *argv], env=ros_env,
+        ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", "--params-file", params_file],
+        env=ros_env,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     probe = Probe(ros_env, monkeypatch)
@@ -161,9 +168,16 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
         twists = probe.spin(2.0)
         x, y = twists[-1]  # settled (the turn from northwards decays through the damping)
         assert abs(x) < 0.01 and y < -1.0, twists[-5:]
+
+        bridge.send_signal(signal.SIGINT)  # Ctrl-C while driving: the robot is left stopped
+        deadline = time.monotonic() + 30
+        while bridge.poll() is None and time.monotonic() < deadline:
+            probe.spin(0.1)
+        probe.spin(0.5)
+        assert probe.twists[-1] == (0.0, 0.0)
     finally:
         probe.close()
-        bridge.send_signal(2)
+        bridge.send_signal(signal.SIGINT)
         out, _ = bridge.communicate(timeout=30)
     assert "robot 0: no command, zero velocity" in out, out
     assert "EMERGENCY STOP" in out and "emergency stop cleared" in out, out
