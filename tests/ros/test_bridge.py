@@ -15,8 +15,7 @@ import yaml
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 
-from spsp_bridge.layout import write_layout
-from spsp_msgs.msg import ForceCommand, RobotStateArray
+from spsp_msgs.msg import ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import qos, topics
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
@@ -56,12 +55,17 @@ class Probe:
         self.force: tuple[float, float] | None = (5.0, 0.0)  # None: send no commands
         self.tick = 0
         self.twists: list[tuple[float, float]] = []
+        self.entities: list[tuple[int, float, float]] = []
         self.pose_pub = self.node.create_publisher(PoseStamped, "/mocap/alpha/pose", qos.POSE)
         self.command_pub = self.node.create_publisher(
             ForceCommand, topics.robot_topic(0, topics.COMMAND), qos.COMMAND
         )
         self.node.create_subscription(Twist, "/alpha/cmd_vel", self.on_twist, qos.CMD_VEL)
         self.node.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        self.food_pub = self.node.create_publisher(PoseStamped, "/mocap/food_1/pose", qos.POSE)
+        self.node.create_subscription(
+            StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES
+        )
         self.node.create_timer(0.02, self.publish_pose)
 
     def publish_pose(self) -> None:
@@ -71,6 +75,12 @@ class Probe:
         msg.pose.orientation.z = math.sin(self.pose[2] / 2)
         msg.pose.orientation.w = math.cos(self.pose[2] / 2)
         self.pose_pub.publish(msg)
+        food = PoseStamped()  # a tracked food marker
+        food.pose.position.x, food.pose.position.y = -0.3, 0.4
+        self.food_pub.publish(food)
+
+    def on_entities(self, msg: StaticEntities) -> None:
+        self.entities = [(e.kind, e.position.x, e.position.y) for e in msg.entities]
 
     def on_states(self, msg: RobotStateArray) -> None:
         if msg.tick == 0:
@@ -111,8 +121,11 @@ def estop(action: str, env: dict[str, str], probe: Probe) -> None:
 
 def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
     layout = tmp_path / "arena.yaml"
-    write_layout(layout, [(0.5, 0.5)], [])
-    params = {"n_agents": 1, "entities_file": str(layout), "rate_hz": 20.0,
+    layout.write_text(
+        "food:\n  - {position: [1.0, 1.0]}\n  - {pose_topic: /mocap/food_1/pose}\n"
+        "obstacles:\n  - {position: [-1.0, 0.0]}\n"
+    )
+    params = {"n_agents": 1, "entities_file": str(layout), "rate_hz": 20.0, "arena_side_m": 4.0,
               "command_timeout_s": 0.4, "pose_timeout_s": 0.4, "geofence_inset_m": 0.1,
               "robot_names": ["alpha"], "pose_pattern": POSE,
               "cmd_vel_pattern": CMD_VEL}  # fmt: skip
@@ -129,6 +142,9 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
         while probe.tick < 3 and time.monotonic() < deadline:
             probe.spin(0.2)
         assert probe.tick >= 3, "the bridge never started its run"
+        # the layout in arena units: the arena is 4 m wide, so 2 m per unit
+        flat = [v for entity in probe.entities for v in entity]
+        assert flat == pytest.approx([0, 0.5, 0.5, 0, -0.15, 0.2, 1, -0.5, 0.0])
 
         def moving(twists) -> bool:
             return any(math.hypot(*t) > 0.05 for t in twists)
@@ -157,8 +173,8 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
         probe.spin(0.6)
         assert still(probe.spin(0.5))
 
-        probe.force = (5.0, 5.0)  # at the east fence (0.9 m): north only
-        probe.pose = (0.9, 0.0, 0.0)
+        probe.force = (5.0, 5.0)  # at the east fence (1.9 m): north only
+        probe.pose = (1.9, 0.0, 0.0)
         probe.spin(1.0)
         twists = probe.spin(1.0)
         assert all(t[0] <= 1e-9 for t in twists) and moving(twists)
