@@ -15,7 +15,7 @@ import yaml
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 
-from spsp_msgs.msg import ForceCommand, RobotStateArray, StaticEntities
+from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import qos, topics
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
@@ -119,6 +119,15 @@ def estop(action: str, env: dict[str, str], probe: Probe) -> None:
     assert proc.returncode == 0 and f"estop: {action}d" in out, out
 
 
+def start_bridge(params: dict, env: dict[str, str], tmp_path: Path) -> subprocess.Popen:
+    """The bridge, its parameters from a file, as a user configures a real fleet."""
+    params_file = tmp_path / "fleet.yaml"
+    params_file.write_text(yaml.safe_dump({"bridge": {"ros__parameters": params}}))
+    argv = ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", "--params-file"]
+    return subprocess.Popen([*argv, params_file], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
 def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
     layout = tmp_path / "arena.yaml"
     layout.write_text(
@@ -129,13 +138,7 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
               "command_timeout_s": 0.4, "pose_timeout_s": 0.4, "geofence_inset_m": 0.1,
               "robot_names": ["alpha"], "pose_pattern": POSE,
               "cmd_vel_pattern": CMD_VEL}  # fmt: skip
-    params_file = tmp_path / "fleet.yaml"  # as a user configures a real fleet
-    params_file.write_text(yaml.safe_dump({"bridge": {"ros__parameters": params}}))
-    bridge = subprocess.Popen(
-        ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", "--params-file", params_file],
-        env=ros_env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+    bridge = start_bridge(params, ros_env, tmp_path)
     probe = Probe(ros_env, monkeypatch)
     try:
         deadline = time.monotonic() + 90
@@ -199,4 +202,57 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
     assert "EMERGENCY STOP" in out and "emergency stop cleared" in out, out
     assert "command refused: non-finite force" in out, out
     assert "command refused: force (500, 0) beyond the 10 N limit" in out, out
+    assert bridge.returncode == 0, out
+
+
+def test_bridge_steers_the_prey_away_and_counts_the_catch(
+    ros_env, tmp_path: Path, monkeypatch
+) -> None:
+    """Wolves on real robots: the bridge runs the prey's escape and scores the catch."""
+    layout = tmp_path / "arena.yaml"
+    layout.write_text("food: []\nobstacles: []\n")
+    params = {"task": "wolves", "n_agents": 1, "n_sheep": 1, "entities_file": str(layout),
+              "robot_names": ["alpha", "bravo"], "pose_pattern": POSE,
+              "cmd_vel_pattern": CMD_VEL}  # fmt: skip
+    bridge = start_bridge(params, ros_env, tmp_path)
+    probe = Probe(ros_env, monkeypatch)  # alpha: the wolf, robot 0
+    probe.pose, probe.force = (-0.5, 0.0, 0.0), (0.0, 0.0)
+    sheep_pub = probe.node.create_publisher(PoseStamped, "/mocap/bravo/pose", qos.POSE)
+    sheep_twists: list[tuple[float, float]] = []
+    probe.node.create_subscription(
+        Twist, "/bravo/cmd_vel", lambda m: sheep_twists.append((m.linear.x, m.linear.y)),
+        qos.CMD_VEL,
+    )  # fmt: skip
+    statuses: list[EpisodeStatus] = []
+    probe.node.create_subscription(EpisodeStatus, topics.EPISODE, statuses.append, qos.EPISODE)
+
+    def sheep_pose() -> None:
+        msg = PoseStamped()
+        msg.header.stamp = probe.node.get_clock().now().to_msg()
+        msg.pose.orientation.w = 1.0  # at the origin, facing east
+        sheep_pub.publish(msg)
+
+    probe.node.create_timer(0.02, sheep_pose)
+    try:
+        deadline = time.monotonic() + 90
+        while probe.tick < 3 and time.monotonic() < deadline:
+            probe.spin(0.2)
+        assert probe.tick >= 3, "the bridge never started its run"
+        probe.spin(1.0)
+        assert sheep_twists and sheep_twists[-1][0] > 0.1, sheep_twists[-5:]  # flees east
+        assert statuses and not statuses[-1].done and statuses[-1].captures == 0
+        probe.pose = (0.05, 0.0, 0.0)  # the wolf touches the sheep
+        deadline = time.monotonic() + 30
+        while not (statuses and statuses[-1].done) and time.monotonic() < deadline:
+            probe.spin(0.1)
+        probe.spin(0.5)
+        out, _ = bridge.communicate(timeout=30)  # a finished run ends the bridge by itself
+    finally:
+        probe.close()
+        if bridge.poll() is None:
+            bridge.send_signal(signal.SIGINT)
+            out, _ = bridge.communicate(timeout=30)
+    assert statuses[-1].done and statuses[-1].success and statuses[-1].captures == 1, out
+    assert "robot 1 (prey) caught" in out, out
+    assert sheep_twists[-1] == (0.0, 0.0)
     assert bridge.returncode == 0, out

@@ -3,6 +3,9 @@
     ros2 run spsp_bridge bridge_node --ros-args -p n_agents:=3 \\
         -p entities_file:=arena.yaml -p arena_side_m:=3.0 -p pose_pattern:=/vrpn_mocap/{name}/pose
 
+In the wolves task the prey robots (`n_sheep`, ids after the wolves) are steered by the bridge
+with the simulator's escape strategy; a caught one stops and stays in the states, not alive.
+
 Policy nodes run unchanged: the bridge publishes the same /swarm/states, /swarm/entities and
 /swarm/episode the sim node does (arena units, so policies see what they were trained on), and
 takes their /robot_<id>/cmd_force. Per control tick (`rate_hz`, 10 Hz = the training dt) it
@@ -32,7 +35,7 @@ from std_msgs.msg import Bool
 
 from spsp_bridge.frames import ArenaFrame, yaw_from_quaternion
 from spsp_bridge.layout import LayoutEntity, LayoutError, load_layout
-from spsp_bridge.robot_channel import ESTOP, FINISHED, NOT_STARTED, OK, RobotChannel
+from spsp_bridge.robot_channel import CAUGHT, ESTOP, FINISHED, NOT_STARTED, OK, RobotChannel
 from spsp_bridge.safety import SafetyLimits
 from spsp_bridge.velocity_estimate import VelocityEstimator
 from spsp_msgs.msg import (
@@ -46,18 +49,21 @@ from spsp_msgs.msg import (
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
-from spsp_sim.tasks import FoodCollection, Task
+from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
 
 ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}
 ENTITY_REPUBLISH_M = 0.01  # a tracked entity that moved this far is published again
 
 
-def scoring_task(name: str, n_agents: int) -> Task:
+def make_task(name: str, n_agents: int, n_sheep: int, n_obstacles: int) -> Task:
+    """The task logic that scores the run (and, for wolves, steers the prey)."""
     if name == "food":
         return FoodCollection(n_agents)
-    if name == "wolves":  # the catches need the prey's escape on a robot: not built yet
-        raise ValueError("the bridge runs the food task only: wolves needs a prey-sheep driver")
-    raise ValueError(f"unknown task {name!r}; the bridge runs the food task")
+    if name == "wolves":
+        if n_sheep < 1:
+            raise ValueError("the wolves task needs n_sheep >= 1 prey robots")
+        return WolvesPredation(n_agents, n_sheep, n_obstacles)
+    raise ValueError(f"unknown task {name!r}; choose food or wolves")
 
 
 def stamp_seconds(stamp) -> float:
@@ -70,6 +76,7 @@ class BridgeNode(Node):
         declare = self.declare_parameter
         declare("task", "food")
         declare("n_agents", 3)
+        declare("n_sheep", 0)  # wolves: prey robots n_agents .., steered by the escape strategy
         declare("role", "")  # sheep or wolf; default: the task's learners
         declare("robot_names", [""])  # {name} in the patterns; default robot_<id>
         declare("pose_pattern", topics.POSE_PATTERN)
@@ -92,12 +99,16 @@ class BridgeNode(Node):
 
         self.task_name = str(p("task"))
         self.n = int(p("n_agents"))
-        self.task = scoring_task(self.task_name, self.n)
+        self.prey = (
+            list(range(self.n, self.n + int(p("n_sheep")))) if self.task_name == "wolves" else []
+        )
         role = str(p("role")) or ("wolf" if self.task_name == "wolves" else "sheep")
         if role not in ROLES:
             raise ValueError(f"role must be one of {sorted(ROLES)}, not {role!r}")
         self.role, body = ROLES[role]
-        self.radius = body.radius
+        # every robot's role and body: the learners, then the prey
+        self.bodies = {i: (self.role, body) for i in range(self.n)}
+        self.bodies.update({i: (C.ROLE_SHEEP, C.PREY_SHEEP) for i in self.prey})
         if p("twist_frame") not in ("body", "world"):
             raise ValueError(f"twist_frame must be body or world, not {p('twist_frame')!r}")
         self.body_frame = p("twist_frame") == "body"
@@ -109,20 +120,22 @@ class BridgeNode(Node):
         self.max_steps = int(p("max_steps"))
         self.startup_timeout = float(p("startup_timeout_s"))
         names = [s for s in p("robot_names") if s]
-        if names and len(names) != self.n:
-            raise ValueError(f"robot_names has {len(names)} names for {self.n} robots")
+        if names and len(names) != len(self.bodies):
+            raise ValueError(f"robot_names has {len(names)} names for {len(self.bodies)} robots")
         if not p("entities_file"):
             raise LayoutError("parameter 'entities_file' is empty: give the arena's layout YAML")
         self.entities: list[LayoutEntity] = load_layout(p("entities_file"), self.frame.scale)
+        obstacles = sum(e.kind == C.KIND_OBSTACLE for e in self.entities)
+        self.task = make_task(self.task_name, self.n, len(self.prey), obstacles)
 
-        cap = body.max_speed if body.max_speed is not None else math.inf
         self.robots: dict[int, RobotChannel] = {}
         self.cmd_vel_pubs = {}
-        for i in range(self.n):
+        for i, (_, robot_body) in self.bodies.items():
             name = names[i] if names else None
             estimator = VelocityEstimator(
                 float(p("velocity_window_s")), float(p("velocity_filter_alpha"))
             )
+            cap = robot_body.max_speed if robot_body.max_speed is not None else math.inf
             self.robots[i] = RobotChannel(i, self.frame, limits, self.dt, cap, estimator)
             self.cmd_vel_pubs[i] = self.create_publisher(
                 Twist, topics.robot_pattern(str(p("cmd_vel_pattern")), i, name), qos.CMD_VEL
@@ -131,6 +144,8 @@ class BridgeNode(Node):
                 PoseStamped, topics.robot_pattern(str(p("pose_pattern")), i, name),
                 lambda msg, i=i: self.on_pose(i, msg), qos.POSE,
             )  # fmt: skip
+            if i in self.prey:
+                continue  # the bridge steers the prey itself
             self.create_subscription(
                 ForceCommand, topics.robot_topic(i, topics.COMMAND),
                 lambda msg, i=i: self.on_command(i, msg), qos.COMMAND,
@@ -148,6 +163,7 @@ class BridgeNode(Node):
 
         self.estopped = False
         self.ready: set[int] = set()
+        self.caught: set[int] = set()
         self.tick = 0
         self.episode_reward = 0.0
         self.finished = False
@@ -156,7 +172,8 @@ class BridgeNode(Node):
         self.started = time.monotonic()
         self.timer = self.create_timer(self.dt, self.on_timer)
         self.get_logger().info(
-            f"{self.task_name} with {self.n} robots, arena {self.frame.side_m} m at "
+            f"{self.task_name} with {self.n} robots and {len(self.prey)} prey, arena "
+            f"{self.frame.side_m} m at "
             f"({self.frame.origin_x_m}, {self.frame.origin_y_m}), {p('twist_frame')}-frame "
             f"cmd_vel at {1 / self.dt:g} Hz"
         )
@@ -215,7 +232,7 @@ class BridgeNode(Node):
         if hold is None and self.tick == 0:
             hold = NOT_STARTED
         for i, robot in self.robots.items():
-            vx, vy = robot.control(now, hold)
+            vx, vy = robot.control(now, CAUGHT if hold is None and i in self.caught else hold)
             status = robot.status
             if status != self.last_status[i]:  # rclpy wants one severity per call site
                 if status == OK:
@@ -249,11 +266,13 @@ class BridgeNode(Node):
         return True
 
     def reports(self, now: float) -> list[RobotReport]:
+        """The robots with a fresh pose, in arena units; caught prey stay, not alive."""
         out = []
         for i, robot in self.robots.items():
             state = robot.arena_state(now)
             if state is not None:
-                out.append(RobotReport(i, self.role, True, *state, self.radius))
+                role, body = self.bodies[i]
+                out.append(RobotReport(i, role, i not in self.caught, *state, body.radius))
         return out
 
     def on_timer(self) -> None:
@@ -267,7 +286,7 @@ class BridgeNode(Node):
         reports = self.reports(now)
         if self.tick == 0:
             waited = now - self.started
-            missing = sorted(set(self.robots) - self.ready)
+            missing = sorted(set(range(self.n)) - self.ready)
             if missing and waited < self.startup_timeout:
                 self.publish_states(reports)  # tick 0: policy nodes connect and report ready
                 self.send_velocities()
@@ -281,7 +300,27 @@ class BridgeNode(Node):
             if self.finished:
                 return
         self.tick += 1
-        self.publish_states(self.reports(time.monotonic()))
+        reports = self.reports(time.monotonic())
+        self.publish_states(reports)
+        self.steer_prey(reports)
+
+    def steer_prey(self, reports: list[RobotReport]) -> None:
+        """The prey's escape forces for this tick, from the states the wolves see (the shared
+        task logic); applied at the next control tick, as the wolves' commands are."""
+        if not self.prey or not reports:
+            return
+        state, slot_ids = self.assembled(reports)
+        forces = self.task.scripted_forces(state)[0].tolist()
+        for slot, robot_id in enumerate(slot_ids):
+            if robot_id in self.prey and robot_id not in self.caught:
+                self.robots[robot_id].on_command(time.monotonic(), self.tick, *forces[slot])
+
+    def assembled(self, reports: list[RobotReport]):
+        """The SwarmState of the measured robots, with the prey's acceleration for its escape."""
+        state, slot_ids = assemble_state(reports, self.landmarks(), self.role)
+        for slot, robot_id in enumerate(slot_ids):
+            state.accel[0, slot] = self.bodies[robot_id][1].accel
+        return state, slot_ids
 
     def publish_states(self, reports: list[RobotReport]) -> None:
         msg = RobotStateArray()
@@ -307,13 +346,22 @@ class BridgeNode(Node):
         status = EpisodeStatus()
         status.header.stamp = self.get_clock().now().to_msg()
         status.header.frame_id, status.task, status.episode = topics.ARENA_FRAME, self.task_name, 1
-        status.step, status.agents_alive = self.tick, len(reports)
+        status.step = self.tick
         if reports:
-            state, _ = assemble_state(reports, self.landmarks(), self.role)
-            outcome = self.task.outcome(state)
-            status.step_reward = float(outcome.reward[0].mean())
+            state, slot_ids = self.assembled(reports)
+            outcome = self.task.outcome(state)  # marks caught prey not alive
+            learners = state.num_learners
+            status.step_reward = float(outcome.reward[0].mean()) if learners else 0.0
             status.success = bool(outcome.success[0])
-            status.captures = int(outcome.captures[0])
+            for slot, robot_id in enumerate(slot_ids):
+                if robot_id in self.prey and not bool(state.alive[0, slot]):
+                    if robot_id not in self.caught:
+                        self.get_logger().info(
+                            f"robot {robot_id} (prey) caught at tick {self.tick}"
+                        )
+                    self.caught.add(robot_id)
+            status.agents_alive = learners
+        status.captures = len(self.caught)
         self.episode_reward += status.step_reward
         status.episode_reward = self.episode_reward
         status.done = status.success or (0 < self.max_steps <= self.tick)
@@ -355,6 +403,8 @@ def main(args: list[str] | None = None) -> None:
         print(f"bridge_node: error: {err}", flush=True)
         raise SystemExit(2) from None
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not skip the stop
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             if rclpy.ok():
                 node.stop_robots()  # never leave a robot driving

@@ -31,6 +31,7 @@ NO_COMMAND = "no command"
 ESTOP = "emergency stop"
 NOT_STARTED = "waiting to start"
 FINISHED = "run finished"
+CAUGHT = "caught"
 
 
 class RobotChannel:

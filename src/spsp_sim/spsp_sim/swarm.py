@@ -76,6 +76,7 @@ def plan_bridge(args: argparse.Namespace) -> list[Child]:
     """The bridge, and unless --real-robots one fake robot driver per robot, placed where the
     simulator would place the robots of episode 1 (the layout file is written beside)."""
     params = ["-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
+              "-p", f"n_sheep:={args.sheep}",
               "-p", f"arena_side_m:={float(args.arena_side_m)}"]  # fmt: skip
     if args.bridge_params:
         params += ["--params-file", str(args.bridge_params)]
@@ -97,21 +98,33 @@ def plan_bridge(args: argparse.Namespace) -> list[Child]:
 
 
 def fake_layout(args: argparse.Namespace) -> tuple[list[tuple[float, float]], Path]:
-    """Robot starts and a layout file (metres) for a fake-robot run, from the task's sampler."""
+    """Robot starts (wolves, then prey) and a layout file (metres) for a fake-robot run, from
+    the task's own sampler."""
     import tempfile
 
     import torch
 
     from spsp_bridge.frames import ArenaFrame
     from spsp_bridge.layout import write_layout
-    from spsp_sim.tasks import FoodCollection
+    from spsp_sim import constants as C
+    from spsp_sim.tasks import FoodCollection, WolvesPredation
 
-    state = FoodCollection(args.robots).sample(1, torch.Generator().manual_seed(args.seed))
+    task = (
+        FoodCollection(args.robots)
+        if args.task == "food"
+        else WolvesPredation(args.robots, args.sheep, args.obstacles)
+    )
+    state = task.sample(1, torch.Generator().manual_seed(args.seed))
     frame = ArenaFrame(float(args.arena_side_m))
     starts = [frame.to_metres(*xy) for xy in state.pos[0].tolist()]
-    food = [frame.to_metres(*xy) for xy in state.landmark_pos[0].tolist()]
+    kinds = state.landmark_kind[0].tolist()
+    marks = [frame.to_metres(*xy) for xy in state.landmark_pos[0].tolist()]
     folder = Path(tempfile.mkdtemp(prefix="spsp-fake-arena-"))
-    write_layout(folder / "arena.yaml", food, [])
+    write_layout(
+        folder / "arena.yaml",
+        [xy for xy, k in zip(marks, kinds, strict=True) if k == C.KIND_FOOD],
+        [xy for xy, k in zip(marks, kinds, strict=True) if k == C.KIND_OBSTACLE],
+    )
     return starts, folder / "arena.yaml"
 
 
@@ -268,8 +281,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
-    if args.backend == "bridge" and args.task != "food":
-        parser().error("--backend bridge runs the food task only")
     if args.backend == "bridge" and args.episodes != 1:
         args.episodes = 1  # real robots cannot be teleported to a new layout
     sys.exit(run(args))
