@@ -84,26 +84,42 @@ class HeterogeneousGAT(nn.Module):
 
     h_m = GAT_m(self, group m); beta = softmax_m f(h_m) over the non-empty groups;
     h_e = sum_m beta_m h_m; output ReLU(FC([h_e, own state])).
+
+    With `embed`, the GAT nodes are ReLU(FC(features)) of the agent and of each entity (one FC
+    per group), not the raw 5 numbers. On raw features a GAT pools linearly: W sum_j alpha_j e_j
+    holds at most 5 numbers per group, the attention-weighted mean of the entities, so the
+    positions of three foods reach the policy as one average. SPSP's first run, on raw
+    features, stayed at 0% success for 3.2M steps while TRANSFER (which embeds entities first)
+    solved the task.
     """
 
-    def __init__(self, hidden: int) -> None:
+    def __init__(self, hidden: int, embed: bool = True) -> None:
         super().__init__()
-        self.individual = nn.ModuleList(
-            GraphAttention(C.ENTITY_FEATURES, hidden) for _ in C.GROUPS
+        node = hidden if embed else C.ENTITY_FEATURES
+        self.embed_self = (
+            nn.Sequential(nn.Linear(C.SELF_FEATURES, hidden), nn.ReLU()) if embed else None
         )
+        self.embed = nn.ModuleList(
+            nn.Sequential(nn.Linear(C.ENTITY_FEATURES, hidden), nn.ReLU()) if embed
+            else nn.Identity()
+            for _ in C.GROUPS
+        )  # fmt: skip
+        self.individual = nn.ModuleList(GraphAttention(node, hidden) for _ in C.GROUPS)
         self.group_score = nn.Linear(hidden, 1)
         self.out = nn.Linear(hidden + C.SELF_FEATURES, hidden)
 
     def forward(self, obs: Observation) -> Tensor:
         """-> [B, n, hidden]."""
-        query = obs.self_state  # shares W with the entities: both have 5 features
+        # without the embedding the query shares W with the entities: both have 5 features
+        query = self.embed_self(obs.self_state) if self.embed_self else obs.self_state
         per_group, nonempty = [], []
-        for gat, (entities, mask) in zip(self.individual, obs.groups(), strict=True):
+        groups = zip(self.embed, self.individual, obs.groups(), strict=True)
+        for embed, gat, (entities, mask) in groups:
             if entities.shape[-2] == 0:  # a group with no slots in this task
                 per_group.append(query.new_zeros(*query.shape[:-1], gat.W.out_features))
                 nonempty.append(query.new_zeros(query.shape[:-1], dtype=torch.bool))
                 continue
-            per_group.append(gat(query, entities, mask))
+            per_group.append(gat(query, embed(entities), mask))
             nonempty.append(mask.any(-1))
         h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
         beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
@@ -128,6 +144,7 @@ class NetworkConfig:
     factors: int = 8  # K, semantic factors of Z_d and Z_m (SPSP)
     beta: float = 4.0  # beta of the beta-VAE loss (SPSP)
     decoder_hidden: int = 32  # BiLSTM width of the VAE decoder (SPSP)
+    entity_embedding: bool = True  # HGAT nodes embedded by an FC layer (SPSP; see HGAT)
     rounds: int = 3  # inter-agent attention rounds (TRANSFER)
     self_features: int = C.SELF_FEATURES
     entity_features: int = C.ENTITY_FEATURES
@@ -216,8 +233,8 @@ class SPSPNetwork(SwarmPolicy):
         super().__init__()
         self.config = config
         h, k = config.hidden, config.factors
-        self.hgat_disentangled = HeterogeneousGAT(h)
-        self.hgat_mixture = HeterogeneousGAT(h)
+        self.hgat_disentangled = HeterogeneousGAT(h, config.entity_embedding)
+        self.hgat_mixture = HeterogeneousGAT(h, config.entity_embedding)
         self.mu = nn.Linear(h, k)
         self.logvar = nn.Linear(h, k)
         self.mixture = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Linear(h, k))
