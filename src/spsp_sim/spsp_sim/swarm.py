@@ -76,7 +76,7 @@ def plan_bridge(args: argparse.Namespace) -> list[Child]:
     """The bridge, and unless --real-robots one fake robot driver per robot, placed where the
     simulator would place the robots of episode 1 (the layout file is written beside)."""
     params = ["-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
-              "-p", f"n_sheep:={args.sheep}",
+              "-p", f"n_sheep:={args.sheep}", "-p", f"max_steps:={args.max_steps}",
               "-p", f"arena_side_m:={float(args.arena_side_m)}"]  # fmt: skip
     if args.bridge_params:
         params += ["--params-file", str(args.bridge_params)]
@@ -274,6 +274,7 @@ def parser() -> argparse.ArgumentParser:
     bridge.add_argument("--bridge-params", type=Path, help="ROS parameter YAML for the bridge")
     bridge.add_argument("--entities", type=Path, help="arena layout YAML (with --real-robots)")
     bridge.add_argument("--arena-side-m", type=float, default=2.0, help="real arena side, m")
+    bridge.add_argument("--max-steps", type=int, default=0, help="end the run (0: at success)")
     bridge.add_argument("--latency-ms", type=float, default=0.0, help="fake robots' pose delay")
     bridge.add_argument("--pose-noise-m", type=float, default=0.0, help="fake robots' noise")
     return p
