@@ -6,7 +6,10 @@ robot's command received) p50 and p99, the ticks per second sustained, and the r
 memory of each policy node. The policy is an untrained SPSP network of the shipped size: the
 cost of a tick does not depend on what the weights learned.
 
-    python bench/swarm_latency.py [--robots 3 6 12 24] [--method spsp]
+    python bench/swarm_latency.py [--robots 3 6 12 24] [--method spsp] [--executor events single]
+
+With two executors (`spsp_sim.executors`) each size runs with both, one after the other, so the
+rows compare on the same machine state.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from ament_index_python.packages import get_package_prefix
 
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import save_policy
+from spsp_sim.executors import KINDS
 
 
 def executable(package: str, name: str) -> str:
@@ -39,9 +43,9 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def run(robots: int, weights: Path, domain: int, workdir: Path) -> dict:
+def run(robots: int, weights: Path, domain: int, workdir: Path, executor: str) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(workdir / "log"))  # fmt: skip
+               ROS_LOG_DIR=str(workdir / "log"), SPSP_EXECUTOR=executor)  # fmt: skip
     stats = workdir / f"stats-{robots}.json"
     nodes = [
         subprocess.Popen(
@@ -97,6 +101,7 @@ def main() -> None:
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24])
     parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
     parser.add_argument("--domain", type=int, default=77, help="private ROS_DOMAIN_ID")
+    parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
@@ -106,14 +111,14 @@ def main() -> None:
             {"task": {"name": "food"}},
         )  # fmt: skip
         print(f"{args.method}, lockstep, one episode (50 ticks) per row, {os.cpu_count()} cores\n")
-        print(
-            "| robots | tick latency p50 (ms) | p99 (ms) | ticks/s | RSS per policy node (MiB) |"
-        )
-        print("|---|---|---|---|---|")
+        print("| robots | executor | tick latency p50 (ms) | p99 (ms) | ticks/s | "
+              "RSS per policy node (MiB) |")  # fmt: skip
+        print("|---|---|---|---|---|---|")
         for robots in args.robots:
-            r = run(robots, weights, args.domain, workdir)
-            print(f"| {r['robots']} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | "
-                  f"{r['ticks_per_s']:.1f} | {r['rss_mib']:.0f} |", flush=True)  # fmt: skip
+            for executor in args.executor:
+                r = run(robots, weights, args.domain, workdir, executor)
+                print(f"| {r['robots']} | {executor} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | "
+                      f"{r['ticks_per_s']:.1f} | {r['rss_mib']:.0f} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from spsp_policy.deployment import Perception, RobotBrain, vector_problem
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
+from spsp_sim.executors import make_executor, spin_until
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
@@ -243,7 +244,9 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = PolicyNode()
-        rclpy.spin(node)
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (PolicyFileError, ValueError) as err:

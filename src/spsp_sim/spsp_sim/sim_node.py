@@ -35,6 +35,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
+from spsp_sim.executors import make_executor, spin_until
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.ros_convert import entities_message, states_message
 from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
@@ -286,13 +287,13 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = SimNode()
-        while rclpy.ok() and not node.finished:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until(executor, lambda: node.finished)
         node.write_stats()
         if node.finished:  # let the last status reach its subscribers
             end = time.monotonic() + 0.5
-            while time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
+            spin_until(executor, lambda: time.monotonic() > end)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

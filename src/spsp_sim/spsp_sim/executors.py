@@ -1,0 +1,41 @@
+"""The executor the swarm's nodes spin (the ROS layer): rclpy's EventsExecutor where available.
+
+A tick of N robots moves N(N-1) semantic vectors through Python callbacks. rclpy's classic
+SingleThreadedExecutor rebuilds a wait set in Python for every callback it runs; the events
+executor (rclpy >= 7.1, `rclpy.experimental`) dispatches from C++ queues. `SPSP_EXECUTOR=single`
+selects the classic one, for comparison (`bench/swarm_latency.py --executor`) or should the
+experimental one misbehave on some install.
+
+Spin it with `spin_until`: the events executor's own `spin()` (rclpy 7.1.6) ran no callbacks
+here and ignored SIGINT, while its `spin_once` works and returns to Python for signals.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import Executor, SingleThreadedExecutor
+
+KINDS = ("events", "single")
+
+
+def make_executor() -> Executor:
+    kind = os.environ.get("SPSP_EXECUTOR", "events")
+    if kind not in KINDS:
+        raise ValueError(f"SPSP_EXECUTOR must be one of {KINDS}, not {kind!r}")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # an older rclpy: the classic executor does the same job
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> None:
+    """Run callbacks until `done()` or shutdown (Ctrl-C), in short slices."""
+    while rclpy.ok() and not done():
+        executor.spin_once(timeout_sec=0.05)
