@@ -1,6 +1,7 @@
 """Print where training runs stand, from their checkpoints (no TensorBoard needed).
 
 python -m spsp_policy.progress training/runs/*
+python -m spsp_policy.progress training/runs/* --plot results/training_curves.png
 """
 
 from __future__ import annotations
@@ -46,14 +47,43 @@ def _fmt(row: dict, key: str, spec: str) -> str:
     return format(row[key], spec) if row.get(key) is not None else "-"
 
 
+def plot_curves(runs: list[Path], out: Path) -> None:
+    """Training success rate and episode reward against env steps, one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for run in runs:
+        path = run / CHECKPOINT
+        if not path.is_file():
+            continue
+        history = json.loads(torch.load(path, map_location="cpu", weights_only=True)["history"])
+        steps = [h["env_steps"] / 1e6 for h in history]
+        top.plot(steps, [h.get("success_rate") or 0.0 for h in history], label=run.name)
+        bottom.plot(steps, [h.get("episode_reward") or float("nan") for h in history])
+    top.set_ylabel("training success rate")
+    top.legend(fontsize=8)
+    bottom.set_ylabel("mean episode reward")
+    bottom.set_xlabel("env steps (millions; curriculum runs count from their own start)")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--every", type=int, default=25, help="show every k-th update")
+    parser.add_argument("--plot", type=Path, help="also write the training curves to this PNG")
     args = parser.parse_args()
-    for run in args.runs:
-        if run.is_dir():
-            print(summary(run, args.every))
+    runs = [run for run in args.runs if run.is_dir()]
+    for run in runs:
+        print(summary(run, args.every))
+    if args.plot:
+        plot_curves(runs, args.plot)
+        print(f"wrote {args.plot}")
 
 
 if __name__ == "__main__":
