@@ -27,10 +27,11 @@ INTERIM = Path("training/runs")
 def pick_weights(method: str, task: str, robots: int) -> Path:
     """The shipped policy for this size, else the nearest smaller one (policies transfer to
     more robots), else the newest interim policy of a training run, said loudly."""
+    # <method>-food-<n> or <method>-wolves-<n>-<m>: the learners' count is the third part
     sizes = sorted(
-        (int(p.stem.split("-")[-1]), p)
+        (int(p.stem.split("-")[2]), p)
         for p in SHIPPED.glob(f"{method}-{task}-*.safetensors")
-        if p.stem.split("-")[-1].isdigit()
+        if p.stem.split("-")[2].isdigit()
     )
     fitting = [p for n, p in sizes if n <= robots]
     if fitting:
