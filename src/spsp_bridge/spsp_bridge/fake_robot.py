@@ -17,13 +17,12 @@ import random
 import time
 from collections import deque
 
-import rclpy
 from geometry_msgs.msg import PoseStamped, Twist
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from spsp_bridge.holonomic import HolonomicBody
 from spsp_sim import qos, topics
+from spsp_sim.executors import ros_node, spin_until
 
 
 class FakeRobot(Node):
@@ -102,20 +101,8 @@ class FakeRobot(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FakeRobot()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as err:
-        print(f"fake_robot: error: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with ros_node("fake_robot", FakeRobot, (ValueError,), args) as (_, executor):
+        spin_until(executor)
 
 
 if __name__ == "__main__":

@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import time
 
-import rclpy
 import torch
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
@@ -28,7 +26,7 @@ from spsp_policy.deployment import Perception, RobotBrain, vector_problem
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
-from spsp_sim.executors import make_executor, spin_until
+from spsp_sim.executors import ros_node, spin_until
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
@@ -240,22 +238,8 @@ class PolicyNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     torch.set_num_threads(1)  # many nodes share few cores: one thread each
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        executor = make_executor()
-        executor.add_node(node)
+    with ros_node("policy_node", PolicyNode, (PolicyFileError, ValueError), args) as (_, executor):
         spin_until(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (PolicyFileError, ValueError) as err:
-        print(f"policy_node: error: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

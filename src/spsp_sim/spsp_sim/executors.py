@@ -13,10 +13,12 @@ here and ignored SIGINT, while its `spin_once` works and returns to Python for s
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import rclpy
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 
 KINDS = ("events", "single")
 
@@ -39,3 +41,33 @@ def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> 
     """Run callbacks until `done()` or shutdown (Ctrl-C), in short slices."""
     while rclpy.ok() and not done():
         executor.spin_once(timeout_sec=0.05)
+
+
+@contextmanager
+def ros_node(
+    program: str,
+    make_node: Callable[[], Node],
+    errors: tuple[type[Exception], ...] = (ValueError,),
+    args: list[str] | None = None,
+) -> Iterator[tuple[Node, Executor]]:
+    """A node's process life: init, the node and its executor, then a clean shutdown.
+
+    Ctrl-C ends it quietly; one of `errors` (a bad parameter or file) prints one line naming
+    `program` and exits 2, the code the swarm launcher reports.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        yield node, executor
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except errors as err:
+        print(f"{program}: error: {err}", flush=True)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

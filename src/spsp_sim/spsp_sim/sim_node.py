@@ -25,9 +25,7 @@ import json
 import math
 import time
 
-import rclpy
 import torch
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
@@ -35,7 +33,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
-from spsp_sim.executors import make_executor, spin_until
+from spsp_sim.executors import ros_node, spin_until
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.ros_convert import entities_message, states_message
 from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
@@ -283,23 +281,12 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        executor = make_executor()
-        executor.add_node(node)
+    with ros_node("sim_node", SimNode, (ValueError,), args) as (node, executor):
         spin_until(executor, lambda: node.finished)
         node.write_stats()
         if node.finished:  # let the last status reach its subscribers
             end = time.monotonic() + 0.5
             spin_until(executor, lambda: time.monotonic() > end)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
