@@ -13,12 +13,15 @@ here and ignored SIGINT, while its `spin_once` works and returns to Python for s
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 KINDS = ("events", "single")
 
@@ -37,9 +40,12 @@ def make_executor() -> Executor:
     return SingleThreadedExecutor()
 
 
+_STOP = threading.Event()  # set by SIGINT / SIGTERM in a `ros_node` process
+
+
 def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> None:
-    """Run callbacks until `done()` or shutdown (Ctrl-C), in short slices."""
-    while rclpy.ok() and not done():
+    """Run callbacks until `done()`, Ctrl-C / SIGTERM or shutdown, in short slices."""
+    while rclpy.ok() and not done() and not _STOP.is_set():
         executor.spin_once(timeout_sec=0.05)
 
 
@@ -52,10 +58,14 @@ def ros_node(
 ) -> Iterator[tuple[Node, Executor]]:
     """A node's process life: init, the node and its executor, then a clean shutdown.
 
-    Ctrl-C ends it quietly; one of `errors` (a bad parameter or file) prints one line naming
-    `program` and exits 2, the code the swarm launcher reports.
+    Ctrl-C and SIGTERM only set a flag that `spin_until` checks, so that no callback is cut
+    short (the events executor would log a KeyboardInterrupt raised inside one as a fatal
+    error) and the node is destroyed in order. One of `errors` (a bad parameter or file)
+    prints one line naming `program` and exits 2, the code the swarm launcher reports.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: _STOP.set())
     node = None
     try:
         node = make_node()
