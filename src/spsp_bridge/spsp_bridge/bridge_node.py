@@ -49,21 +49,10 @@ from spsp_msgs.msg import (
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
-from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
+from spsp_sim.tasks import make_task
 
 ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}
 ENTITY_REPUBLISH_M = 0.01  # a tracked entity that moved this far is published again
-
-
-def make_task(name: str, n_agents: int, n_sheep: int, n_obstacles: int) -> Task:
-    """The task logic that scores the run (and, for wolves, steers the prey)."""
-    if name == "food":
-        return FoodCollection(n_agents)
-    if name == "wolves":
-        if n_sheep < 1:
-            raise ValueError("the wolves task needs n_sheep >= 1 prey robots")
-        return WolvesPredation(n_agents, n_sheep, n_obstacles)
-    raise ValueError(f"unknown task {name!r}; choose food or wolves")
 
 
 def stamp_seconds(stamp) -> float:
@@ -126,6 +115,9 @@ class BridgeNode(Node):
             raise LayoutError("parameter 'entities_file' is empty: give the arena's layout YAML")
         self.entities: list[LayoutEntity] = load_layout(p("entities_file"), self.frame.scale)
         obstacles = sum(e.kind == C.KIND_OBSTACLE for e in self.entities)
+        if self.task_name == "wolves" and not self.prey:
+            raise ValueError("the wolves task needs n_sheep >= 1 prey robots")
+        # the task logic scores the run (and, for wolves, steers the prey)
         self.task = make_task(self.task_name, self.n, len(self.prey), obstacles)
 
         self.robots: dict[int, RobotChannel] = {}

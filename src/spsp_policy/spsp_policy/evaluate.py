@@ -25,7 +25,7 @@ from spsp_policy.ppo import sample_actions
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.metrics import EpisodeRecord, summarize
 from spsp_sim.runtime import configure_simulation_process
-from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
+from spsp_sim.tasks import Task, make_task
 
 
 @dataclass(frozen=True)
@@ -43,11 +43,7 @@ class EvalSpec:
 
     def make_task(self, num_actions: int) -> Task:
         noop = num_actions == 5
-        if self.task == "food":
-            return FoodCollection(self.n_agents, noop_action=noop)
-        if self.task == "wolves":
-            return WolvesPredation(self.n_agents, self.n_sheep, self.n_obstacles, noop_action=noop)
-        raise ValueError(f"unknown task {self.task!r}; choose food or wolves")
+        return make_task(self.task, self.n_agents, self.n_sheep, self.n_obstacles, noop)
 
 
 def run_episodes(net: SwarmPolicy, spec: EvalSpec) -> list[EpisodeRecord]:

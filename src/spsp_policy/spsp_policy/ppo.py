@@ -33,10 +33,11 @@ from torch import Tensor, nn
 
 from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
 from spsp_policy.policy_io import load_policy, save_policy
+from spsp_sim import tasks
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.observations import Observation
 from spsp_sim.runtime import configure_simulation_process
-from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
+from spsp_sim.tasks import Task
 
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.safetensors"
@@ -124,11 +125,7 @@ class Args:
 
 
 def make_task(args: Args) -> Task:
-    if args.task == "food":
-        return FoodCollection(args.n_agents)
-    if args.task == "wolves":
-        return WolvesPredation(args.n_agents, args.n_sheep, args.n_obstacles)
-    raise ValueError(f"unknown task {args.task!r}; choose food or wolves")
+    return tasks.make_task(args.task, args.n_agents, args.n_sheep, args.n_obstacles)
 
 
 def task_record(args: Args) -> dict[str, Any]:

@@ -36,15 +36,7 @@ from spsp_sim import qos, topics
 from spsp_sim.executors import ros_node, spin_until
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.ros_convert import entities_message, states_message
-from spsp_sim.tasks import FoodCollection, Task, WolvesPredation
-
-
-def make_task(name: str, n_agents: int, n_sheep: int, n_obstacles: int) -> Task:
-    if name == "food":
-        return FoodCollection(n_agents)
-    if name == "wolves":
-        return WolvesPredation(n_agents, n_sheep, n_obstacles)
-    raise ValueError(f"unknown task {name!r}; choose food or wolves")
+from spsp_sim.tasks import make_task
 
 
 class SimNode(Node):

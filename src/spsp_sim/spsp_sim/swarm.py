@@ -107,13 +107,9 @@ def fake_layout(args: argparse.Namespace) -> tuple[list[tuple[float, float]], Pa
     from spsp_bridge.frames import ArenaFrame
     from spsp_bridge.layout import write_layout
     from spsp_sim import constants as C
-    from spsp_sim.tasks import FoodCollection, WolvesPredation
+    from spsp_sim.tasks import make_task
 
-    task = (
-        FoodCollection(args.robots)
-        if args.task == "food"
-        else WolvesPredation(args.robots, args.sheep, args.obstacles)
-    )
+    task = make_task(args.task, args.robots, args.sheep, args.obstacles)
     state = task.sample(1, torch.Generator().manual_seed(args.seed))
     frame = ArenaFrame(float(args.arena_side_m))
     starts = [frame.to_metres(*xy) for xy in state.pos[0].tolist()]

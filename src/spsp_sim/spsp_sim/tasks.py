@@ -291,3 +291,15 @@ class WolvesPredation(Task):
         state.vel[:, n:] = torch.where(caught[..., None], 0.0, state.vel[:, n:])
         success = ~state.moving[:, n:].any(-1)
         return StepOutcome(reward, success, captures)
+
+
+def make_task(
+    name: str, n_agents: Count, n_sheep: Count = 1, n_obstacles: Count = 2,
+    noop_action: bool = False,
+) -> Task:  # fmt: skip
+    """A task by name, as training, evaluation, the sim node and the bridge all choose it."""
+    if name == "food":
+        return FoodCollection(n_agents, noop_action=noop_action)
+    if name == "wolves":
+        return WolvesPredation(n_agents, n_sheep, n_obstacles, noop_action=noop_action)
+    raise ValueError(f"unknown task {name!r}; choose food or wolves")
