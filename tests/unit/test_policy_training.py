@@ -64,6 +64,31 @@ def test_resume_from_checkpoint_is_exact(tmp_path: Path, method: str) -> None:
     assert untimed(straight.history) == untimed(resumed.history)
 
 
+def test_curriculum_ramps_to_the_real_task_and_resumes_exactly(tmp_path: Path) -> None:
+    args = replace(
+        TINY, task="wolves", n_agents=2, total_env_steps=4 * 8 * 16, collision_penalty_start=0.0,
+        prey_accel_start=0.2, curriculum_env_steps=2 * 8 * 16,
+    )  # fmt: skip
+    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    ramp = [(h["collision_penalty"], h["prey_accel_scale"]) for h in straight.history]
+    assert ramp == [(0.0, 0.2), (0.5, 0.6), (1.0, 1.0), (1.0, 1.0)]
+    train(replace(args, run_dir=str(tmp_path / "split"), stop_after_updates=1))
+    resumed = train(replace(args, run_dir=str(tmp_path / "split")))
+    resumed_state = resumed.net.state_dict()
+    for name, value in straight.net.state_dict().items():
+        assert torch.equal(value, resumed_state[name]), name
+
+
+def test_checkpoint_from_before_a_new_argument_resumes_with_its_default(tmp_path: Path) -> None:
+    args = replace(TINY, total_env_steps=2 * 8 * 16, run_dir=str(tmp_path))
+    train(replace(args, stop_after_updates=1))
+    path = tmp_path / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    del state["args"]["curriculum_env_steps"]  # as a checkpoint written before it existed
+    torch.save(state, path)
+    assert train(args).update == 2
+
+
 def test_resume_refuses_changed_arguments(tmp_path: Path) -> None:
     train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path)))
     with pytest.raises(ValueError, match="other arguments"):

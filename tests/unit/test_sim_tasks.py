@@ -67,6 +67,24 @@ def test_wolf_collisions_with_wolves_and_obstacles_cost_one_each() -> None:
     assert not outcome.success
 
 
+def test_training_curriculum_scales_collision_penalty_and_prey_escape() -> None:
+    state = wolves_scene(
+        [(0.0, 0.0), (0.1, 0.0), (0.5, 0.26)], [(-0.5, -0.5)], [(0.5, 0.5), (-0.5, 0.5)]
+    )
+    task = WolvesPredation(3, 1, 2)
+    full_escape = task.scripted_forces(state)
+    task.collision_penalty, task.prey_accel_scale = 0.25, 0.5
+    assert torch.allclose(task.outcome(state).reward, torch.tensor([[-0.25, -0.25, -0.25]]))
+    assert full_escape[0, 3].norm() > 0
+    assert torch.allclose(task.scripted_forces(state), 0.5 * full_escape)
+    food = FoodCollection(3)
+    food.collision_penalty = 0.0
+    scene = food_scene(
+        [(0.0, 0.0), (0.09, 0.0), (0.5, 0.5)], [(0.0, 0.0), (0.09, 0.0), (0.5, 0.5)]
+    )
+    assert torch.allclose(food.outcome(scene).reward, torch.zeros(1, 3), atol=1e-6)
+
+
 def test_caught_sheep_leave_the_physics() -> None:
     env = BatchedSwarmEnv(WolvesPredation(3, 1, 0), num_envs=1, seed=0)
     env.state.pos[0] = torch.tensor([[0.0, 0.0], [-0.6, 0.6], [0.6, -0.6], [0.1, 0.0]])

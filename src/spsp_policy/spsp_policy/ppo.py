@@ -33,6 +33,7 @@ from torch import Tensor, nn
 
 from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
 from spsp_policy.policy_io import load_policy, save_policy
+from spsp_sim import constants as C
 from spsp_sim import tasks
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.observations import Observation
@@ -93,6 +94,15 @@ class Args:
     """gradient norm limit"""
     norm_reward: bool = True
     """scale rewards by the running std of the discounted return"""
+    collision_penalty_start: float = 1.0
+    """curriculum: the training collision penalty starts at this fraction of the task's
+    (constants.COLLISION_PENALTY) and ramps linearly to all of it over curriculum_env_steps;
+    1.0 is no curriculum. Evaluation always uses the full penalty"""
+    prey_accel_start: float = 1.0
+    """curriculum, wolves task: the prey's escape starts with this fraction of its acceleration
+    (so of its speed) and ramps linearly to all of it over curriculum_env_steps"""
+    curriculum_env_steps: int = 0
+    """env steps, counted from this run's start, over which the curricula ramp to the real task"""
     hidden: int = 128
     """hidden size of the network"""
     init_from: str | None = None
@@ -277,7 +287,10 @@ class Trainer:
 
     def load_checkpoint(self, path: Path) -> None:
         state = torch.load(path, map_location=self.device, weights_only=True)
-        saved_args = {k: v for k, v in state["args"].items() if k not in _RESUMABLE}
+        # fields added since the checkpoint was written read as their defaults
+        defaults = dataclasses.asdict(Args())
+        saved = {**defaults, **state["args"]}
+        saved_args = {k: v for k, v in saved.items() if k not in _RESUMABLE}
         current = {k: v for k, v in dataclasses.asdict(self.args).items() if k not in _RESUMABLE}
         if saved_args != current:
             changed = {k for k in current if saved_args.get(k) != current[k]}
@@ -313,9 +326,26 @@ class Trainer:
         return save_policy(self.run_dir / POLICY, self.net, meta)
 
     # --- one update ----------------------------------------------------------------------
+    def curriculum(self, start: float) -> float:
+        """A curriculum value ramping from `start` to 1: a function of env_steps, so a resumed
+        run sees the same task as an uninterrupted one."""
+        if self.args.curriculum_env_steps <= 0:
+            return 1.0
+        done = min(1.0, self.env_steps / self.args.curriculum_env_steps)
+        return start + (1.0 - start) * done
+
+    def set_curriculum(self) -> None:
+        args = self.args
+        self.task.collision_penalty = C.COLLISION_PENALTY * self.curriculum(
+            args.collision_penalty_start
+        )
+        if isinstance(self.task, tasks.WolvesPredation):
+            self.task.prey_accel_scale = self.curriculum(args.prey_accel_start)
+
     def collect(self) -> dict[str, Tensor]:
         """One rollout of num_steps x num_envs, as plain [T, B, ...] tensors."""
         args, T = self.args, self.args.num_steps
+        self.set_curriculum()
         observations, actions, logprobs, values, rewards, dones = [], [], [], [], [], []
         finished: dict[str, list[Tensor]] = {"reward": [], "length": [], "success": []}
         for _ in range(T):
@@ -462,6 +492,8 @@ class Trainer:
             env_steps=float(self.env_steps),
             wall_seconds=self.wall_seconds,
             learning_rate=self.optimizer.param_groups[0]["lr"],
+            collision_penalty=self.task.collision_penalty,
+            prey_accel_scale=getattr(self.task, "prey_accel_scale", 1.0),
         )
         self.history.append(
             {k: round(v, 6) if math.isfinite(v) else None for k, v in stats.items()}

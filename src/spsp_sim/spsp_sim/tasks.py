@@ -54,9 +54,13 @@ class Task(ABC):
     learner_role: int
     obstacles_collide: bool
     num_actions: int
+    collision_penalty: float
+    """per colliding partner per step; training may ramp it up (PPO's collision curriculum),
+    evaluation and deployment always use C.COLLISION_PENALTY"""
 
     def __init__(self, noop_action: bool = False) -> None:
         self.num_actions = C.NUM_ACTIONS_WITH_NOOP if noop_action else C.NUM_ACTIONS
+        self.collision_penalty = C.COLLISION_PENALTY
 
     @abstractmethod
     def sample(self, num_envs: int, gen: torch.Generator) -> SwarmState:
@@ -175,8 +179,8 @@ class FoodCollection(Task):
 
     def outcome(self, state: SwarmState) -> StepOutcome:
         mean, worst = matched_food_distances(state)
-        reward = -mean.to(state.pos.dtype)[:, None] - C.COLLISION_PENALTY * self._collision_counts(
-            state
+        reward = -mean.to(state.pos.dtype)[:, None] - self.collision_penalty * (
+            self._collision_counts(state)
         )
         n = state.num_learners
         reward = torch.where(state.exists[:, :n], reward, 0.0)
@@ -204,6 +208,9 @@ class WolvesPredation(Task):
         self.wolf_slots = _count_range(num_wolves)[1]
         self.sheep_slots = _count_range(num_sheep)[1]
         self.obstacle_slots = _count_range(num_obstacles)[1]
+        self.prey_accel_scale = 1.0
+        """fraction of the prey's acceleration its escape uses; training may ramp it up (PPO's
+        curriculum), evaluation and deployment always use 1"""
 
     def _place_obstacles(self, s: SwarmState, counts: Tensor, gen: torch.Generator) -> None:
         tries = 64
@@ -263,7 +270,7 @@ class WolvesPredation(Task):
         sheep, wolves = state.pos[:, n:], state.pos[:, :n]
         seen = state.distances().agent_agent[:, n:, :n] <= C.OBSERVATION_RADIUS
         seen &= state.moving[:, None, :n]
-        escape = escape_forces(sheep, wolves, seen, state.accel[:, n:])
+        escape = escape_forces(sheep, wolves, seen, state.accel[:, n:] * self.prey_accel_scale)
         forces[:, n:] = torch.where(state.moving[:, n:, None], escape, 0.0)
         return forces
 
@@ -282,9 +289,9 @@ class WolvesPredation(Task):
             :, None, :
         ]
         hits = hits.sum(-1) * state.moving[:, :n]
-        reward = C.CATCH_REWARD * captures[:, None].to(state.pos.dtype) - C.COLLISION_PENALTY * (
-            self._collision_counts(state) + hits
-        )
+        collisions = self._collision_counts(state) + hits
+        reward = C.CATCH_REWARD * captures[:, None].to(state.pos.dtype)
+        reward = reward - self.collision_penalty * collisions
         reward = torch.where(state.exists[:, :n], reward, 0.0)
 
         state.alive[:, n:] &= ~caught
