@@ -89,6 +89,13 @@ def test_checkpoint_from_before_a_new_argument_resumes_with_its_default(tmp_path
     assert train(args).update == 2
 
 
+def test_a_moved_run_resumes(tmp_path: Path) -> None:
+    args = replace(TINY, total_env_steps=2 * 8 * 16)
+    train(replace(args, run_dir=str(tmp_path / "here"), stop_after_updates=1))
+    (tmp_path / "here").rename(tmp_path / "there")
+    assert train(replace(args, run_dir=str(tmp_path / "there"))).update == 2
+
+
 def test_resume_refuses_changed_arguments(tmp_path: Path) -> None:
     train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path)))
     with pytest.raises(ValueError, match="other arguments"):

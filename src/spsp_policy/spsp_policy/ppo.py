@@ -501,9 +501,11 @@ class Trainer:
         return stats
 
 
-# Arguments that may change between the invocations of one run. total_env_steps is not among
-# them: it sets the learning-rate schedule.
-_RESUMABLE = {"progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates"}
+# Arguments that may change between the invocations of one run (run_dir: a run may be moved).
+# total_env_steps is not among them: it sets the learning-rate schedule.
+_RESUMABLE = {
+    "progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates", "run_dir",
+}  # fmt: skip
 
 
 class _StopRequest:

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from spsp_policy.ppo import CHECKPOINT
+from spsp_sim import constants as C
 
 MILESTONES = (0.95, 0.99)  # success rates whose first update is reported (training rollouts)
 
@@ -33,14 +34,25 @@ def summary(run_dir: Path, every: int) -> str:
             f"{_fmt(h, 'episode_reward', '15.2f')}  {_fmt(h, 'episode_length', '7.1f')}  "
             f"{_fmt(h, 'env_steps_per_s', '12.0f')}"
         )
+    real = [h for h in history if on_real_task(h)]
+    if len(real) < len(history):
+        lines.append(f"  curriculum: the real task from {int(real[0]['env_steps']):,} env steps"
+                     if real else "  curriculum: still ramping to the real task")  # fmt: skip
     for target in MILESTONES:
-        first = next((h for h in history if (h.get("success_rate") or 0) >= target), None)
+        first = next((h for h in real if (h.get("success_rate") or 0) >= target), None)
         if first is not None:
             lines.append(
                 f"  training success >= {target:.0%} first at {int(first['env_steps']):,} env "
                 f"steps, {first['wall_seconds'] / 60:.1f} min"
             )
     return "\n".join(lines)
+
+
+def on_real_task(row: dict) -> bool:
+    """Whether an update trained on the real task, past any curriculum ramp (milestones count
+    only those)."""
+    full = C.COLLISION_PENALTY
+    return row.get("collision_penalty", full) >= full and row.get("prey_accel_scale", 1.0) >= 1.0
 
 
 def _fmt(row: dict, key: str, spec: str) -> str:
