@@ -2,6 +2,6 @@
 # Frame and units as in RobotState.
 
 std_msgs/Header header       # stamp: when the states were measured; frame_id: "arena"
-uint64 tick                  # control tick (lockstep mode), counts from 1; 0 in real-time mode
+uint64 tick                  # control tick, from 1 in both modes (0: the bridge starting up)
 RobotState[] states          # one entry per robot, including dead ones (alive = false)
 uint32 episode               # episode the states belong to (StaticEntities.episode), from 1

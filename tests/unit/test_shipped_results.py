@@ -1,0 +1,39 @@
+"""The shipped weights reproduce the shipped results: each results/<policy>.json re-evaluated.
+
+RESULTS.md and the README quote these files. Evaluation runs in float32 with seeded sampling, so
+on these machines the figures come back exactly; the test allows each metric its recorded 95%
+half-width, so a CPU whose float rounding flips a few sampled actions still passes, while a
+damaged, swapped or retrained weights file, or a change to the evaluation, does not.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from spsp_policy.evaluate import EvalSpec, evaluate
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = sorted(p for p in (ROOT / "results").glob("*.json") if p.name != "results.json")
+
+
+def test_every_shipped_policy_has_its_result() -> None:
+    policies = {p.stem for p in (ROOT / "weights").glob("*.safetensors")}
+    assert policies and policies == {p.stem for p in SHIPPED}
+
+
+@pytest.mark.parametrize("recorded", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_result_reproduces(recorded: Path) -> None:
+    expected = json.loads(recorded.read_text())
+    assert expected["policy"] == f"weights/{recorded.stem}.safetensors"
+    result = evaluate(ROOT / expected["policy"], EvalSpec(**expected["spec"]))
+    for key, want in expected["metrics"].items():
+        got = result["metrics"][key]
+        assert got["count"] == want["count"], key
+        if want["mean"] is None:
+            assert got["mean"] is None, key
+            continue
+        tolerance = max(want["ci95"] or 0.0, 1e-6)
+        assert got["mean"] == pytest.approx(want["mean"], abs=tolerance), key
