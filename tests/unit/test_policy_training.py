@@ -79,6 +79,20 @@ def test_curriculum_ramps_to_the_real_task_and_resumes_exactly(tmp_path: Path) -
         assert torch.equal(value, resumed_state[name]), name
 
 
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (dict(collision_penalty_start=-0.1), "collision_penalty_start must lie in"),
+        (dict(task="wolves", prey_accel_start=1.5), "prey_accel_start must lie in"),
+        (dict(curriculum_env_steps=-1), "curriculum_env_steps must be"),
+        (dict(prey_accel_start=0.0), "wolves task only"),
+    ],
+)
+def test_bad_curriculum_arguments_are_refused(bad: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        replace(TINY, **bad)
+
+
 def test_checkpoint_from_before_a_new_argument_resumes_with_its_default(tmp_path: Path) -> None:
     args = replace(TINY, total_env_steps=2 * 8 * 16, run_dir=str(tmp_path))
     train(replace(args, stop_after_updates=1))

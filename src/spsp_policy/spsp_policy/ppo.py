@@ -125,6 +125,15 @@ class Args:
     tensorboard: bool = True
     """write TensorBoard scalars to run_dir/tb"""
 
+    def __post_init__(self) -> None:
+        for name in ("collision_penalty_start", "prey_accel_start"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        if self.curriculum_env_steps < 0:
+            raise ValueError(f"curriculum_env_steps must be >= 0, got {self.curriculum_env_steps}")
+        if self.task != "wolves" and self.prey_accel_start != 1.0:
+            raise ValueError("prey_accel_start applies to the wolves task only")
+
     @property
     def batch_env_steps(self) -> int:
         return self.num_envs * self.num_steps
@@ -594,7 +603,10 @@ def parse_args(argv: list[str] | None = None) -> Args:
         else:
             kind = type(default) if default is not None else str
             parser.add_argument(flag, type=kind, default=default, help=docs.get(f.name))
-    return Args(**vars(parser.parse_args(argv)))
+    try:
+        return Args(**vars(parser.parse_args(argv)))
+    except ValueError as err:
+        parser.error(str(err))
 
 
 def _parse_bool(text: str) -> bool:
