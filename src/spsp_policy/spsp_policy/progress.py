@@ -73,12 +73,17 @@ def plot_curves(runs: list[Path], out: Path) -> None:
             continue
         history = json.loads(torch.load(path, map_location="cpu", weights_only=True)["history"])
         steps = [h["env_steps"] / 1e6 for h in history]
-        top.plot(steps, [h.get("success_rate") or 0.0 for h in history], label=run.name)
+        (line,) = top.plot(steps, [h.get("success_rate") or 0.0 for h in history], label=run.name)
         bottom.plot(steps, [h.get("episode_reward") or float("nan") for h in history])
+        real = next((h["env_steps"] / 1e6 for h in history if on_real_task(h)), None)
+        if real is not None and real > steps[0]:  # a curriculum: dotted where the real task starts
+            for ax in (top, bottom):
+                ax.axvline(real, color=line.get_color(), linestyle=":", linewidth=1)
     top.set_ylabel("training success rate")
     top.legend(fontsize=8)
     bottom.set_ylabel("mean episode reward")
-    bottom.set_xlabel("env steps (millions; curriculum runs count from their own start)")
+    bottom.set_xlabel("env steps, millions (--init-from runs: from their own start; dotted: "
+                      "a curriculum's end)")  # fmt: skip
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
