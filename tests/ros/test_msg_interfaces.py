@@ -58,3 +58,38 @@ def test_every_field_survives_fast_dds_between_processes(ros_env: dict[str, str]
     assert sorted(received) == sorted(FIELDS)
     for name, cls in spsp_message_types().items():
         assert received[name] == message_to_dict(sample_message(cls)), name
+
+
+def test_state_messages_read_back_to_the_world_they_came_from() -> None:
+    """The sim node and the bridge publish through ros_convert; the policy nodes read back."""
+    from builtin_interfaces.msg import Time
+
+    from spsp_sim.batched_env import BatchedSwarmEnv
+    from spsp_sim.reports import Landmark
+    from spsp_sim.ros_convert import (
+        entities_message,
+        reports_from_message,
+        state_reports,
+        states_message,
+    )
+    from spsp_sim.tasks import WolvesPredation
+
+    env = BatchedSwarmEnv(WolvesPredation(3, 2, 2), num_envs=1, seed=3)
+    env.state.exists[0, 4] = False  # an empty slot is left out
+    env.state.alive[0, 3] = False  # a caught sheep stays, not alive
+    msg = states_message(env.state, 7, Time(sec=1), episode=2)
+    assert (msg.tick, msg.episode, msg.header.frame_id) == (7, 2, "arena")
+    reports = reports_from_message(msg)
+    assert reports == state_reports(env.state)
+    assert [r.robot_id for r in reports] == [0, 1, 2, 3]
+    assert not reports[3].alive and all(r.alive for r in reports[:3])
+    assert [[r.x, r.y] for r in reports] == env.state.pos[0, :4].tolist()
+    state, entities = env.state, entities_message(env.state, 2, Time()).entities
+    assert [e.id for e in entities] == [0, 1]
+    assert [Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in entities] == [
+        Landmark(kind, x, y, radius)
+        for kind, (x, y), radius in zip(
+            state.landmark_kind[0].tolist(), state.landmark_pos[0].tolist(),
+            state.landmark_radius[0].tolist(), strict=True,
+        )
+    ]  # fmt: skip

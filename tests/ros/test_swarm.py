@@ -4,6 +4,8 @@ killed mid-episode."""
 from __future__ import annotations
 
 import json
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -18,11 +20,10 @@ from ament_index_python.packages import get_package_prefix
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
-from spsp_policy.policy_node import reports_from_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
-from spsp_sim.ros_convert import states_message
+from spsp_sim.ros_convert import reports_from_message, states_message
 from spsp_sim.tasks import FoodCollection
 
 RECORDER = Path(__file__).with_name("record_commands.py")
@@ -51,7 +52,7 @@ class Swarm:
         neighbour_timeout_s: float = 10.0,
         **sim: object,
     ) -> None:
-        self.env, self.procs = env, {}
+        self.env, self.procs, self.recorded = env, {}, ""
         self.recorder = subprocess.Popen(
             [sys.executable, str(RECORDER), str(ROBOTS)], env=env, stdout=subprocess.PIPE,
             text=True,
@@ -73,6 +74,26 @@ class Swarm:
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
 
+    def wait_for_states(self, tick: int, timeout: float) -> bool:
+        """Read the recorder until it has seen the states of `tick` or later; False on timeout.
+
+        Reads the pipe's file descriptor with a deadline (a blocking readline would wait forever
+        if the swarm finished first); what it reads is kept for stop()."""
+        fd, pending = self.recorder.stdout.fileno(), ""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            if not select.select([fd], [], [], left)[0]:
+                break
+            chunk = os.read(fd, 65536).decode()
+            if not chunk:
+                break
+            self.recorded += chunk
+            *lines, pending = (pending + chunk).split("\n")
+            for line in lines:
+                if json.loads(line).get("states", 0) >= tick:
+                    return True
+        return False
+
     def wait_sim(self, timeout: float) -> str:
         out, _ = self.procs["sim"].communicate(timeout=timeout)
         return out
@@ -88,6 +109,7 @@ class Swarm:
                 proc.kill()
         self.recorder.send_signal(signal.SIGINT)
         out, _ = self.recorder.communicate(timeout=20)
+        out = self.recorded + out
         actions: dict[int, dict[int, int]] = defaultdict(dict)
         states = []
         for line in out.splitlines():
@@ -150,24 +172,21 @@ def test_lockstep_swarm_matches_in_process_rollout(ros_env, tmp_path: Path, meth
 def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) -> None:
     weights = policy_file(tmp_path, "spsp")
     # neighbours give up on the dead robot's vector long before the sim gives up on its command
+    # four episodes: the kill must land while the swarm still runs, and an untrained policy's
+    # 50-tick episodes pass in well under a second each on an idle machine
     swarm = Swarm(
-        ros_env, weights, seed=1, episodes=2, neighbour_timeout_s=0.3, command_timeout_s=8.0,
+        ros_env, weights, seed=1, episodes=4, neighbour_timeout_s=0.3, command_timeout_s=8.0,
         drop_after_missed=3,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 120
-        line = ""
-        while time.monotonic() < deadline:  # let the swarm run a few ticks
-            line = swarm.recorder.stdout.readline()
-            if '"states": 8' in line:
-                break
-        assert '"states": 8' in line
+        # let the swarm run a few ticks (a loaded machine may skip some: states keep only the last)
+        assert swarm.wait_for_states(8, timeout=120)
         swarm.procs["robot_2"].send_signal(signal.SIGKILL)
         log = swarm.wait_sim(timeout=240)
     finally:
         actions, states = swarm.stop()
     assert "robot 2 silent for 3 ticks: treated as gone" in log, log
-    assert "episode 2:" in log, log
+    assert "episode 4:" in log, log
     assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
     assert states[-1]["ids"] == [0, 1], (log, states[-3:])
     late = [tick for tick in actions if tick > 20]

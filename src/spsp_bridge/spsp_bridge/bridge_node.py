@@ -38,17 +38,11 @@ from spsp_bridge.layout import LayoutEntity, LayoutError, load_layout
 from spsp_bridge.robot_channel import CAUGHT, ESTOP, FINISHED, NOT_STARTED, OK, RobotChannel
 from spsp_bridge.safety import SafetyLimits
 from spsp_bridge.velocity_estimate import VelocityEstimator
-from spsp_msgs.msg import (
-    EpisodeStatus,
-    ForceCommand,
-    RobotState,
-    RobotStateArray,
-    StaticEntities,
-    StaticEntity,
-)
+from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
 from spsp_sim.reports import Landmark, RobotReport, assemble_state
+from spsp_sim.ros_convert import landmarks_message, robot_states_message
 from spsp_sim.tasks import make_task
 
 ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}
@@ -246,14 +240,8 @@ class BridgeNode(Node):
             for a, b in zip(positions, self.published_entities, strict=True)
         ):
             return True
-        msg = StaticEntities()
-        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), topics.ARENA_FRAME
-        msg.episode = 1
-        for e in self.entities:
-            entity = StaticEntity(id=e.index, kind=e.kind, radius=e.radius_m / self.frame.scale)
-            entity.position.x, entity.position.y = self.frame.to_arena(*e.position_m)
-            msg.entities.append(entity)
-        self.entities_pub.publish(msg)
+        landmarks = zip((e.index for e in self.entities), self.landmarks(), strict=True)
+        self.entities_pub.publish(landmarks_message(landmarks, 1, self.get_clock().now().to_msg()))
         self.published_entities = positions
         return True
 
@@ -315,17 +303,8 @@ class BridgeNode(Node):
         return state, slot_ids
 
     def publish_states(self, reports: list[RobotReport]) -> None:
-        msg = RobotStateArray()
-        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), topics.ARENA_FRAME
-        msg.tick, msg.episode = self.tick, 1
-        for r in reports:
-            state = RobotState(id=r.robot_id, role=r.role, alive=r.alive, tick=self.tick)
-            state.header = msg.header
-            state.position.x, state.position.y = r.x, r.y
-            state.velocity.x, state.velocity.y = r.vx, r.vy
-            state.radius = r.radius
-            msg.states.append(state)
-        self.states_pub.publish(msg)
+        stamp = self.get_clock().now().to_msg()
+        self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1))
 
     def landmarks(self) -> list[Landmark]:
         return [

@@ -27,26 +27,10 @@ from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_sim import constants as C
 from spsp_sim import qos, topics
 from spsp_sim.executors import ros_node, spin_until
-from spsp_sim.reports import Landmark, RobotReport, assemble_state
+from spsp_sim.reports import Landmark, assemble_state
+from spsp_sim.ros_convert import reports_from_message
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
-
-
-def reports_from_message(msg: RobotStateArray) -> list[RobotReport]:
-    """The robots of a states message, as the ROS-free deployment code takes them."""
-    return [
-        RobotReport(
-            r.id,
-            r.role,
-            r.alive,
-            r.position.x,
-            r.position.y,
-            r.velocity.x,
-            r.velocity.y,
-            r.radius,
-        )
-        for r in msg.states
-    ]
 
 
 class PolicyNode(Node):

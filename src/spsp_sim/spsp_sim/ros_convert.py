@@ -1,46 +1,88 @@
-"""Conversions between the simulator's state and spsp_msgs messages (the ROS layer).
+"""Conversions between robot reports or the simulator's state and spsp_msgs messages.
 
+The one place the swarm's state messages are built and read: the sim node publishes its world
+through it, the bridge its measured robots, and the policy nodes read both back into reports.
 Robot ids are agent slots of the simulated world: learners first, then the scripted sheep.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from builtin_interfaces.msg import Time
 
 from spsp_msgs.msg import RobotState, RobotStateArray, StaticEntities, StaticEntity
+from spsp_sim.reports import Landmark, RobotReport
 from spsp_sim.state import SwarmState
 from spsp_sim.topics import ARENA_FRAME
 
 
-def states_message(state: SwarmState, tick: int, stamp: Time, episode: int = 1) -> RobotStateArray:
-    """Every slot of environment 0 that holds a robot (exists), dead ones with alive = False."""
+def robot_states_message(
+    reports: Iterable[RobotReport], tick: int, stamp: Time, episode: int = 1
+) -> RobotStateArray:
+    """One states message: every reported robot, dead ones with alive = False."""
     msg = RobotStateArray()
     msg.header.stamp, msg.header.frame_id, msg.tick = stamp, ARENA_FRAME, tick
     msg.episode = episode
-    pos, vel = state.pos[0].tolist(), state.vel[0].tolist()
-    radius, role = state.radius[0].tolist(), state.role[0].tolist()
-    exists, alive = state.exists[0].tolist(), state.alive[0].tolist()
-    for i in range(len(pos)):
-        if not exists[i]:
-            continue
-        robot = RobotState()
+    for r in reports:
+        robot = RobotState(id=r.robot_id, role=r.role, alive=r.alive, tick=tick)
         robot.header = msg.header
-        robot.id, robot.role, robot.alive, robot.tick = i, role[i], alive[i], tick
-        robot.position.x, robot.position.y = pos[i]
-        robot.velocity.x, robot.velocity.y = vel[i]
-        robot.radius = radius[i]
+        robot.position.x, robot.position.y = r.x, r.y
+        robot.velocity.x, robot.velocity.y = r.vx, r.vy
+        robot.radius = r.radius
         msg.states.append(robot)
     return msg
 
 
-def entities_message(state: SwarmState, episode: int, stamp: Time) -> StaticEntities:
+def reports_from_message(msg: RobotStateArray) -> list[RobotReport]:
+    """The robots of a states message, as the ROS-free deployment code takes them."""
+    return [
+        RobotReport(r.id, r.role, r.alive, *_xy(r.position), *_xy(r.velocity), r.radius)
+        for r in msg.states
+    ]
+
+
+def _xy(vector) -> tuple[float, float]:
+    return vector.x, vector.y
+
+
+def state_reports(state: SwarmState) -> list[RobotReport]:
+    """Every slot of environment 0 that holds a robot (exists), as reports."""
+    pos, vel = state.pos[0].tolist(), state.vel[0].tolist()
+    radius, role = state.radius[0].tolist(), state.role[0].tolist()
+    exists, alive = state.exists[0].tolist(), state.alive[0].tolist()
+    return [
+        RobotReport(i, role[i], alive[i], *pos[i], *vel[i], radius[i])
+        for i in range(len(pos))
+        if exists[i]
+    ]
+
+
+def states_message(state: SwarmState, tick: int, stamp: Time, episode: int = 1) -> RobotStateArray:
+    """The simulated world's robots (environment 0) as one states message."""
+    return robot_states_message(state_reports(state), tick, stamp, episode)
+
+
+def landmarks_message(
+    landmarks: Iterable[tuple[int, Landmark]], episode: int, stamp: Time
+) -> StaticEntities:
+    """The static entities message of (id, landmark) pairs, in arena units."""
     msg = StaticEntities()
     msg.header.stamp, msg.header.frame_id, msg.episode = stamp, ARENA_FRAME, episode
-    kinds = state.landmark_kind[0].tolist()
-    for k, (x, y) in enumerate(state.landmark_pos[0].tolist()):
-        if not state.landmark_exists[0, k]:
-            continue
-        entity = StaticEntity(id=k, kind=kinds[k], radius=float(state.landmark_radius[0, k]))
-        entity.position.x, entity.position.y = x, y
+    for ident, landmark in landmarks:
+        entity = StaticEntity(id=ident, kind=landmark.kind, radius=landmark.radius)
+        entity.position.x, entity.position.y = landmark.x, landmark.y
         msg.entities.append(entity)
     return msg
+
+
+def entities_message(state: SwarmState, episode: int, stamp: Time) -> StaticEntities:
+    """The simulated world's food or obstacles (environment 0)."""
+    kinds, radii = state.landmark_kind[0].tolist(), state.landmark_radius[0].tolist()
+    exists = state.landmark_exists[0].tolist()
+    landmarks = [
+        (k, Landmark(kinds[k], x, y, radii[k]))
+        for k, (x, y) in enumerate(state.landmark_pos[0].tolist())
+        if exists[k]
+    ]
+    return landmarks_message(landmarks, episode, stamp)
