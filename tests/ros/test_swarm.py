@@ -189,7 +189,8 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     assert "episode 4:" in log, log
     assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
     assert states[-1]["ids"] == [0, 1], (log, states[-3:])
-    late = [tick for tick in actions if tick > 20]
+    killed_at = max(t for t in actions if 2 in actions[t])  # a fast swarm may pass tick 20 first
+    late = [tick for tick in actions if tick > killed_at]
     assert late and all(set(actions[t]) == {0, 1} for t in late)
 
 
