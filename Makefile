@@ -23,7 +23,7 @@ format: setup
 ## demo: the project's main job: a simulated swarm (food, 6 robots, SPSP), recorded and plotted
 DEMO_ARGS ?=
 demo: setup
-	@$(ENV) python -m spsp_sim.demo $(DEMO_ARGS)
+	@$(ENV) python -m spsp_bringup.demo $(DEMO_ARGS)
 
 ## bench: every benchmark, figures printed as markdown tables (installs the bench extras);
 ## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency)

@@ -8,7 +8,7 @@ cost of a tick does not depend on what the weights learned.
 
     python bench/swarm_latency.py [--robots 3 6 12 24] [--method spsp] [--executor events single]
 
-With two executors (`spsp_sim.executors`) each size runs with both, one after the other, so the
+With two executors (`spsp_ros.lifecycle`) each size runs with both, one after the other, so the
 rows compare on the same machine state.
 """
 
@@ -29,7 +29,7 @@ from ament_index_python.packages import get_package_prefix
 
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import save_policy
-from spsp_sim.executors import KINDS
+from spsp_ros.lifecycle import KINDS
 
 
 def executable(package: str, name: str) -> str:

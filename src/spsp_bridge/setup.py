@@ -18,9 +18,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "bridge_node = spsp_bridge.bridge_node:main",
-            "fake_robot = spsp_bridge.fake_robot:main",
-            "estop = spsp_bridge.estop:main",
+            "bridge_node = spsp_bridge.nodes.bridge_node:main",
+            "fake_robot = spsp_bridge.nodes.fake_robot:main",
+            "estop = spsp_bridge.nodes.estop:main",
         ]
     },
 )

@@ -17,7 +17,5 @@ setup(
     maintainer_email="spsp@example.org",
     description="Batched and pymunk simulators of the spsp tasks, and the sim node.",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": ["sim_node = spsp_sim.sim_node:main", "swarm = spsp_sim.swarm:main"]
-    },
+    entry_points={"console_scripts": ["sim_node = spsp_sim.nodes.sim_node:main"]},
 )

@@ -11,7 +11,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray
-from spsp_sim import topics
+from spsp_ros import topics
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
-from spsp_sim import qos, topics
+from spsp_ros import qos, topics
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
 POSE, CMD_VEL = "/mocap/{name}/pose", "/{name}/cmd_vel"  # a fleet's names, not the defaults
@@ -30,7 +30,7 @@ def test_policy_nodes_complete_the_food_task_through_bridge_and_fake_robots(
 ) -> None:
     """3 policy nodes + bridge + 3 fake robots, 7 processes, started by the launcher."""
     done = subprocess.run(
-        ["ros2", "run", "spsp_sim", "swarm", "--backend", "bridge", "--robots", "3",
+        ["ros2", "run", "spsp_bringup", "swarm", "--backend", "bridge", "--robots", "3",
          "--weights", str(WEIGHTS), "--seed", "2", *faults],
         env=ros_env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip

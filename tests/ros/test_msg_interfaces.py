@@ -61,17 +61,17 @@ def test_every_field_survives_fast_dds_between_processes(ros_env: dict[str, str]
 
 
 def test_state_messages_read_back_to_the_world_they_came_from() -> None:
-    """The sim node and the bridge publish through ros_convert; the policy nodes read back."""
+    """The sim node and the bridge publish through spsp_ros.convert; the policy nodes read back."""
     from builtin_interfaces.msg import Time
 
-    from spsp_sim.batched_env import BatchedSwarmEnv
-    from spsp_sim.reports import Landmark
-    from spsp_sim.ros_convert import (
+    from spsp_ros.convert import (
+        Landmark,
         entities_message,
         reports_from_message,
         state_reports,
         states_message,
     )
+    from spsp_sim.batched_env import BatchedSwarmEnv
     from spsp_sim.tasks import WolvesPredation
 
     env = BatchedSwarmEnv(WolvesPredation(3, 2, 2), num_envs=1, seed=3)

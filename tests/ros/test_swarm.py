@@ -20,10 +20,10 @@ from ament_index_python.packages import get_package_prefix
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
+from spsp_ros.convert import Landmark, RobotReport, reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
-from spsp_sim.reports import Landmark, RobotReport, assemble_state
-from spsp_sim.ros_convert import reports_from_message, states_message
+from spsp_sim.reports import assemble_state
 from spsp_sim.tasks import FoodCollection
 
 RECORDER = Path(__file__).with_name("record_commands.py")
@@ -195,7 +195,7 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
 
 
 def _swarm_command(weights: Path, *extra: str) -> list[str]:
-    return ["ros2", "run", "spsp_sim", "swarm", "--robots", "2", "--weights", str(weights),
+    return ["ros2", "run", "spsp_bringup", "swarm", "--robots", "2", "--weights", str(weights),
             "--episodes", "1", *extra]  # fmt: skip
 
 

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 import torch
 
@@ -69,12 +66,3 @@ def test_pymunk_catches_remove_the_sheep() -> None:
     world.step(torch.tensor([0, 0, 0]))
     assert world.success and world.done and world.episode_captures == 1
     assert world.bodies[3] is None
-
-
-def test_learning_core_imports_no_ros() -> None:
-    code = (
-        "import sys; import spsp_sim.batched_env, spsp_sim.pymunk_world, spsp_sim.metrics; "
-        "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', "
-        "'spsp_msgs', 'std_msgs')]; assert not bad, bad"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)

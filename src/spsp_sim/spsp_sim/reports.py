@@ -2,12 +2,16 @@
 
 Policy nodes build their observations from it, and the hardware bridge scores the task on it:
 both turn reported states into the same batch-of-one state the simulators and training use.
+The reports themselves are the ROS layer's records (`spsp_ros.convert.RobotReport`,
+`Landmark`); this module names only the fields it reads (`ReportLike`, `LandmarkLike`), so the
+learning core needs nothing of ROS.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from typing import Protocol
 
 import torch
 from torch import Tensor
@@ -19,9 +23,8 @@ def finite(value: float) -> bool:
     return math.isfinite(value)
 
 
-@dataclass(frozen=True)
-class RobotReport:
-    """A robot's state as the swarm reports it (RobotState without the ROS types)."""
+class ReportLike(Protocol):
+    """What a robot report holds: its id, role and life, position and velocity (m, m/s)."""
 
     robot_id: int
     role: int
@@ -33,12 +36,12 @@ class RobotReport:
     radius: float
 
     @property
-    def finite(self) -> bool:
-        return all(map(finite, (self.x, self.y, self.vx, self.vy, self.radius)))
+    def finite(self) -> bool: ...
 
 
-@dataclass(frozen=True)
-class Landmark:
+class LandmarkLike(Protocol):
+    """A food location or obstacle: its kind, centre and radius (arena units)."""
+
     kind: int
     x: float
     y: float
@@ -46,7 +49,7 @@ class Landmark:
 
 
 def assemble_state(
-    robots: list[RobotReport], landmarks: list[Landmark], learner_role: int
+    robots: Sequence[ReportLike], landmarks: Sequence[LandmarkLike], learner_role: int
 ) -> tuple[SwarmState, list[int]]:
     """A SwarmState (batch of one) with the learner-role robots first, sorted by id.
 

@@ -21,8 +21,8 @@ from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.node import Node
 
 from spsp_bridge.holonomic import HolonomicBody
-from spsp_sim import qos, topics
-from spsp_sim.executors import ros_node, spin_until
+from spsp_ros import qos, topics
+from spsp_ros.lifecycle import ros_node, spin_until
 
 
 class FakeRobot(Node):

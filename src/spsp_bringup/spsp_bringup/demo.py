@@ -1,9 +1,9 @@
 """The main job: a simulated swarm over ROS 2, recorded to an MCAP bag, plotted from the bag.
 
     make demo                                   # food collection, 6 robots, SPSP, 5 episodes
-    python -m spsp_sim.demo --method transfer --robots 3 --episodes 2 --realtime
+    python -m spsp_bringup.demo --method transfer --robots 3 --episodes 2 --realtime
 
-Runs `ros2 run spsp_sim swarm` (the sim node and one policy node per robot, lockstep by
+Runs `ros2 run spsp_bringup swarm` (the sim node and one policy node per robot, lockstep by
 default) with `ros2 bag record -a`, prints every episode's S/reward/length as it ends, then
 reads the trajectories back from the bag (with rosbags, not from memory) and writes a PNG.
 """
@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from spsp_ros import topics
 from spsp_sim import constants as C
-from spsp_sim import topics
 
 SHIPPED = Path("weights")
 INTERIM = Path("training/runs")
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     bag = run_dir / "bag"
     command = [
-        "ros2", "run", "spsp_sim", "swarm", "--task", args.task, "--robots", str(args.robots),
+        "ros2", "run", "spsp_bringup", "swarm", "--task", args.task, "--robots", str(args.robots),
         "--sheep", str(args.sheep), "--weights", str(weights), "--episodes", str(args.episodes),
         "--mode", "realtime" if args.realtime else "lockstep", "--seed", str(args.seed),
         "--record", str(bag),

@@ -24,11 +24,11 @@ from rclpy.node import Node
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import Perception, RobotBrain, vector_problem
 from spsp_policy.policy_io import PolicyFileError, load_policy
+from spsp_ros import qos, topics
+from spsp_ros.convert import Landmark, reports_from_message
+from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
-from spsp_sim import qos, topics
-from spsp_sim.executors import ros_node, spin_until
-from spsp_sim.reports import Landmark, assemble_state
-from spsp_sim.ros_convert import reports_from_message
+from spsp_sim.reports import assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
 

@@ -1,20 +1,67 @@
-"""Conversions between robot reports or the simulator's state and spsp_msgs messages.
+"""Conversions between robot reports and spsp_msgs messages.
 
 The one place the swarm's state messages are built and read: the sim node publishes its world
 through it, the bridge its measured robots, and the policy nodes read both back into reports.
 Robot ids are agent slots of the simulated world: learners first, then the scripted sheep.
+`RobotReport` and `Landmark` are plain records; the learning core turns them into its
+`SwarmState` (`spsp_sim.reports.assemble_state`). A simulated world's state is read here by its
+tensor fields (`WorldState`), so this layer imports nothing of the learning core.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 from builtin_interfaces.msg import Time
 
 from spsp_msgs.msg import RobotState, RobotStateArray, StaticEntities, StaticEntity
-from spsp_sim.reports import Landmark, RobotReport
-from spsp_sim.state import SwarmState
-from spsp_sim.topics import ARENA_FRAME
+from spsp_ros.topics import ARENA_FRAME
+
+
+class WorldState(Protocol):
+    """The fields of `spsp_sim.state.SwarmState` read here ([B, ...] tensors; B = 1 used)."""
+
+    pos: Any
+    vel: Any
+    radius: Any
+    role: Any
+    exists: Any
+    alive: Any
+    landmark_pos: Any
+    landmark_radius: Any
+    landmark_kind: Any
+    landmark_exists: Any
+
+
+@dataclass(frozen=True)
+class RobotReport:
+    """A robot's state as the swarm reports it (RobotState without the ROS types)."""
+
+    robot_id: int
+    role: int
+    alive: bool
+    x: float
+    y: float
+    vx: float
+    vy: float
+    radius: float
+
+    @property
+    def finite(self) -> bool:
+        return all(map(math.isfinite, (self.x, self.y, self.vx, self.vy, self.radius)))
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """A food location or obstacle (arena units)."""
+
+    kind: int
+    x: float
+    y: float
+    radius: float
 
 
 def robot_states_message(
@@ -46,7 +93,7 @@ def _xy(vector) -> tuple[float, float]:
     return vector.x, vector.y
 
 
-def state_reports(state: SwarmState) -> list[RobotReport]:
+def state_reports(state: WorldState) -> list[RobotReport]:
     """Every slot of environment 0 that holds a robot (exists), as reports."""
     pos, vel = state.pos[0].tolist(), state.vel[0].tolist()
     radius, role = state.radius[0].tolist(), state.role[0].tolist()
@@ -58,7 +105,7 @@ def state_reports(state: SwarmState) -> list[RobotReport]:
     ]
 
 
-def states_message(state: SwarmState, tick: int, stamp: Time, episode: int = 1) -> RobotStateArray:
+def states_message(state: WorldState, tick: int, stamp: Time, episode: int = 1) -> RobotStateArray:
     """The simulated world's robots (environment 0) as one states message."""
     return robot_states_message(state_reports(state), tick, stamp, episode)
 
@@ -76,7 +123,7 @@ def landmarks_message(
     return msg
 
 
-def entities_message(state: SwarmState, episode: int, stamp: Time) -> StaticEntities:
+def entities_message(state: WorldState, episode: int, stamp: Time) -> StaticEntities:
     """The simulated world's food or obstacles (environment 0)."""
     kinds, radii = state.landmark_kind[0].tolist(), state.landmark_radius[0].tolist()
     exists = state.landmark_exists[0].tolist()

@@ -18,7 +18,7 @@ import rclpy
 from rclpy.duration import Duration
 from std_msgs.msg import Bool
 
-from spsp_sim import qos, topics
+from spsp_ros import qos, topics
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -39,10 +39,10 @@ from spsp_bridge.robot_channel import CAUGHT, ESTOP, FINISHED, NOT_STARTED, OK, 
 from spsp_bridge.safety import SafetyLimits
 from spsp_bridge.velocity_estimate import VelocityEstimator
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
+from spsp_ros import qos, topics
+from spsp_ros.convert import Landmark, RobotReport, landmarks_message, robot_states_message
 from spsp_sim import constants as C
-from spsp_sim import qos, topics
-from spsp_sim.reports import Landmark, RobotReport, assemble_state
-from spsp_sim.ros_convert import landmarks_message, robot_states_message
+from spsp_sim.reports import assemble_state
 from spsp_sim.tasks import make_task
 
 ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}

@@ -1,9 +1,9 @@
 """Start a simulated swarm: the sim node and one policy node per robot, as separate processes.
 
-    ros2 run spsp_sim swarm --task food --robots 6 --weights weights/spsp-food-6.safetensors \\
+    ros2 run spsp_bringup swarm --task food --robots 6 --weights weights/spsp-food-6.safetensors \\
         --episodes 5 --record runs/bags/demo
-    ros2 run spsp_sim swarm --backend bridge --robots 3 --weights ...   # fake robots
-    ros2 run spsp_sim swarm --backend bridge --real-robots --bridge-params fleet.yaml ...
+    ros2 run spsp_bringup swarm --backend bridge --robots 3 --weights ...   # fake robots
+    ros2 run spsp_bringup swarm --backend bridge --real-robots --bridge-params fleet.yaml ...
 
 Each process starts with `ros2 run`, as a launch file would: the sim node, then
 `policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot,
@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from spsp_sim import topics
+from spsp_ros import topics
 
 
 @dataclass
@@ -175,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
     import rclpy
 
     from spsp_msgs.msg import EpisodeStatus
-    from spsp_sim import qos
+    from spsp_ros import qos
 
     episodes = EpisodePrinter()
     interrupted = False

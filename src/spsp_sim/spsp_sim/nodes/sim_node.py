@@ -31,11 +31,11 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
 
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
+from spsp_ros import qos, topics
+from spsp_ros.convert import entities_message, states_message
+from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
-from spsp_sim import qos, topics
-from spsp_sim.executors import ros_node, spin_until
 from spsp_sim.pymunk_world import PymunkSwarmWorld
-from spsp_sim.ros_convert import entities_message, states_message
 from spsp_sim.tasks import make_task
 
 

@@ -1,0 +1,1 @@
+"""Bringing a swarm up: the launcher (`ros2 run spsp_bringup swarm`) and the demo."""

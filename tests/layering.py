@@ -1,0 +1,189 @@
+"""The project's import graph, read from the sources (no imports run), and its rules.
+
+Layers, bottom to top (README, "Layers"):
+
+| layer   | modules                                                      | may import           |
+|---------|--------------------------------------------------------------|----------------------|
+| core    | spsp_sim, spsp_policy, spsp_bridge, except their `nodes`     | core; no ROS at all  |
+| ros     | spsp_ros (topics, QoS, conversion, lifecycle)                | ros; ROS libraries   |
+| nodes   | spsp_sim.nodes, spsp_policy.nodes, spsp_bridge.nodes         | core, ros, nodes     |
+| bringup | spsp_bringup (launcher, demo)                                | everything           |
+
+Each colcon package's package.xml must declare, as exec_depend, exactly the packages its code
+imports: other spsp packages, ROS packages and Python libraries (by their rosdep keys).
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+LAYERS = ("core", "ros", "nodes", "bringup")
+MAY_IMPORT = {
+    "core": {"core"},
+    "ros": {"ros"},
+    "nodes": {"core", "ros", "nodes"},
+    "bringup": set(LAYERS),
+}
+ROS_LIBRARIES = {"rclpy", "builtin_interfaces", "rosidl_runtime_py", "ament_index_python"}
+PYTHON_KEYS = {  # import name -> rosdep key, as package.xml names a Python library
+    "torch": "python3-torch",
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "yaml": "python3-yaml",
+    "pymunk": "python3-pymunk",
+    "safetensors": "python3-safetensors",
+    "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",
+    "tensorboard": "python3-tensorboard",
+    "rosbags": "python3-rosbags",
+    "mcap": "python3-mcap",
+}
+
+
+def is_ros(top: str) -> bool:
+    """A top-level module that only a ROS install provides (messages, rclpy, rosidl, ...)."""
+    return top in ROS_LIBRARIES or top.endswith("_msgs") or top.startswith(("rosidl", "rcl"))
+
+
+@dataclass(frozen=True)
+class Import:
+    module: str  # the importing module
+    target: str  # the imported module, absolute
+    line: int
+
+
+def package_of(module: str) -> str:
+    return module.split(".")[0]
+
+
+def layer_of(module: str) -> str | None:
+    """The layer of a project module, None for anything else."""
+    parts = module.split(".")
+    if parts[0] == "spsp_ros":
+        return "ros"
+    if parts[0] == "spsp_bringup":
+        return "bringup"
+    if parts[0] in ("spsp_sim", "spsp_policy", "spsp_bridge"):
+        return "nodes" if len(parts) > 1 and parts[1] == "nodes" else "core"
+    return None
+
+
+def source_modules(src: Path) -> dict[str, Path]:
+    """Every Python module of the colcon packages under `src`, by dotted name."""
+    found: dict[str, Path] = {}
+    for package_xml in sorted(src.glob("*/package.xml")):
+        root = package_xml.parent
+        for path in sorted(root.glob(f"{root.name}/**/*.py")):
+            parts = list(path.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            found[".".join(parts)] = path
+    return found
+
+
+def _type_checking_only(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def imports_of(module: str, path: Path) -> list[Import]:
+    """The modules `module` imports, at any depth of its code (functions included), except
+    under `if TYPE_CHECKING:`."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    is_package = path.name == "__init__.py"
+    found: list[Import] = []
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _type_checking_only(node):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import):
+            found.extend(Import(module, a.name, node.lineno) for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split(".")
+                base = base if is_package else base[:-1]
+                base = base[: len(base) - node.level + 1]
+                target = ".".join([*base, node.module] if node.module else base)
+            else:
+                target = node.module or ""
+            found.append(Import(module, target, node.lineno))
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return found
+
+
+def layer_violations(src: Path) -> list[str]:
+    """Imports that run against the layering, one line each."""
+    problems = []
+    for module, path in source_modules(src).items():
+        layer = layer_of(module)
+        for imp in imports_of(module, path):
+            top = package_of(imp.target)
+            where = f"{path.relative_to(src.parent)}:{imp.line}: {module} ({layer})"
+            target_layer = layer_of(imp.target)
+            if target_layer is not None and target_layer not in MAY_IMPORT[layer]:
+                problems.append(f"{where} imports {imp.target} ({target_layer})")
+            elif layer == "core" and (is_ros(top) or top in ("spsp_ros", "spsp_bringup")):
+                problems.append(f"{where} imports ROS module {imp.target}")
+    return problems
+
+
+def exec_depends(package_xml: Path) -> set[str]:
+    root = ET.parse(package_xml).getroot()
+    return {e.text.strip() for tag in ("exec_depend", "depend") for e in root.iter(tag) if e.text}
+
+
+def needed_depends(src: Path, package: str) -> dict[str, str]:
+    """What a package's code imports from outside itself and the standard library, as
+    package.xml keys, each with one place that imports it."""
+    needed: dict[str, str] = {}
+    for module, path in source_modules(src).items():
+        if package_of(module) != package:
+            continue
+        for imp in imports_of(module, path):
+            top = package_of(imp.target)
+            if top == package or top in sys.stdlib_module_names or top == "__future__":
+                continue
+            key = PYTHON_KEYS.get(top, top)
+            needed.setdefault(key, f"{path.relative_to(src.parent)}:{imp.line}")
+    return needed
+
+
+def started_packages(src: Path, package: str) -> set[str]:
+    """The spsp packages whose executables a package starts by name (`ros2 run <pkg> ...`)."""
+    names = {xml.parent.name for xml in src.glob("*/package.xml")} - {package}
+    found = set()
+    for module, path in source_modules(src).items():
+        if package_of(module) == package:
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Constant) and node.value in names:
+                    found.add(node.value)
+    return found
+
+
+def dependency_problems(src: Path) -> list[str]:
+    """Differences between each Python package's package.xml and what its code imports (or,
+    for another spsp package, starts)."""
+    problems = []
+    for package_xml in sorted(src.glob("*/package.xml")):
+        package = package_xml.parent.name
+        if not (package_xml.parent / "setup.py").exists():
+            continue  # ament_cmake (spsp_msgs): its dependencies are its .msg files'
+        declared, needed = exec_depends(package_xml), needed_depends(src, package)
+        needed.update({p: "started with ros2 run" for p in started_packages(src, package)})
+        for key, where in sorted(needed.items()):
+            if key not in declared:
+                problems.append(f"{package}: {where} imports {key}, not an exec_depend")
+        for key in sorted(declared - needed.keys()):
+            problems.append(f"{package}: exec_depend {key} is imported nowhere")
+    return problems
