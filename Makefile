@@ -25,12 +25,15 @@ DEMO_ARGS ?=
 demo: setup
 	@$(ENV) python -m spsp_bringup.demo $(DEMO_ARGS)
 
-## bench: every benchmark, figures printed as markdown tables (installs the bench extras);
+## bench: every benchmark, figures printed as markdown tables (installs the bench extras); each
+## rewrites its own section of docs/benchmarks.md (table, command, date, machine);
 ## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency)
 BENCH ?= sim_throughput ppo_throughput swarm_latency
+BENCH_PAGE ?= docs/benchmarks.md
 bench:
 	@tools/bootstrap.sh bench
-	@$(ENV) for b in $(BENCH); do echo "== bench/$$b.py"; python bench/$$b.py || exit 1; done
+	@$(ENV) for b in $(BENCH); do echo "== bench/$$b.py"; \
+	  python bench/$$b.py --markdown $(BENCH_PAGE) || exit 1; done
 
 clean:
 	rm -rf build install log

@@ -12,6 +12,7 @@ threads torch slows down many times over whenever another process holds a core o
 machines) and the same allocator setting (spsp_sim.runtime).
 
     make bench     # or: python bench/sim_throughput.py [--seconds 0.5] [--rounds 3] [--threads 1]
+    python bench/sim_throughput.py --markdown docs/benchmarks.md   # also rewrite its section
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import statistics
 import time
 from collections.abc import Callable
 
+import report
 import torch
 from peers import pettingzoo_simple_spread_steps_per_s, vmas_simple_spread_steps_per_s
 
@@ -78,16 +80,7 @@ def interleaved_medians(
     return {name: statistics.median(values) for name, values in samples.items()}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=0.5, help="timed seconds per round")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds per cell")
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
-    parser.add_argument("--batches", type=int, nargs="+", default=BATCHES)
-    args = parser.parse_args()
-    configure_simulation_process(args.threads)
-
+def measure(args: argparse.Namespace) -> None:
     columns: dict[str, Callable[[int, int], float]] = {
         "spsp food": lambda n, b: spsp_steps_per_s(FoodCollection(n), b, args.seconds),
         "spsp wolves": lambda n, b: spsp_steps_per_s(wolves_task(n), b, args.seconds),
@@ -117,6 +110,22 @@ def main() -> None:
         food = pymunk_steps_per_s(FoodCollection(n), args.seconds * args.rounds)
         wolves = pymunk_steps_per_s(wolves_task(n), args.seconds * args.rounds)
         print(f"| {n} | {food:,.0f} | {wolves:,.0f} |", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=0.5, help="timed seconds per round")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds per cell")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
+    parser.add_argument("--batches", type=int, nargs="+", default=BATCHES)
+    report.add_markdown_option(parser)
+    args = parser.parse_args()
+    configure_simulation_process(args.threads)
+    run = report.Run("sim_throughput", threads=f"{torch.get_num_threads()} thread(s)")
+    with run.capture():
+        measure(args)
+    run.write(args.markdown)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ memory of each policy node. The policy is an untrained SPSP network of the shipp
 cost of a tick does not depend on what the weights learned.
 
     python bench/swarm_latency.py [--robots 3 6 12 24] [--method spsp] [--executor events single]
+    python bench/swarm_latency.py --markdown docs/benchmarks.md   # also rewrite its section
 
 With two executors (`spsp_ros.lifecycle`) each size runs with both, one after the other, so the
 rows compare on the same machine state.
@@ -24,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import report
 import torch
 from ament_index_python.packages import get_package_prefix
 
@@ -96,13 +98,7 @@ def run(robots: int, weights: Path, domain: int, workdir: Path, executor: str) -
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24])
-    parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
-    parser.add_argument("--domain", type=int, default=77, help="private ROS_DOMAIN_ID")
-    parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
-    args = parser.parse_args()
+def measure(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
         torch.manual_seed(0)
@@ -119,6 +115,22 @@ def main() -> None:
                 r = run(robots, weights, args.domain, workdir, executor)
                 print(f"| {r['robots']} | {executor} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | "
                       f"{r['ticks_per_s']:.1f} | {r['rss_mib']:.0f} |", flush=True)  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24])
+    parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
+    parser.add_argument("--domain", type=int, default=77, help="private ROS_DOMAIN_ID")
+    parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
+    report.add_markdown_option(parser)
+    args = parser.parse_args()
+    # the policy nodes set no thread count: each runs torch's default, this process's too
+    threads = f"policy nodes at torch's default of {torch.get_num_threads()} thread(s) each"
+    bench = report.Run("swarm_latency", threads=threads)
+    with bench.capture():
+        measure(args)
+    bench.write(args.markdown)
 
 
 if __name__ == "__main__":

@@ -41,7 +41,8 @@ def test_features_are_relative_and_padding_is_zero() -> None:
 
 def test_caught_sheep_stay_visible_with_life_state_zero() -> None:
     state = wolves_scene([(0.0, 0.0), (0.5, 0.5), (-0.5, 0.5)], [(0.1, 0.0)], [])
-    WolvesPredation(3, 1, 0).outcome(state)
+    task = WolvesPredation(3, 1, 0)
+    task.apply_outcome(state, task.outcome(state))
     obs = build_observations(state)
     assert obs.heterogeneous_mask[0, 0, 0]
     assert obs.heterogeneous[0, 0, 0, 4] == 0.0

@@ -10,7 +10,14 @@ from sim_scenes import food_scene, wolves_scene
 
 from spsp_sim import constants as C
 from spsp_sim.batched_env import BatchedSwarmEnv
-from spsp_sim.tasks import FoodCollection, WolvesPredation, matched_food_distances
+from spsp_sim.curriculum import Curriculum
+from spsp_sim.tasks import (
+    REAL_TASK,
+    FoodCollection,
+    TaskStage,
+    WolvesPredation,
+    matched_food_distances,
+)
 
 
 @pytest.mark.parametrize("n", [2, 3, 5, 7])
@@ -49,7 +56,10 @@ def test_food_success_needs_every_match_below_threshold() -> None:
 
 def test_wolf_catch_rewards_every_wolf_and_removes_the_sheep() -> None:
     state = wolves_scene([(0.0, 0.0), (-0.6, 0.6), (0.6, -0.6)], [(0.12, 0.0)], [])
-    outcome = WolvesPredation(3, 1, 0).outcome(state)
+    task = WolvesPredation(3, 1, 0)
+    outcome = task.outcome(state)
+    assert state.alive[0, 3], "outcome() must not change the state"
+    task.apply_outcome(state, outcome)
     assert torch.equal(outcome.captures, torch.tensor([1]))
     assert torch.allclose(outcome.reward, torch.full((1, 3), C.CATCH_REWARD))
     assert not state.alive[0, 3] and state.exists[0, 3]
@@ -73,23 +83,46 @@ def test_training_curriculum_scales_collision_penalty_and_prey_escape() -> None:
     )
     task = WolvesPredation(3, 1, 2)
     full_escape = task.scripted_forces(state)
-    task.collision_penalty, task.prey_accel_scale = 0.25, 0.5
-    assert torch.allclose(task.outcome(state).reward, torch.tensor([[-0.25, -0.25, -0.25]]))
+    stage = Curriculum(0.0, 0.0, env_steps=1000).stage(250)  # a quarter of the way
+    assert stage == TaskStage(collision_penalty_scale=0.25, prey_accel_scale=0.25)
+    stage = TaskStage(collision_penalty_scale=0.25, prey_accel_scale=0.5)
+    assert torch.allclose(task.outcome(state, stage).reward, torch.tensor([[-0.25] * 3]))
     assert full_escape[0, 3].norm() > 0
-    assert torch.allclose(task.scripted_forces(state), 0.5 * full_escape)
+    assert torch.allclose(task.scripted_forces(state, stage), 0.5 * full_escape)
+    assert torch.equal(task.scripted_forces(state), full_escape), "the task is not changed"
     food = FoodCollection(3)
-    food.collision_penalty = 0.0
     scene = food_scene(
         [(0.0, 0.0), (0.09, 0.0), (0.5, 0.5)], [(0.0, 0.0), (0.09, 0.0), (0.5, 0.5)]
     )
-    assert torch.allclose(food.outcome(scene).reward, torch.zeros(1, 3), atol=1e-6)
+    no_penalty = TaskStage(collision_penalty_scale=0.0)
+    assert torch.allclose(food.outcome(scene, no_penalty).reward, torch.zeros(1, 3), atol=1e-6)
+    assert Curriculum().stage(0) == REAL_TASK == Curriculum(0.5, 0.5, 100).stage(100)
+
+
+def test_rewards_and_time_limit_are_constructor_arguments() -> None:
+    state = wolves_scene(
+        [(0.0, 0.0), (0.3, 0.0), (0.5, 0.26)], [(0.62, 0.26)], [(0.5, 0.5), (-0.5, 0.5)]
+    )  # wolf 2 touches the sheep and an obstacle
+    task = WolvesPredation(3, 1, 2, collision_penalty=0.5, catch_reward=4.0, max_steps=7)
+    assert torch.allclose(task.outcome(state).reward, torch.tensor([[4.0, 4.0, 3.5]]))
+    assert task.time_up(torch.tensor([6, 7, 8])).tolist() == [False, True, True]
+    assert not WolvesPredation(max_steps=0).time_up(torch.tensor([10**6])).any()
+    food = FoodCollection(2, success_distance=0.2)
+    assert food.outcome(food_scene([(0.0, 0.0), (0.5, 0.5)], [(0.0, 0.15), (0.5, 0.5)])).success
+    env = BatchedSwarmEnv(FoodCollection(3, max_steps=4), num_envs=2, seed=0)
+    dones = [bool(env.step(torch.zeros(2, 3, dtype=torch.long)).done.all()) for _ in range(4)]
+    assert dones == [False, False, False, True]
+    with pytest.raises(ValueError, match="collision_penalty"):
+        FoodCollection(3, collision_penalty=-1.0)
+    with pytest.raises(ValueError, match="prey_accel_start"):
+        Curriculum(prey_accel_start=1.5)
 
 
 def test_caught_sheep_leave_the_physics() -> None:
     env = BatchedSwarmEnv(WolvesPredation(3, 1, 0), num_envs=1, seed=0)
     env.state.pos[0] = torch.tensor([[0.0, 0.0], [-0.6, 0.6], [0.6, -0.6], [0.1, 0.0]])
     env.state.vel.zero_()
-    env.task.outcome(env.state)  # the first wolf touches the sheep
+    env.task.apply_outcome(env.state, env.task.outcome(env.state))  # the first wolf touches it
     assert not env.state.alive[0, 3]
     frozen = env.state.pos[0, 3].clone()
     for _ in range(5):

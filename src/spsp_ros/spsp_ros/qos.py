@@ -1,6 +1,6 @@
 """QoS of every swarm topic (the ROS layer): one place, shared by all nodes and tools.
 
-See the table in the README ("Topic graph") for why each topic has the profile it has.
+See the table in docs/ros.md ("Topic graph") for why each topic has the profile it has.
 """
 
 from __future__ import annotations

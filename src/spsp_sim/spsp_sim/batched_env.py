@@ -11,11 +11,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import physics_step
-from spsp_sim.state import SwarmState
-from spsp_sim.tasks import StepOutcome, Task
+from spsp_sim.tasks import REAL_TASK, StepOutcome, Task, TaskStage, mean_learner_reward
 
 
 @dataclass
@@ -31,24 +29,14 @@ class StepResult:
     episode_captures: Tensor  # [B] sheep caught during the episode
 
 
-def mean_learner_reward(state: SwarmState, reward: Tensor) -> Tensor:
-    """[B] the mean reward over the learners present (the paper's per-step reward)."""
-    present = state.exists[:, : state.num_learners]
-    return (reward * present).sum(-1) / present.sum(-1).clamp_min(1)
-
-
 class BatchedSwarmEnv:
-    """B environments of `task` on `device`, seeded with `seed`."""
+    """B environments of `task` on `device`, seeded with `seed`; episodes end when the task
+    says so (`Task.episode_done`: success or its time limit)."""
 
     def __init__(
-        self,
-        task: Task,
-        num_envs: int,
-        device: torch.device | str = "cpu",
-        seed: int = 0,
-        max_steps: int = C.MAX_EPISODE_STEPS,
+        self, task: Task, num_envs: int, device: torch.device | str = "cpu", seed: int = 0
     ) -> None:
-        self.task, self.num_envs, self.max_steps = task, num_envs, max_steps
+        self.task, self.num_envs = task, num_envs
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -67,19 +55,22 @@ class BatchedSwarmEnv:
     def observe(self) -> Observation:
         return build_observations(self.state)
 
-    def step_physics(self, actions: Tensor) -> StepOutcome:
+    def step_physics(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepOutcome:
         """Advance every environment one step, without resetting finished ones."""
-        forces = self.task.action_forces(self.state, actions.to(self.device))
+        forces = self.task.action_forces(self.state, actions.to(self.device), stage)
         physics_step(self.state, forces, self.task.obstacles_collide)
         self.state.step += 1
-        return self.task.outcome(self.state)
+        outcome = self.task.outcome(self.state, stage)
+        self.task.apply_outcome(self.state, outcome)
+        return outcome
 
-    def step(self, actions: Tensor) -> StepResult:
-        """actions: [B, n] discrete action indices of the learner slots."""
-        outcome = self.step_physics(actions)
+    def step(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepResult:
+        """actions: [B, n] discrete action indices of the learner slots; `stage`: where a
+        training curriculum has brought the task (evaluation uses the real task)."""
+        outcome = self.step_physics(actions, stage)
         self.episode_reward += mean_learner_reward(self.state, outcome.reward)
         self.episode_captures += outcome.captures
-        done = outcome.success | (self.state.step >= self.max_steps)
+        done = self.task.episode_done(self.state, outcome)
         result = StepResult(
             observation=None,  # type: ignore[arg-type] - set below, after the resets
             reward=outcome.reward,

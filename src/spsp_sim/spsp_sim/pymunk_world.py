@@ -20,7 +20,7 @@ from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import next_velocity
 from spsp_sim.state import SwarmState
-from spsp_sim.tasks import StepOutcome, Task
+from spsp_sim.tasks import StepOutcome, Task, mean_learner_reward
 
 SUBSTEPS = 10  # pymunk steps per environment step
 _WALL_THICKNESS = 0.5  # m, static boxes outside the arena
@@ -92,7 +92,8 @@ class PymunkSwarmWorld:
         self.state = state.clone() if state is not None else self.task.sample(1, self.generator)
         self.episode_reward = 0.0
         self.episode_captures = 0
-        self.success = False
+        self.success = self.done = False
+        self.step_reward = 0.0
         self._build_space()
         return self.observe()
 
@@ -132,19 +133,13 @@ class PymunkSwarmWorld:
         self._read_back()
         self.state.step += 1
         outcome = self.task.outcome(self.state)
+        self.task.apply_outcome(self.state, outcome)
         for i, body in enumerate(self.bodies):
             if body is not None and not self.state.alive[0, i]:
                 self._remove_body(i)  # caught sheep leave play
-        n = self.state.num_learners
-        present = self.state.exists[0, :n]
-        self.episode_reward += float(
-            (outcome.reward[0] * present).sum() / max(int(present.sum()), 1)
-        )
+        self.step_reward = float(mean_learner_reward(self.state, outcome.reward)[0])
+        self.episode_reward += self.step_reward
         self.episode_captures += int(outcome.captures[0])
         self.success = bool(outcome.success[0])
+        self.done = bool(self.task.episode_done(self.state, outcome)[0])
         return outcome
-
-    @property
-    def done(self) -> bool:
-        """The episode ended: solved, or the step limit reached."""
-        return self.success or int(self.state.step[0]) >= C.MAX_EPISODE_STEPS

@@ -38,43 +38,97 @@ def _uniform(shape: tuple[int, ...], half_side: Tensor | float, gen: torch.Gener
     return (torch.rand(*shape, 2, generator=gen, device=gen.device) * 2.0 - 1.0) * half_side
 
 
+@dataclass(frozen=True)
+class TaskStage:
+    """Where a training curriculum has brought the task: fractions of the real task's collision
+    penalty and of the prey's escape acceleration. The default is the real task, which
+    evaluation, the sim node and the bridge always use (`spsp_sim.curriculum` makes others)."""
+
+    collision_penalty_scale: float = 1.0
+    prey_accel_scale: float = 1.0
+
+
+REAL_TASK = TaskStage()
+
+
 @dataclass
 class StepOutcome:
-    """What the task logic says about one step."""
+    """What the task logic says about one step (computed without changing the state)."""
 
     reward: Tensor  # [B, n] per learner slot (0 for empty slots)
     success: Tensor  # [B] bool
     captures: Tensor  # [B] long, sheep caught during this step
+    caught: Tensor  # [B, N - n] bool, scripted agents caught during this step
+
+
+def mean_learner_reward(state: SwarmState, reward: Tensor) -> Tensor:
+    """[B] the mean reward over the learners present (the paper's per-step reward): the one
+    definition the batched env, the pymunk world, the sim node and the bridge report."""
+    present = state.exists[:, : state.num_learners]
+    return (reward * present).sum(-1) / present.sum(-1).clamp_min(1)
 
 
 class Task(ABC):
-    """A scenario: layout at reset, scripted agents' forces, rewards and success."""
+    """A scenario: layout at reset, scripted agents' forces, rewards, success and time limit.
+
+    Rewards and the time limit are constructor arguments with the paper's values as defaults.
+    A step is `action_forces` -> physics -> `outcome` (pure) -> `apply_outcome` (catches) ->
+    `episode_done`.
+    """
 
     name: str
     learner_role: int
     obstacles_collide: bool
     num_actions: int
-    collision_penalty: float
-    """per colliding partner per step; training may ramp it up (PPO's collision curriculum),
-    evaluation and deployment always use C.COLLISION_PENALTY"""
 
-    def __init__(self, noop_action: bool = False) -> None:
+    def __init__(
+        self,
+        noop_action: bool = False,
+        collision_penalty: float = C.COLLISION_PENALTY,
+        max_steps: int = C.MAX_EPISODE_STEPS,
+    ) -> None:
+        if collision_penalty < 0:
+            raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
+        if max_steps < 0:
+            raise ValueError(f"max_steps must be >= 0 (0: no limit), got {max_steps}")
         self.num_actions = C.NUM_ACTIONS_WITH_NOOP if noop_action else C.NUM_ACTIONS
-        self.collision_penalty = C.COLLISION_PENALTY
+        self.collision_penalty = collision_penalty
+        """per colliding partner per step"""
+        self.max_steps = max_steps
+        """episode time limit in steps; 0: none (a hardware run ends on success only)"""
 
     @abstractmethod
     def sample(self, num_envs: int, gen: torch.Generator) -> SwarmState:
         """Fresh episode layouts for `num_envs` environments, on the generator's device."""
 
     @abstractmethod
-    def scripted_forces(self, state: SwarmState) -> Tensor:
+    def scripted_forces(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> Tensor:
         """[B, N, 2] forces of the non-learning agents (zero in learner slots)."""
 
     @abstractmethod
-    def outcome(self, state: SwarmState) -> StepOutcome:
-        """Rewards and success after a physics step; applies catches to `state` in place."""
+    def outcome(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> StepOutcome:
+        """Rewards, success and catches after a physics step; `state` is not changed."""
 
-    def action_forces(self, state: SwarmState, actions: Tensor) -> Tensor:
+    def apply_outcome(self, state: SwarmState, outcome: StepOutcome) -> None:
+        """Caught agents stop where they are and leave play (alive = False)."""
+        n = state.num_learners
+        if outcome.caught.numel():
+            state.alive[:, n:] &= ~outcome.caught
+            state.vel[:, n:] = torch.where(outcome.caught[..., None], 0.0, state.vel[:, n:])
+
+    def time_up(self, step: Tensor) -> Tensor:
+        """[B] bool: the time limit is reached at these step counts."""
+        if self.max_steps == 0:
+            return torch.zeros_like(step, dtype=torch.bool)
+        return step >= self.max_steps
+
+    def episode_done(self, state: SwarmState, outcome: StepOutcome) -> Tensor:
+        """[B] bool: the episode ends after this step (solved, or out of time)."""
+        return outcome.success | self.time_up(state.step)
+
+    def action_forces(
+        self, state: SwarmState, actions: Tensor, stage: TaskStage = REAL_TASK
+    ) -> Tensor:
         """[B, N, 2] forces of the learners' discrete actions [B, n], plus the scripted ones."""
         if actions.shape != (state.num_envs, state.num_learners):
             raise ValueError(
@@ -87,7 +141,7 @@ class Task(ABC):
         n = state.num_learners
         learner = table[actions.long()] * state.accel[:, :n, None]
         learner = torch.where(state.moving[:, :n, None], learner, 0.0)
-        forces = self.scripted_forces(state)
+        forces = self.scripted_forces(state, stage)
         forces[:, :n] = learner
         return forces
 
@@ -157,8 +211,17 @@ class FoodCollection(Task):
     learner_role = C.ROLE_SHEEP
     obstacles_collide = False
 
-    def __init__(self, num_sheep: Count = 3, noop_action: bool = False) -> None:
-        super().__init__(noop_action)
+    def __init__(
+        self,
+        num_sheep: Count = 3,
+        noop_action: bool = False,
+        collision_penalty: float = C.COLLISION_PENALTY,
+        max_steps: int = C.MAX_EPISODE_STEPS,
+        success_distance: float = C.FOOD_SUCCESS_DISTANCE,
+    ) -> None:
+        super().__init__(noop_action, collision_penalty, max_steps)
+        self.success_distance = success_distance
+        """m: every matched sheep-food distance below it is a success"""
         self.num_sheep = num_sheep
         self.slots = _count_range(num_sheep)[1]
 
@@ -174,19 +237,19 @@ class FoodCollection(Task):
         s.landmark_kind[:] = C.KIND_FOOD
         return s
 
-    def scripted_forces(self, state: SwarmState) -> Tensor:
+    def scripted_forces(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> Tensor:
         return torch.zeros_like(state.pos)
 
-    def outcome(self, state: SwarmState) -> StepOutcome:
+    def outcome(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> StepOutcome:
         mean, worst = matched_food_distances(state)
-        reward = -mean.to(state.pos.dtype)[:, None] - self.collision_penalty * (
-            self._collision_counts(state)
-        )
+        penalty = self.collision_penalty * stage.collision_penalty_scale
+        reward = -mean.to(state.pos.dtype)[:, None] - penalty * self._collision_counts(state)
         n = state.num_learners
         reward = torch.where(state.exists[:, :n], reward, 0.0)
         matched_any = state.exists[:, :n].any(-1) & state.landmark_exists.any(-1)
-        success = matched_any & (worst < C.FOOD_SUCCESS_DISTANCE)
-        return StepOutcome(reward, success, torch.zeros_like(state.step))
+        success = matched_any & (worst < self.success_distance)
+        caught = torch.zeros_like(state.exists[:, n:])
+        return StepOutcome(reward, success, torch.zeros_like(state.step), caught)
 
 
 class WolvesPredation(Task):
@@ -202,15 +265,17 @@ class WolvesPredation(Task):
         num_sheep: Count = 1,
         num_obstacles: Count = 2,
         noop_action: bool = False,
+        collision_penalty: float = C.COLLISION_PENALTY,
+        max_steps: int = C.MAX_EPISODE_STEPS,
+        catch_reward: float = C.CATCH_REWARD,
     ) -> None:
-        super().__init__(noop_action)
+        super().__init__(noop_action, collision_penalty, max_steps)
+        self.catch_reward = catch_reward
+        """to every wolf, per sheep caught"""
         self.num_wolves, self.num_sheep, self.num_obstacles = num_wolves, num_sheep, num_obstacles
         self.wolf_slots = _count_range(num_wolves)[1]
         self.sheep_slots = _count_range(num_sheep)[1]
         self.obstacle_slots = _count_range(num_obstacles)[1]
-        self.prey_accel_scale = 1.0
-        """fraction of the prey's acceleration its escape uses; training may ramp it up (PPO's
-        curriculum), evaluation and deployment always use 1"""
 
     def _place_obstacles(self, s: SwarmState, counts: Tensor, gen: torch.Generator) -> None:
         tries = 64
@@ -262,7 +327,7 @@ class WolvesPredation(Task):
         self._place_agents(s, gen)
         return s
 
-    def scripted_forces(self, state: SwarmState) -> Tensor:
+    def scripted_forces(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> Tensor:
         n = state.num_learners
         forces = torch.zeros_like(state.pos)
         if state.pos.shape[1] == n:
@@ -270,11 +335,11 @@ class WolvesPredation(Task):
         sheep, wolves = state.pos[:, n:], state.pos[:, :n]
         seen = state.distances().agent_agent[:, n:, :n] <= C.OBSERVATION_RADIUS
         seen &= state.moving[:, None, :n]
-        escape = escape_forces(sheep, wolves, seen, state.accel[:, n:] * self.prey_accel_scale)
+        escape = escape_forces(sheep, wolves, seen, state.accel[:, n:] * stage.prey_accel_scale)
         forces[:, n:] = torch.where(state.moving[:, n:, None], escape, 0.0)
         return forces
 
-    def outcome(self, state: SwarmState) -> StepOutcome:
+    def outcome(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> StepOutcome:
         n = state.num_learners
         dist = state.distances()
         reach = state.radius[:, :n, None] + state.radius[:, None, n:]
@@ -290,23 +355,22 @@ class WolvesPredation(Task):
         ]
         hits = hits.sum(-1) * state.moving[:, :n]
         collisions = self._collision_counts(state) + hits
-        reward = C.CATCH_REWARD * captures[:, None].to(state.pos.dtype)
-        reward = reward - self.collision_penalty * collisions
+        reward = self.catch_reward * captures[:, None].to(state.pos.dtype)
+        reward = reward - self.collision_penalty * stage.collision_penalty_scale * collisions
         reward = torch.where(state.exists[:, :n], reward, 0.0)
-
-        state.alive[:, n:] &= ~caught
-        state.vel[:, n:] = torch.where(caught[..., None], 0.0, state.vel[:, n:])
-        success = ~state.moving[:, n:].any(-1)
-        return StepOutcome(reward, success, captures)
+        success = ~(state.moving[:, n:] & ~caught).any(-1)  # every sheep caught, now or before
+        return StepOutcome(reward, success, captures, caught)
 
 
 def make_task(
     name: str, n_agents: Count, n_sheep: Count = 1, n_obstacles: Count = 2,
-    noop_action: bool = False,
+    noop_action: bool = False, max_steps: int = C.MAX_EPISODE_STEPS,
 ) -> Task:  # fmt: skip
     """A task by name, as training, evaluation, the sim node and the bridge all choose it."""
     if name == "food":
-        return FoodCollection(n_agents, noop_action=noop_action)
+        return FoodCollection(n_agents, noop_action=noop_action, max_steps=max_steps)
     if name == "wolves":
-        return WolvesPredation(n_agents, n_sheep, n_obstacles, noop_action=noop_action)
+        return WolvesPredation(
+            n_agents, n_sheep, n_obstacles, noop_action=noop_action, max_steps=max_steps
+        )
     raise ValueError(f"unknown task {name!r}; choose food or wolves")

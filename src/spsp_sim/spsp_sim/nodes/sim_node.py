@@ -241,15 +241,16 @@ class SimNode(Node):
             if self.commands and all(i in self.commands for i in self.live_robots()):
                 self.tick_latencies.append(self.last_command_at - self.tick_started)
             self.commands.clear()
-        outcome = self.world.step(actions, forces)
+        self.world.step(actions, forces)
         self.sim_steps += 1
         status = EpisodeStatus()
         status.header.stamp, status.header.frame_id = self.sim_stamp(), topics.ARENA_FRAME
         status.task, status.episode = self.task_name, self.episode
         status.step = int(self.world.state.step[0])
-        present = self.world.state.exists[0, : self.n]
-        reward = float((outcome.reward[0] * present).sum() / max(int(present.sum()), 1))
-        status.step_reward, status.episode_reward = reward, self.world.episode_reward
+        status.step_reward, status.episode_reward = (
+            self.world.step_reward,
+            self.world.episode_reward,
+        )
         status.success, status.done = self.world.success, self.world.done
         status.captures = self.world.episode_captures
         status.agents_alive = len(self.live_robots())

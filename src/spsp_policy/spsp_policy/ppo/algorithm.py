@@ -1,0 +1,146 @@
+"""PPO's arithmetic as pure functions of plain tensors: GAE, the loss of eq. (5), sampling and
+reward scaling. Nothing here knows about networks, simulators or arguments, so each piece can be
+checked against numbers worked out by hand (tests/unit/test_ppo_math.py).
+
+Shapes: T rollout steps, B environments, n agents per environment (padded; `mask` marks the
+real ones), A actions.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+def gae(
+    rewards: Tensor,
+    values: Tensor,
+    dones: Tensor,
+    next_value: Tensor,
+    next_done: Tensor,
+    *,
+    gamma: float,
+    lam: float,
+) -> tuple[Tensor, Tensor]:
+    """Generalized advantage estimates and the returns they imply (advantages + values).
+
+    rewards, values: [T, B, n]. dones: [T, B] bool, True where step t's observation begins a new
+    episode (the step before it ended one), as in CleanRL. next_value [B, n] and next_done [B]
+    are the value and done of the observation after the last step: they bootstrap the tail.
+    """
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(next_value)
+    for t in reversed(range(rewards.shape[0])):
+        if t == rewards.shape[0] - 1:
+            nonterminal, next_values = (~next_done).float()[:, None], next_value
+        else:
+            nonterminal, next_values = (~dones[t + 1]).float()[:, None], values[t + 1]
+        delta = rewards[t] + gamma * next_values * nonterminal - values[t]
+        last = delta + gamma * lam * nonterminal * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+class PPOLoss(NamedTuple):
+    """The total loss of eq. (5) and its terms; approx_kl and clipfrac are diagnostics only."""
+
+    total: Tensor
+    policy: Tensor
+    value: Tensor
+    entropy: Tensor
+    approx_kl: Tensor
+    clipfrac: Tensor
+
+
+def ppo_loss(
+    logp: Tensor,
+    entropy: Tensor,
+    old_logp: Tensor,
+    advantages: Tensor,
+    values: Tensor,
+    old_values: Tensor,
+    returns: Tensor,
+    mask: Tensor,
+    semantic_loss: Tensor,
+    *,
+    clip_coef: float,
+    clip_value: bool,
+    vf_coef: float,
+    pi_coef: float,
+    ent_coef: float,
+    ds_coef: float,
+) -> PPOLoss:
+    """Eq. (5): L = vf_coef L_V + pi_coef L_pi - ent_coef H + ds_coef L_ds, over a minibatch.
+
+    Every tensor but semantic_loss (the scalar beta-VAE loss L_ds, 0 for TRANSFER) is one value
+    per agent, [M, n]; `mask` (1 for a real agent, 0 for padding) restricts every mean to the
+    real agents. The advantages are normalized over the minibatch's real agents here, so callers
+    pass them raw. With clip_value, the value loss is clipped around old_values as in CleanRL.
+    """
+    log_ratio = logp - old_logp
+    ratio = log_ratio.exp()
+    valid = mask.bool()
+    adv = (advantages - advantages[valid].mean()) / (advantages[valid].std() + 1e-8)
+    loss_pi = masked_mean(
+        torch.max(-adv * ratio, -adv * ratio.clamp(1 - clip_coef, 1 + clip_coef)), mask
+    )
+    if clip_value:
+        v_clipped = old_values + (values - old_values).clamp(-clip_coef, clip_coef)
+        loss_v = 0.5 * masked_mean(
+            torch.max((values - returns) ** 2, (v_clipped - returns) ** 2), mask
+        )
+    else:
+        loss_v = 0.5 * masked_mean((values - returns) ** 2, mask)
+    ent = masked_mean(entropy, mask)
+    total = vf_coef * loss_v + pi_coef * loss_pi - ent_coef * ent + ds_coef * semantic_loss
+    with torch.no_grad():
+        approx_kl = masked_mean((ratio - 1) - log_ratio, mask)
+        clipfrac = masked_mean(((ratio - 1).abs() > clip_coef).float(), mask)
+    return PPOLoss(total, loss_pi, loss_v, ent, approx_kl, clipfrac)
+
+
+def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
+    """Mean of x over mask's 1s (padded agents count for nothing); 0 when the mask is empty."""
+    return (x * mask).sum() / mask.sum().clamp_min(1)
+
+
+def sample_actions(logits: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    """Categorical sample [B, n] from logits [B, n, A]."""
+    probs = torch.softmax(logits, dim=-1)
+    flat = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=generator)
+    return flat.reshape(probs.shape[:-1])
+
+
+def log_prob_entropy(logits: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+    """Log-probability of the chosen actions and the entropy of each categorical, [B, n] each."""
+    logp = torch.log_softmax(logits, dim=-1)
+    chosen = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    entropy = -(logp.exp() * logp).sum(-1)
+    return chosen, entropy
+
+
+class RunningMeanStd:
+    """Running variance of a stream (Welford, batched), for reward scaling."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.mean = torch.zeros((), dtype=torch.float64, device=device)
+        self.var = torch.ones((), dtype=torch.float64, device=device)
+        self.count = torch.tensor(1e-4, dtype=torch.float64, device=device)
+
+    def update(self, x: Tensor) -> None:
+        x = x.double().flatten()
+        if x.numel() == 0:
+            return
+        mean, var, n = x.mean(), x.var(unbiased=False), x.numel()
+        delta, total = mean - self.mean, self.count + n
+        self.mean = self.mean + delta * n / total
+        self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+
+    def state(self) -> dict[str, Tensor]:
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load(self, state: dict[str, Tensor]) -> None:
+        self.mean, self.var, self.count = state["mean"], state["var"], state["count"]

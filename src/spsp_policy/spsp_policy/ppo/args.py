@@ -1,0 +1,226 @@
+"""The training arguments and the command line: one parser, one flag per Args field, plus
+`--resume RUN_DIR`, which reads a run's arguments back from its checkpoint."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import torch
+
+from spsp_sim import tasks
+from spsp_sim.curriculum import Curriculum
+from spsp_sim.tasks import Task
+
+# The files of a run directory: the checkpoint (every argument and all the state a resume
+# needs) and the latest policy (with its .json record), for evaluation and deployment.
+CHECKPOINT = "checkpoint.pt"
+POLICY = "policy.safetensors"
+
+# Arguments that may change between the invocations of one run (run_dir: a run may be moved).
+# total_env_steps is not among them: it sets the learning-rate schedule.
+RESUMABLE = {
+    "progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates", "run_dir",
+}  # fmt: skip
+
+T = TypeVar("T")
+
+
+def arg(default: T, help: str) -> T:
+    """An Args field with its --help text, kept in the field's metadata so that the parser reads
+    it at run time (attribute docstrings would need the source file)."""
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass
+class Args:
+    """Training arguments. Every field is a command-line flag (--num-envs, --init-from, ...)."""
+
+    method: str = arg("spsp", "network: spsp or transfer")
+    task: str = arg("food", "food (sheep food collection) or wolves (wolves predation)")
+    n_agents: int = arg(3, "learners: sheep in food collection, wolves in predation")
+    n_sheep: int = arg(1, "wolves task: prey sheep (m)")
+    n_obstacles: int = arg(2, "wolves task: obstacles (l)")
+    seed: int = arg(1, "seeds the simulator, the network initialization and the sampling")
+    total_env_steps: int = arg(
+        2_000_000, "environment steps to train for (one step of one environment, all its agents)"
+    )
+    num_envs: int = arg(32, "parallel environments per rollout")
+    num_steps: int = arg(
+        128, "steps per environment per rollout (32 x 128 = 4096 per update, as in the paper)"
+    )
+    learning_rate: float = arg(3e-4, "Adam learning rate")
+    anneal_lr: bool = arg(True, "decay the learning rate linearly to 0 over total_env_steps")
+    gamma: float = arg(0.99, "discount")
+    gae_lambda: float = arg(0.95, "GAE lambda")
+    num_minibatches: int = arg(
+        4, "minibatches per epoch (split over environment steps, each with all its agents)"
+    )
+    update_epochs: int = arg(4, "optimization epochs per rollout")
+    clip_coef: float = arg(0.2, "PPO ratio clipping")
+    clip_value: bool = arg(True, "clip the value update as CleanRL does")
+    vf_coef: float = arg(0.5, "beta_1 of eq. (5): value loss weight")
+    pi_coef: float = arg(1.0, "beta_2 of eq. (5): policy loss weight")
+    ent_coef: float = arg(0.01, "beta_3 of eq. (5): entropy bonus weight")
+    ds_coef: float = arg(
+        0.01, "beta_4 of eq. (5): disentangled semantic (beta-VAE) loss weight; SPSP only"
+    )
+    max_grad_norm: float = arg(0.5, "gradient norm limit")
+    norm_reward: bool = arg(True, "scale rewards by the running std of the discounted return")
+    collision_penalty_start: float = arg(
+        1.0,
+        "curriculum: the training collision penalty starts at this fraction of the task's "
+        "(constants.COLLISION_PENALTY) and ramps linearly to all of it over "
+        "curriculum_env_steps; 1.0 is no curriculum. Evaluation always uses the full penalty",
+    )
+    prey_accel_start: float = arg(
+        1.0,
+        "curriculum, wolves task: the prey's escape starts with this fraction of its "
+        "acceleration (so of its speed) and ramps linearly to all of it over "
+        "curriculum_env_steps",
+    )
+    curriculum_env_steps: int = arg(
+        0,
+        "env steps, counted from this run's start, over which the curricula ramp to the real task",
+    )
+    hidden: int = arg(128, "hidden size of the network")
+    init_from: str | None = arg(None, "policy file to start from (curriculum by model reload)")
+    run_dir: str = arg("runs/default", "where checkpoints, TensorBoard logs and the policy go")
+    checkpoint_every: int = arg(
+        5, "updates between checkpoints (one is also written at the end, and on SIGINT/SIGTERM)"
+    )
+    stop_after_updates: int = arg(
+        0, "updates to run in this invocation, then checkpoint and exit (0: until total_env_steps)"
+    )
+    threads: int = arg(
+        1, "torch intra-op threads (1: other processes on a 2-core machine cannot stall it)"
+    )
+    device: str = arg("cpu", "torch device")
+    bf16: bool = arg(
+        True,
+        "bfloat16 matmuls through torch.autocast in rollouts and updates (about 2x faster on "
+        "CPUs with AMX, such as these); losses, softmaxes and the optimizer stay float32",
+    )
+    progress: bool = arg(True, "show a progress bar")
+    tensorboard: bool = arg(True, "write TensorBoard scalars to run_dir/tb")
+
+    def __post_init__(self) -> None:
+        self.curriculum()  # refuses out-of-range values
+        if self.task != "wolves" and self.prey_accel_start != 1.0:
+            raise ValueError("prey_accel_start applies to the wolves task only")
+
+    def curriculum(self) -> Curriculum:
+        """The training curriculum these arguments describe (no curriculum by default)."""
+        return Curriculum(
+            self.collision_penalty_start, self.prey_accel_start, self.curriculum_env_steps
+        )
+
+    @property
+    def batch_env_steps(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_env_steps // self.batch_env_steps)
+
+
+def make_task(args: Args) -> Task:
+    return tasks.make_task(args.task, args.n_agents, args.n_sheep, args.n_obstacles)
+
+
+def task_record(args: Args) -> dict[str, Any]:
+    """The task as a policy file records it."""
+    record: dict[str, Any] = {"name": args.task, "n_agents": args.n_agents}
+    if args.task == "wolves":
+        record.update(n_sheep=args.n_sheep, n_obstacles=args.n_obstacles)
+    return record
+
+
+def resume_args(run_dir: Path | str, **overrides: Any) -> Args:
+    """The arguments a run was started with, read from its checkpoint, for `--resume`."""
+    path = Path(run_dir) / CHECKPOINT
+    if not path.is_file():
+        raise SystemExit(f"error: {path}: no checkpoint to resume")
+    saved = torch.load(path, map_location="cpu", weights_only=True)["args"]
+    unknown = set(saved) - {f.name for f in dataclasses.fields(Args)}
+    if unknown:
+        raise SystemExit(f"error: {path}: written by another version (fields {sorted(unknown)})")
+    return Args(**{**saved, "run_dir": str(run_dir), **overrides})
+
+
+# --- the command line --------------------------------------------------------------------------
+USAGE = """examples:
+  python -m spsp_policy.ppo --method spsp --task food --n-agents 3 --run-dir runs/spsp-food-3
+  python -m spsp_policy.ppo --resume runs/spsp-food-3     # continue it, in a later session
+  python -m spsp_policy.ppo --method spsp --task food --n-agents 6 --run-dir runs/spsp-food-6 \\
+      --init-from runs/spsp-food-3/policy.safetensors    # curriculum by model reload"""
+
+# Flags --resume accepts beside it: the rest come from the run's checkpoint.
+_WITH_RESUME = {"stop_after_updates"}
+
+
+def flag(name: str) -> str:
+    """The command-line flag of an Args field: n_agents -> --n-agents."""
+    return "--" + name.replace("_", "-")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The one parser: --resume and a flag per Args field, each with its help and default.
+
+    Nothing has a parser default (SUPPRESS), so the parsed namespace holds only the flags given:
+    Args supplies the defaults, and --resume can refuse any flag given beside it.
+    """
+    parser = argparse.ArgumentParser(
+        prog="python -m spsp_policy.ppo",
+        description="PPO for swarm policies (SPSP or TRANSFER) on the batched simulator.",
+        epilog=USAGE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        argument_default=argparse.SUPPRESS,
+    )
+    parser.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR with the arguments it was started with, read from its "
+        f"checkpoint; only {', '.join(flag(n) for n in sorted(_WITH_RESUME))} may be given "
+        "beside it",
+    )
+    for f in dataclasses.fields(Args):
+        default = f.default
+        help_text = f"{f.metadata['help']} (default: {default})"
+        if isinstance(default, bool):
+            parser.add_argument(flag(f.name), type=_parse_bool, metavar="BOOL", help=help_text)
+        else:
+            kind = type(default) if default is not None else str
+            parser.add_argument(flag(f.name), type=kind, help=help_text)
+    return parser
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """The run's arguments: from the flags, or with --resume from the run's checkpoint."""
+    parser = build_parser()
+    given = vars(parser.parse_args(argv))
+    run_dir = given.pop("resume", None)
+    try:
+        if run_dir is None:
+            return Args(**given)
+        extra = sorted(set(given) - _WITH_RESUME)
+        if extra:
+            parser.error(
+                "--resume takes the run's own arguments; drop "
+                + ", ".join(flag(name) for name in extra)
+            )
+        # an invocation's stop_after_updates is its own: it does not carry over from the last one
+        return resume_args(run_dir, stop_after_updates=given.get("stop_after_updates", 0))
+    except ValueError as err:
+        parser.error(str(err))
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
