@@ -121,7 +121,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24])
     parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
-    parser.add_argument("--domain", type=int, default=77, help="private ROS_DOMAIN_ID")
+    parser.add_argument(
+        "--domain", type=int, default=110, help="private ROS_DOMAIN_ID (tests use 60-100)"
+    )
     parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
     report.add_markdown_option(parser)
     args = parser.parse_args()

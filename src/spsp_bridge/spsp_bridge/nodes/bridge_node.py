@@ -23,14 +23,12 @@ success (or after `max_steps`, if set), every robot is stopped, and the node exi
 from __future__ import annotations
 
 import math
-import signal
 import time
 
-import rclpy
+import torch
 from geometry_msgs.msg import PoseStamped, Twist
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
 from spsp_bridge.frames import ArenaFrame, yaw_from_quaternion
@@ -41,9 +39,10 @@ from spsp_bridge.velocity_estimate import VelocityEstimator
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, RobotReport, landmarks_message, robot_states_message
+from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
-from spsp_sim.tasks import make_task
+from spsp_sim.tasks import make_task, mean_learner_reward
 
 ROLES = {"sheep": (C.ROLE_SHEEP, C.FOOD_SHEEP), "wolf": (C.ROLE_WOLF, C.WOLF)}
 ENTITY_REPUBLISH_M = 0.01  # a tracked entity that moved this far is published again
@@ -100,7 +99,8 @@ class BridgeNode(Node):
         )
         limits = SafetyLimits(**{k: float(p(k)) for k in defaults.__dataclass_fields__})
         self.dt = 1.0 / float(p("rate_hz"))
-        self.max_steps = int(p("max_steps"))
+        if int(p("max_steps")) < 0:
+            raise ValueError(f"max_steps must be >= 0 (0: until success), got {p('max_steps')}")
         self.startup_timeout = float(p("startup_timeout_s"))
         names = [s for s in p("robot_names") if s]
         if names and len(names) != len(self.bodies):
@@ -112,7 +112,9 @@ class BridgeNode(Node):
         if self.task_name == "wolves" and not self.prey:
             raise ValueError("the wolves task needs n_sheep >= 1 prey robots")
         # the task logic scores the run (and, for wolves, steers the prey)
-        self.task = make_task(self.task_name, self.n, len(self.prey), obstacles)
+        self.task = make_task(
+            self.task_name, self.n, len(self.prey), obstacles, max_steps=int(p("max_steps"))
+        )
 
         self.robots: dict[int, RobotChannel] = {}
         self.cmd_vel_pubs = {}
@@ -320,9 +322,10 @@ class BridgeNode(Node):
         status.step = self.tick
         if reports:
             state, slot_ids = self.assembled(reports)
-            outcome = self.task.outcome(state)  # marks caught prey not alive
+            outcome = self.task.outcome(state)
+            self.task.apply_outcome(state, outcome)  # caught prey: not alive
             learners = state.num_learners
-            status.step_reward = float(outcome.reward[0].mean()) if learners else 0.0
+            status.step_reward = float(mean_learner_reward(state, outcome.reward)[0])
             status.success = bool(outcome.success[0])
             for slot, robot_id in enumerate(slot_ids):
                 if robot_id in self.prey and not bool(state.alive[0, slot]):
@@ -335,7 +338,7 @@ class BridgeNode(Node):
         status.captures = len(self.caught)
         self.episode_reward += status.step_reward
         status.episode_reward = self.episode_reward
-        status.done = status.success or (0 < self.max_steps <= self.tick)
+        status.done = status.success or bool(self.task.time_up(torch.tensor([self.tick]))[0])
         self.episode_pub.publish(status)
         if status.done:
             self.finished = True
@@ -350,37 +353,24 @@ class BridgeNode(Node):
             pub.publish(Twist())
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
+def stop(node: BridgeNode, executor: Executor) -> None:
+    """The bridge's last commands, after spinning however it ended (`ros_node`'s on_stop):
+    zero velocity to every robot. A finished run goes on sending zeros for 0.5 s while it spins
+    (every callback of a finished bridge sends zeros), so that the last status and the zeros go
+    out; an interrupted one sends them once and spins no more (a control tick could drive)."""
+    node.stop_robots()
+    if node.finished:
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+            node.stop_robots()
 
 
 def main(args: list[str] | None = None) -> None:
-    # our own SIGINT/SIGTERM handling: rclpy's would shut the context down before the zero
-    # velocities below could be published
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    try:
-        node = BridgeNode()
-        while rclpy.ok() and not node.finished:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        end = time.monotonic() + 0.5  # let the last status and the zero velocities go out
-        while time.monotonic() < end:
-            node.stop_robots()
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (LayoutError, ValueError) as err:
-        print(f"bridge_node: error: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not skip the stop
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            if rclpy.ok():
-                node.stop_robots()  # never leave a robot driving
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # Ctrl-C / SIGTERM end the spinning; `stop` then leaves every robot at zero velocity
+    errors = (LayoutError, ValueError)
+    with ros_node("bridge_node", BridgeNode, errors, args, on_stop=stop) as (node, executor):
+        spin_until(executor, lambda: node.finished)
 
 
 if __name__ == "__main__":

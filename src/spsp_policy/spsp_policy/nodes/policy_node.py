@@ -8,7 +8,9 @@ the training code (`spsp_policy.deployment`), publishes its message on `semantic
 SPSP), gathers the same tick's messages of the neighbours within D_I, runs the interaction
 step (one round for SPSP, three for TRANSFER, each round's vector published as `round` r), and
 publishes its `cmd_force`. A neighbour silent past `neighbour_timeout_s` is left out of that
-round, with a throttled warning; the node never waits longer than that per round.
+round, with a throttled warning; the node never waits longer than that per round. The exchange
+itself (inbox, rounds, deadlines) is `spsp_policy.exchange.Exchange`, without ROS: this node
+converts the messages to and from its plain values and wires it to topics and a timer.
 
 Before the first tick it reports ready (a tick-0 command) once it hears every other robot's
 semantic topic, so that a lockstep run starts with the whole swarm connected.
@@ -22,7 +24,8 @@ import torch
 from rclpy.node import Node
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import Perception, RobotBrain, vector_problem
+from spsp_policy.deployment import RobotBrain
+from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, reports_from_message
@@ -31,6 +34,9 @@ from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
+# SemanticVector field <- the encoder's output of that name (round 0 only)
+FACTOR_FIELDS = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z_logvar",
+                 "z_mixture": "z_mixture"}  # fmt: skip
 
 
 class PolicyNode(Node):
@@ -57,22 +63,21 @@ class PolicyNode(Node):
             float(p("observation_radius").value), float(p("interaction_radius").value),
         )  # fmt: skip
         self.timeout = float(p("neighbour_timeout_s").value)
+        # the inbox, rounds and deadlines (ROS-free); this node converts and wires it
+        self.exchange = Exchange(self.brain, self.timeout, time.monotonic)
 
         self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
         self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
         self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
         self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
         self.neighbour_subs: dict[int, object] = {}
-        self.inbox: dict[tuple[int, int, int], SemanticVector] = {}  # (tick, round, sender)
         self.landmarks: list[Landmark] = []
         self.entities_seen = False
         self.entities_episode = 0
         self.held_states: RobotStateArray | None = None  # states of an episode whose entities
         # have not arrived yet (two topics: no ordering between them)
-        self.pending: dict | None = None  # the tick in progress
         self.ready_sent = False
         self.states_seen = False
-        self.last_tick = -1
         # deadlines and the ready check only: vectors arriving drive the rounds themselves
         self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
         self.get_logger().info(
@@ -91,18 +96,7 @@ class PolicyNode(Node):
             self.on_states(held)
 
     def on_semantic(self, msg: SemanticVector) -> None:
-        if msg.tick + 2 < self.last_tick:
-            return  # too old to matter
-        problem = vector_problem(msg.h_o, self.brain.net.config.hidden)
-        if problem is not None:  # leave the neighbour out rather than crash the robot
-            self.get_logger().warning(
-                f"vector from robot {msg.sender_id} (tick {msg.tick}) {problem}: ignored",
-                throttle_duration_sec=2.0,
-            )
-            return
-        self.inbox[(msg.tick, msg.round, msg.sender_id)] = msg
-        if self.pending is not None and msg.tick == self.pending["tick"]:
-            self.try_advance()
+        self.dispatch(self.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o))
 
     def ensure_subscriptions(self, robot_ids: list[int]) -> None:
         for rid in robot_ids:
@@ -123,75 +117,50 @@ class PolicyNode(Node):
         learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
         self.ensure_subscriptions(learners)
         self.states_seen = True
-        if msg.tick == 0 or msg.tick <= self.last_tick:
+        if not self.exchange.wants(msg.tick):
             return
         if msg.episode != self.entities_episode:
             self.held_states = msg
             return
-        self.last_tick = msg.tick
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
-        perception = self.brain.perceive(state, slot_ids)
-        if perception is None:
-            return  # not (or no longer) among the live robots
-        encoded = self.brain.encode(perception)
-        self.pending = {
-            "tick": msg.tick, "round": 0, "vector": encoded["message"],
-            "perception": perception, "started": time.monotonic(),
-        }  # fmt: skip
-        self.publish_vector(msg.tick, 0, encoded, perception)
-        self.try_advance()
+        self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
 
-    # --- the tick ------------------------------------------------------------------------
-    def publish_vector(
-        self, tick: int, round_: int, encoded: dict, perception: Perception
-    ) -> None:
+    # --- outputs -------------------------------------------------------------------------
+    def dispatch(self, events: list[Event]) -> None:
+        """Publish (or log) what the exchange answered, in its order."""
+        for event in events:
+            if isinstance(event, Vector):
+                self.publish_vector(event)
+            elif isinstance(event, Command):
+                self.publish_command(event.tick, event.action)
+            elif isinstance(event, LeftOut):
+                if event.warn:
+                    self.get_logger().warning(
+                        f"tick {event.tick} round {event.round}: no vector from neighbours "
+                        f"{event.missing} within {self.timeout:.2f} s, left out"
+                    )
+            elif isinstance(event, Refused) and event.warn:
+                self.get_logger().warning(
+                    f"vector from robot {event.sender} (tick {event.tick}) {event.problem}: "
+                    "ignored"
+                )
+
+    def publish_vector(self, vector: Vector) -> None:
         msg = SemanticVector()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = topics.ARENA_FRAME
         msg.sender_id, msg.role, msg.tick, msg.round = (
             self.robot_id,
             self.brain.learner_role,
-            tick,
-            round_,
+            vector.tick,
+            vector.round,
         )
-        x, y = perception.observation.self_state[0, perception.slot, :2].tolist()
-        msg.sender_position.x, msg.sender_position.y = x, y
-        msg.h_o = encoded["message"].tolist()
-        if round_ == 0:
-            factors = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z_logvar"}
-            factors["z_mixture"] = "z_mixture"
-            for field, key in factors.items():
-                if key in encoded:
-                    setattr(msg, field, encoded[key].tolist())
+        msg.sender_position.x, msg.sender_position.y = vector.position
+        msg.h_o = vector.values.tolist()
+        for field, key in FACTOR_FIELDS.items():
+            if key in vector.factors:
+                setattr(msg, field, vector.factors[key].tolist())
         self.semantic_pub.publish(msg)
-
-    def try_advance(self, deadline_passed: bool = False) -> None:
-        while self.pending is not None:
-            tick, round_ = self.pending["tick"], self.pending["round"]
-            neighbours = self.pending["perception"].neighbours
-            arrived = [j for j in neighbours if (tick, round_, j) in self.inbox]
-            if len(arrived) < len(neighbours) and not deadline_passed:
-                return
-            if len(arrived) < len(neighbours):
-                missing = sorted(set(neighbours) - set(arrived))
-                self.get_logger().warning(
-                    f"tick {tick} round {round_}: no vector from neighbours {missing} within "
-                    f"{self.timeout:.2f} s, left out", throttle_duration_sec=2.0,
-                )  # fmt: skip
-            vectors = [
-                torch.tensor(self.inbox[(tick, round_, j)].h_o, dtype=torch.float32)
-                for j in arrived
-            ]
-            h = self.brain.interact(round_, self.pending["vector"], vectors)
-            deadline_passed = False
-            if round_ + 1 < self.brain.rounds:
-                self.pending.update(round=round_ + 1, vector=h, started=time.monotonic())
-                self.publish_vector(tick, round_ + 1, {"message": h}, self.pending["perception"])
-                continue
-            action, _ = self.brain.act(h)
-            self.publish_command(tick, action)
-            self.pending = None
-            self.inbox = {k: v for k, v in self.inbox.items() if k[0] > tick}
 
     def publish_command(self, tick: int, action: int) -> None:
         msg = ForceCommand()
@@ -209,15 +178,14 @@ class PolicyNode(Node):
         return C.WOLF.accel if self.brain.learner_role == C.ROLE_WOLF else C.FOOD_SHEEP.accel
 
     def on_timer(self) -> None:
-        if not self.ready_sent and self.states_seen and self.last_tick <= 0:
+        if not self.ready_sent and self.states_seen and self.exchange.last_tick <= 0:
             heard = all(sub.get_publisher_count() > 0 for sub in self.neighbour_subs.values())
             connected = self.command_pub.get_subscription_count() > 0
             if heard and connected and self.entities_seen:
                 ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
                 self.command_pub.publish(ready)
                 self.ready_sent = True
-        if self.pending is not None and time.monotonic() - self.pending["started"] > self.timeout:
-            self.try_advance(deadline_passed=True)
+        self.dispatch(self.exchange.check_deadline())
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,203 @@
+"""One robot's semantic vector exchange, without ROS: what a policy node does between topics.
+
+Per tick a robot encodes its observation, publishes the result as round 0, and for each
+interaction round (one for SPSP, three for TRANSFER) waits for the same tick's and round's
+vectors of its neighbours within D_I, combines them with its own (`RobotBrain.interact`) and
+publishes the result as the next round, until the last round gives its action. A round never
+waits longer than `timeout_s` after it started: a silent neighbour is left out of it.
+
+`Exchange` holds that state: the inbox of neighbours' vectors by (tick, round, sender), the tick
+in progress and its round's deadline. Its inputs are plain values (a tick's `SwarmState`, a
+neighbour's vector as floats, the time from the `clock` it was given) and each returns the
+`Event`s that follow, in order, for the caller to publish or log:
+
+- `Vector`: this robot's vector of a round, to publish (round 0 with its semantic factors);
+- `Command`: the action of a tick, its last round done;
+- `LeftOut`: neighbours whose vector did not come within the deadline, left out of a round;
+- `Refused`: a neighbour's vector that cannot be used (wrong length, NaN), not stored.
+
+`LeftOut` and `Refused` carry `warn`, True at most once per `warn_every_s` each (a throttled
+warning). The policy node (`spsp_policy.nodes.policy_node`) converts messages to and from these
+and drives `check_deadline` from a timer; tests drive it with a fake clock.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from spsp_policy.deployment import Perception, RobotBrain, vector_problem
+from spsp_sim.state import SwarmState
+
+STALE_TICKS = 2  # a neighbour's vector more than this many ticks behind is dropped unread
+WARN_EVERY_S = 2.0  # at most one warning of each kind this often
+
+
+@dataclass
+class Vector:
+    """This robot's vector of `tick` and `round`, to publish (`values`: h_o at round 0, the
+    interaction step's output after)."""
+
+    tick: int
+    round: int
+    values: Tensor
+    position: tuple[float, float]  # this robot's position in the observation (arena units)
+    factors: dict[str, Tensor] = field(default_factory=dict)  # round 0: the encoder's others
+
+
+@dataclass
+class Command:
+    """The action of `tick` (an index of `spsp_sim.constants.ACTION_DIRECTIONS`)."""
+
+    tick: int
+    action: int
+
+
+@dataclass
+class LeftOut:
+    """Neighbours silent past the deadline of `round` of `tick`, left out of that round."""
+
+    tick: int
+    round: int
+    missing: list[int]
+    warn: bool
+
+
+@dataclass
+class Refused:
+    """A neighbour's vector that cannot be used, and why; it was not stored."""
+
+    tick: int
+    sender: int
+    problem: str
+    warn: bool
+
+
+Event = Vector | Command | LeftOut | Refused
+
+
+@dataclass
+class PendingTick:
+    """The tick in progress: the round being gathered and when it started."""
+
+    tick: int
+    round: int
+    vector: Tensor  # this robot's vector entering the round
+    perception: Perception
+    started: float
+
+
+class Throttle:
+    """True on the first call and then at most once per `period_s` of `clock`."""
+
+    def __init__(self, period_s: float, clock: Callable[[], float]) -> None:
+        self.period_s, self.clock = period_s, clock
+        self.last: float | None = None
+
+    def __call__(self) -> bool:
+        now = self.clock()
+        if self.last is not None and now - self.last < self.period_s:
+            return False
+        self.last = now
+        return True
+
+
+class Exchange:
+    """A robot's vector exchange: the inbox, the tick in progress, its rounds and deadlines."""
+
+    def __init__(
+        self,
+        brain: RobotBrain,
+        timeout_s: float,
+        clock: Callable[[], float] = time.monotonic,
+        warn_every_s: float = WARN_EVERY_S,
+    ) -> None:
+        self.brain, self.timeout, self.clock = brain, float(timeout_s), clock
+        self.size = brain.net.config.hidden
+        self.inbox: dict[tuple[int, int, int], Tensor] = {}  # (tick, round, sender)
+        self.pending: PendingTick | None = None
+        self.last_tick = -1  # the latest tick started (0: none yet; tick 0 is the ready check)
+        self._warn_silent = Throttle(warn_every_s, clock)
+        self._warn_refused = Throttle(warn_every_s, clock)
+
+    # --- inputs --------------------------------------------------------------------------
+    def wants(self, tick: int) -> bool:
+        """Whether `start` would take the states of `tick`: a new tick, not tick 0."""
+        return tick != 0 and tick > self.last_tick
+
+    def start(self, tick: int, state: SwarmState, slot_ids: list[int]) -> list[Event]:
+        """A new tick's states: this robot's round-0 vector, and what follows from the vectors
+        that came early. A tick still in progress is abandoned. Nothing for a tick `wants`
+        refuses, nor when this robot is not among the live robots of `state`."""
+        if not self.wants(tick):
+            return []
+        self.last_tick = tick
+        perception = self.brain.perceive(state, slot_ids)
+        if perception is None:
+            return []  # not (or no longer) among the live robots
+        encoded = self.brain.encode(perception)
+        message = encoded["message"]
+        self.pending = PendingTick(tick, 0, message, perception, self.clock())
+        factors = {k: v for k, v in encoded.items() if k != "message"}
+        return [self._vector(tick, 0, message, factors), *self._advance()]
+
+    def receive(self, tick: int, round_: int, sender: int, values: Sequence[float]) -> list[Event]:
+        """A neighbour's vector of (`tick`, `round_`); the rounds it completes."""
+        if tick + STALE_TICKS < self.last_tick:
+            return []  # too old to matter
+        problem = vector_problem(values, self.size)
+        if problem is not None:  # leave the neighbour out rather than crash the robot
+            return [Refused(tick, sender, problem, self._warn_refused())]
+        self.inbox[(tick, round_, sender)] = torch.tensor(values, dtype=torch.float32)
+        if self.pending is not None and tick == self.pending.tick:
+            return self._advance()
+        return []
+
+    def check_deadline(self) -> list[Event]:
+        """Called often (a timer): past the round's deadline, complete it without the silent."""
+        if self.pending is not None and self.clock() - self.pending.started > self.timeout:
+            return self._advance(deadline_passed=True)
+        return []
+
+    # --- the rounds ----------------------------------------------------------------------
+    def waiting_for(self) -> list[int]:
+        """The neighbours whose vector the current round still lacks."""
+        if self.pending is None:
+            return []
+        p = self.pending
+        return [j for j in p.perception.neighbours if (p.tick, p.round, j) not in self.inbox]
+
+    def _advance(self, deadline_passed: bool = False) -> list[Event]:
+        events: list[Event] = []
+        while self.pending is not None:
+            p = self.pending
+            tick, round_ = p.tick, p.round
+            arrived = [j for j in p.perception.neighbours if (tick, round_, j) in self.inbox]
+            if len(arrived) < len(p.perception.neighbours):
+                if not deadline_passed:
+                    return events
+                missing = sorted(set(p.perception.neighbours) - set(arrived))
+                events.append(LeftOut(tick, round_, missing, self._warn_silent()))
+            vectors = [self.inbox[(tick, round_, j)] for j in arrived]
+            h = self.brain.interact(round_, p.vector, vectors)
+            deadline_passed = False
+            if round_ + 1 < self.brain.rounds:
+                p.round, p.vector, p.started = round_ + 1, h, self.clock()
+                events.append(self._vector(tick, round_ + 1, h))
+                continue
+            action, _ = self.brain.act(h)
+            events.append(Command(tick, action))
+            self.pending = None
+            self.inbox = {k: v for k, v in self.inbox.items() if k[0] > tick}
+        return events
+
+    def _vector(
+        self, tick: int, round_: int, values: Tensor, factors: dict[str, Tensor] | None = None
+    ) -> Vector:
+        perception = self.pending.perception
+        x, y = perception.observation.self_state[0, perception.slot, :2].tolist()
+        return Vector(tick, round_, values, (x, y), factors or {})

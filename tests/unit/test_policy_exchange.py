@@ -1,0 +1,288 @@
+"""The policy node's vector exchange without ROS (`spsp_policy.exchange.Exchange`), driven by a
+fake clock: rounds complete when every neighbour within D_I answered, or at their deadline
+without the silent ones; old, future and wrong-round vectors wait for their own round; malformed
+vectors are refused."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+import torch
+
+from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
+from spsp_policy.exchange import Command, Exchange, LeftOut, Refused, Vector
+from spsp_policy.networks import NetworkConfig, build_network
+from spsp_sim import constants as C
+from spsp_sim.reports import assemble_state
+
+HIDDEN = 16
+TIMEOUT = 0.25
+D_I = 0.5  # robots 0-2 within it of each other, robot 3 far from them
+POSITIONS = {0: (0.0, 0.0), 1: (0.2, 0.0), 2: (0.0, 0.2), 3: (0.9, 0.9)}
+
+
+@dataclass
+class Report:
+    robot_id: int
+    x: float
+    y: float
+    role: int = C.ROLE_SHEEP
+    alive: bool = True
+    vx: float = 0.0
+    vy: float = 0.0
+    radius: float = C.FOOD_SHEEP.radius
+    finite: bool = True
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@dataclass
+class Landmark:
+    kind: int
+    x: float
+    y: float
+    radius: float
+
+
+def network(method: str):
+    torch.manual_seed(3)
+    return build_network(NetworkConfig(method=method, hidden=HIDDEN))
+
+
+def world(robots=(0, 1, 2, 3)):
+    reports = [Report(i, *POSITIONS[i]) for i in robots]
+    landmarks = [Landmark(C.KIND_FOOD, 0.5, -0.5, C.FOOD_RADIUS)]
+    return assemble_state(reports, landmarks, C.ROLE_SHEEP)
+
+
+def brains(net) -> dict[int, RobotBrain]:
+    return {i: RobotBrain(net, i, C.ROLE_SHEEP, D_I, D_I) for i in POSITIONS}
+
+
+def exchange(method: str = "spsp", robot: int = 0) -> tuple[Exchange, FakeClock]:
+    clock = FakeClock()
+    return Exchange(brains(network(method))[robot], TIMEOUT, clock), clock
+
+
+def only(events, kind):
+    return [e for e in events if isinstance(e, kind)]
+
+
+def vectors_of(robot: int, method: str, tick: int = 1) -> dict[int, list[float]]:
+    """Robot's round vectors of `tick` when every neighbour answers (from a full-mesh run)."""
+    swarm = run_swarm(method, tick)
+    return {v.round: v.values.tolist() for v in swarm[robot] if isinstance(v, Vector)}
+
+
+def run_swarm(method: str, tick: int = 1) -> dict[int, list]:
+    """Every robot's Exchange, each vector delivered to every other robot at once."""
+    net = network(method)
+    clock = FakeClock()
+    swarm = {i: Exchange(b, TIMEOUT, clock) for i, b in brains(net).items()}
+    state, slot_ids = world()
+    events = {i: [] for i in swarm}
+    queue = []
+    for i, ex in swarm.items():
+        out = ex.start(tick, state, slot_ids)
+        events[i] += out
+        queue += [(i, v) for v in only(out, Vector)]
+    while queue:
+        sender, vector = queue.pop(0)
+        for i, ex in swarm.items():
+            if i != sender:
+                out = ex.receive(vector.tick, vector.round, sender, vector.values.tolist())
+                events[i] += out
+                queue += [(i, v) for v in only(out, Vector)]
+    return events
+
+
+# --- complete rounds -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method, rounds", [("spsp", 1), ("transfer", 3)])
+def test_a_swarm_of_exchanges_acts_as_the_in_process_rollout(method: str, rounds: int) -> None:
+    events = run_swarm(method)
+    state, slot_ids = world()
+    expected = swarm_rollout_actions(brains(network(method)), state, slot_ids)
+    assert {i: only(e, Command) for i, e in events.items()} == {
+        i: [Command(1, a)] for i, a in expected.items()
+    }
+    for e in events.values():  # one vector per round, the round's input; nobody left out
+        assert [v.round for v in only(e, Vector)] == list(range(rounds))
+        assert not only(e, LeftOut) and not only(e, Refused)
+
+
+def test_the_round_completes_when_every_neighbour_arrived() -> None:
+    ex, clock = exchange()
+    state, slot_ids = world()
+    out = ex.start(1, state, slot_ids)
+    assert [(type(e), e.tick, e.round) for e in out] == [(Vector, 1, 0)]
+    assert out[0].position == pytest.approx(POSITIONS[0])
+    assert set(out[0].factors) >= {"z_disentangled", "z_logvar"}  # SPSP's semantic factors
+    assert ex.waiting_for() == [1, 2]
+    neighbour = vectors_of(1, "spsp")[0], vectors_of(2, "spsp")[0]
+    assert ex.receive(1, 0, 1, neighbour[0]) == []
+    assert ex.waiting_for() == [2]
+    clock.now += 0.01
+    done = ex.receive(1, 0, 2, neighbour[1])
+    assert [type(e) for e in done] == [Command] and done[0].tick == 1
+    assert ex.pending is None and ex.check_deadline() == []
+    # the action of the robot's own vector and its neighbours', in id order
+    brain = ex.brain
+    own = brain.encode(brain.perceive(state, slot_ids))["message"]
+    h = brain.interact(0, own, [torch.tensor(v) for v in neighbour])
+    assert done[0].action == brain.act(h)[0]
+
+
+def test_transfer_runs_three_rounds_each_with_its_own_deadline() -> None:
+    ex, clock = exchange("transfer")
+    assert ex.brain.rounds == 3
+    state, slot_ids = world()
+    (own,) = ex.start(1, state, slot_ids)
+    assert own.round == 0
+    one = vectors_of(1, "transfer")
+    for round_ in range(3):
+        # each round combines this robot's vector with robot 1's, robot 2 left out
+        h = ex.brain.interact(round_, own.values, [torch.tensor(one[round_])])
+        assert ex.receive(1, round_, 1, one[round_]) == []  # robot 2 stays silent
+        clock.now += TIMEOUT  # not past the deadline yet
+        assert ex.check_deadline() == []
+        clock.now += 0.01
+        out = ex.check_deadline()
+        assert [(type(e), e.round) for e in out[:1]] == [(LeftOut, round_)]
+        assert out[0].missing == [2]
+        if round_ < 2:  # the next round's vector, its deadline counted from now
+            assert [(type(e), e.round) for e in out[1:]] == [(Vector, round_ + 1)]
+            assert ex.pending.round == round_ + 1 and ex.pending.started == clock.now
+            own = out[1]
+            assert torch.allclose(own.values, h) and not own.factors
+        else:
+            assert out[1:] == [Command(1, ex.brain.act(h)[0])]
+    assert ex.pending is None
+
+
+# --- silent neighbours -----------------------------------------------------------------------
+
+
+def test_a_silent_neighbour_is_left_out_at_the_deadline() -> None:
+    ex, clock = exchange()
+    state, slot_ids = world()
+    own = ex.start(1, state, slot_ids)[0].values
+    one = vectors_of(1, "spsp")[0]
+    assert ex.receive(1, 0, 1, one) == []
+    clock.now += TIMEOUT - 0.01
+    assert ex.check_deadline() == [] and ex.pending is not None  # still waiting for robot 2
+    clock.now += 0.02
+    out = ex.check_deadline()
+    assert [type(e) for e in out] == [LeftOut, Command]
+    assert (out[0].tick, out[0].round, out[0].missing, out[0].warn) == (1, 0, [2], True)
+    h = ex.brain.interact(0, own, [torch.tensor(one)])  # without robot 2
+    assert out[1].action == ex.brain.act(h)[0]
+    assert ex.pending is None and ex.check_deadline() == []
+
+
+def test_the_silent_neighbour_warning_is_throttled() -> None:
+    ex, clock = exchange()
+    state, slot_ids = world()
+    warned = []
+    for tick in range(1, 12):  # a tick every 0.3 s, neighbours silent: warn every 2 s at most
+        ex.start(tick, state, slot_ids)
+        clock.now += TIMEOUT + 0.05
+        (left_out,) = only(ex.check_deadline(), LeftOut)
+        assert left_out.missing == [1, 2]
+        warned.append(left_out.warn)
+    assert warned == [True] + [False] * 6 + [True] + [False] * 3
+
+
+def test_a_neighbour_out_of_interaction_range_is_not_waited_for() -> None:
+    ex, _ = exchange()
+    state, slot_ids = world()  # robot 3 is a learner, beyond D_I of robot 0
+    ex.start(1, state, slot_ids)
+    assert 3 in slot_ids and ex.pending.perception.neighbours == [1, 2]
+    assert ex.receive(1, 0, 1, vectors_of(1, "spsp")[0]) == []
+    assert [type(e) for e in ex.receive(1, 0, 2, vectors_of(2, "spsp")[0])] == [Command]
+    far, _ = exchange(robot=3)  # no neighbour at all: the tick completes at once
+    assert [type(e) for e in far.start(1, state, slot_ids)] == [Vector, Command]
+
+
+# --- vectors of other ticks and rounds -------------------------------------------------------
+
+
+def test_vectors_of_an_old_tick_do_not_complete_the_round() -> None:
+    ex, _ = exchange()
+    state, slot_ids = world()
+    ex.start(5, state, slot_ids)
+    one, two = vectors_of(1, "spsp")[0], vectors_of(2, "spsp")[0]
+    assert ex.receive(4, 0, 1, one) == [] and ex.receive(4, 0, 2, two) == []
+    assert ex.pending.tick == 5 and ex.waiting_for() == [1, 2]
+    assert ex.receive(2, 0, 1, one) == []  # more than two ticks behind: dropped unread
+    assert (2, 0, 1) not in ex.inbox and (4, 0, 1) in ex.inbox
+    assert ex.receive(5, 0, 1, one) == []
+    assert [type(e) for e in ex.receive(5, 0, 2, two)] == [Command]
+    assert not any(key[0] <= 5 for key in ex.inbox)  # a finished tick clears the older ones
+
+
+def test_vectors_of_a_future_tick_wait_for_it() -> None:
+    ex, _ = exchange()
+    state, slot_ids = world()
+    ex.start(1, state, slot_ids)
+    one, two = vectors_of(1, "spsp", tick=2)[0], vectors_of(2, "spsp", tick=2)[0]
+    assert ex.receive(2, 0, 1, one) == [] and ex.receive(2, 0, 2, two) == []
+    assert ex.pending.tick == 1 and ex.waiting_for() == [1, 2]
+    # the next tick's states: robot 0 abandons tick 1, and the early vectors complete tick 2
+    out = ex.start(2, state, slot_ids)
+    assert [(type(e), e.tick) for e in out] == [(Vector, 2), (Command, 2)]
+    assert ex.start(2, state, slot_ids) == [] and ex.start(1, state, slot_ids) == []
+    assert not ex.wants(0) and not ex.wants(2) and ex.wants(3)
+
+
+def test_a_vector_of_the_wrong_round_does_not_complete_the_round() -> None:
+    ex, _ = exchange("transfer")
+    state, slot_ids = world()
+    ex.start(1, state, slot_ids)
+    one, two = vectors_of(1, "transfer"), vectors_of(2, "transfer")
+    assert ex.receive(1, 1, 1, one[1]) == [] and ex.receive(1, 1, 2, two[1]) == []  # early
+    assert ex.pending.round == 0 and ex.waiting_for() == [1, 2]
+    assert ex.receive(1, 0, 1, one[0]) == []
+    # round 0 complete, and round 1's vectors are already in: on to round 2 at once
+    out = ex.receive(1, 0, 2, two[0])
+    assert [(type(e), e.round) for e in out] == [(Vector, 1), (Vector, 2)]
+    assert ex.pending.round == 2 and ex.waiting_for() == [1, 2]
+
+
+# --- malformed vectors -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "values, problem",
+    [([0.0] * (HIDDEN - 1), "has 15 values, this network exchanges 16"),
+     ([0.0] * (HIDDEN - 1) + [float("nan")], "holds NaN or infinite values"),
+     ([float("inf")] * HIDDEN, "holds NaN or infinite values")],
+    ids=["short", "nan", "inf"],
+)  # fmt: skip
+def test_a_malformed_vector_is_refused(values: list[float], problem: str) -> None:
+    ex, clock = exchange()
+    state, slot_ids = world()
+    ex.start(1, state, slot_ids)
+    assert ex.receive(1, 0, 1, vectors_of(1, "spsp")[0]) == []
+    out = ex.receive(1, 0, 2, values)
+    assert out == [Refused(1, 2, problem, True)]
+    assert (1, 0, 2) not in ex.inbox and ex.waiting_for() == [2]
+    assert ex.receive(1, 0, 2, values) == [Refused(1, 2, problem, False)]  # throttled
+    clock.now += TIMEOUT + 0.01  # robot 2 counts as silent
+    left_out, command = ex.check_deadline()
+    assert left_out.missing == [2] and isinstance(command, Command)
+
+
+def test_a_robot_not_among_the_live_keeps_quiet() -> None:
+    ex, _ = exchange()
+    state, slot_ids = world(robots=(1, 2, 3))
+    assert ex.start(1, state, slot_ids) == [] and ex.pending is None
+    assert ex.last_tick == 1 and not ex.wants(1)
