@@ -10,6 +10,10 @@ Both read the same `Observation` and split the same way, so that a robot can run
 SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three rounds of
 inter-agent attention with shared weights. One set of weights serves every agent and every
 swarm size: nothing depends on the number of entities.
+
+On CPU the entity attention of both networks and SPSP's decoder loss run as the fused kernels of
+`spsp_policy.fused`: the same functions of the same parameters, without the [B, n, M, H]
+per-entity tensors (SPSP_FUSED=0 runs the plain PyTorch forms below).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from spsp_policy import fused
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation
 
@@ -69,6 +74,18 @@ class GraphAttention(nn.Module):
         alpha = masked_softmax(scores, mask)
         return F.relu(self.W((alpha.unsqueeze(-2) @ keys).squeeze(-2)) + self._own_term(query))
 
+    def forward_embedded(
+        self, query: Tensor, features: Tensor, mask: Tensor, embed: nn.Linear
+    ) -> Tensor:
+        """`forward(query, ReLU(embed(features)), mask)` by the fused op (`spsp_policy.fused`),
+        which never stores the embedded keys [*, M, D]."""
+        key_vector = (self.a_key.weight @ self.W.weight).squeeze(0)  # [D]
+        offset = self.a_query(self.W(query)).squeeze(-1)  # the query's part of every score
+        pooled = fused.embed_attend(
+            features, mask, embed.weight, embed.bias, key_vector, offset, slope=0.2
+        )
+        return F.relu(self.W(pooled) + self._own_term(query))
+
     def forward_dense(self, h: Tensor, mask: Tensor) -> Tensor:
         """Every node attends over the others: h [B, n, D], mask [B, n, n] -> [B, n, out].
 
@@ -112,6 +129,8 @@ class HeterogeneousGAT(nn.Module):
         """-> [B, n, hidden]."""
         # without the embedding the query shares W with the entities: both have 5 features
         query = self.embed_self(obs.self_state) if self.embed_self else obs.self_state
+        if self.embed_self is not None and fused.available(query):
+            return self._forward_fused(obs, query)
         per_group, nonempty = [], []
         groups = zip(self.embed, self.individual, obs.groups(), strict=True)
         for embed, gat, (entities, mask) in groups:
@@ -124,6 +143,27 @@ class HeterogeneousGAT(nn.Module):
         h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
         beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
         h_e = (beta.unsqueeze(-2) @ h).squeeze(-2)
+        return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
+
+    def _forward_fused(self, obs: Observation, query: Tensor) -> Tensor:
+        """`forward` with the fused entity attention, and the group-level attention as a sum of
+        beta_m h_m over the groups with slots: a group without slots has h_m = 0 and beta_m = 0,
+        so leaving it out is the same function, and the per-row [1, 3] x [3, H] products (tiny
+        batched matmuls, slow forward and backward) become two multiply-adds."""
+        h_m, scores, nonempty = [], [], []
+        groups = zip(self.embed, self.individual, obs.groups(), strict=True)
+        for embed, gat, (entities, mask) in groups:
+            if entities.shape[-2] == 0:
+                continue
+            h_m.append(gat.forward_embedded(query, entities, mask, embed[0]))
+            scores.append(self.group_score(h_m[-1]).squeeze(-1))
+            nonempty.append(mask.any(-1))
+        h_e = query.new_zeros(*query.shape[:-1], self.group_score.in_features)
+        if h_m:
+            beta = masked_softmax(torch.stack(scores, dim=-1), torch.stack(nonempty, dim=-1))
+            h_e = beta[..., 0, None] * h_m[0]
+            for m in range(1, len(h_m)):
+                h_e = h_e + beta[..., m, None] * h_m[m]
         return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
 
 
@@ -279,10 +319,15 @@ def vae_loss(
     """
     if z.shape[0] == 0 or target.shape[1] == 0:
         return z.new_zeros(())
-    seq, _ = net.decoder(z.unsqueeze(1).expand(-1, target.shape[1], -1))
-    recon = net.reconstruct(seq)
-    weight = mask.unsqueeze(-1).to(recon.dtype)
-    l1 = ((recon - target).abs() * weight).sum() / (weight.sum() * target.shape[-1]).clamp_min(1)
+    if fused.available(z):  # the same sum, without the [P, M, 4 x decoder_hidden] gates
+        l1_sum = fused.decoder_l1(z, target, mask, net.decoder, net.reconstruct)
+        l1 = l1_sum / (mask.sum() * target.shape[-1]).clamp_min(1)
+    else:
+        seq, _ = net.decoder(z.unsqueeze(1).expand(-1, target.shape[1], -1))
+        recon = net.reconstruct(seq)
+        weight = mask.unsqueeze(-1).to(recon.dtype)
+        l1 = ((recon - target).abs() * weight).sum()
+        l1 = l1 / (weight.sum() * target.shape[-1]).clamp_min(1)
     kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
     return l1 + net.config.beta * kl
 
@@ -315,6 +360,8 @@ class TransferNetwork(SwarmPolicy):
 
     def encode(self, obs: Observation) -> dict[str, Tensor]:
         agent = self.agent_encoder(obs.self_state)  # [B, n, H]
+        if fused.available(agent):
+            return {"message": self.combine(torch.cat([agent, self._context(agent, obs)], -1))}
         tagged = []
         for g, (entities, _) in enumerate(obs.groups()):
             tag = entities.new_zeros(*entities.shape[:-1], len(C.GROUPS))
@@ -334,6 +381,24 @@ class TransferNetwork(SwarmPolicy):
         weight_sum = alpha.sum(-1, keepdim=True)
         context = pooled @ self.entity_v.weight.T + weight_sum * self.entity_v.bias
         return {"message": self.combine(torch.cat([agent, context], dim=-1))}
+
+    def _context(self, agent: Tensor, obs: Observation) -> Tensor:
+        """`encode`'s entity attention by the fused op (`spsp_policy.fused`): the same function
+        without the [B, n, M, H] entity embeddings. The group one-hot enters as a per-slot bias,
+        the one-hot's column of the encoder's weight: W [e, tag_g] + b = W_e e + (W_g + b)."""
+        groups = obs.groups()
+        linear, features = self.entity_encoder[0], self.config.entity_features
+        tags = linear.weight[:, features:].T + linear.bias  # [G, H]
+        bias = torch.cat(
+            [tags[g].expand(e.shape[-2], -1) for g, (e, _) in enumerate(groups)], dim=0
+        )  # [M, H]
+        entities = torch.cat([e for e, _ in groups], dim=-2)
+        mask = torch.cat([m for _, m in groups], dim=-1)
+        scale = 1.0 / math.sqrt(self.config.hidden)
+        query = (self.entity_q(agent) @ self.entity_k.weight) * scale  # see encode
+        pooled = fused.embed_attend(entities, mask, linear.weight[:, :features], bias, query)
+        weight_sum = mask.any(-1, keepdim=True).to(pooled.dtype)  # sum_j alpha_j: 1, or 0
+        return pooled @ self.entity_v.weight.T + weight_sum * self.entity_v.bias
 
     def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
         scale = 1.0 / math.sqrt(self.config.hidden)
