@@ -6,18 +6,23 @@ defaults. Each cell times `--updates` updates after one warm-up update.
 
     python bench/ppo_throughput.py [--updates 3] [--threads 1] [--methods ...] [--sizes ...]
     python bench/ppo_throughput.py --markdown docs/benchmarks.md   # also rewrite its section
+    python bench/ppo_throughput.py --parallel   # seconds per update: ranks x threads
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import socket
 import tempfile
 import time
 from dataclasses import replace
 
 import report
+import torch.multiprocessing as mp
 
-from spsp_policy.ppo import Args, Trainer
+from spsp_policy.ppo import Args, Dist, Trainer
+from spsp_policy.ppo.distributed import end_rank
 
 REFERENCE = 1180  # TRANSFER's own trainer, its defaults, n = 3, on these 2-core machines
 METHODS = ("transfer", "spsp")
@@ -53,14 +58,90 @@ def measure(args: argparse.Namespace) -> None:
             print(f"| {method} | {n} | {rate:,.0f} | {rate / REFERENCE:.1f}x |", flush=True)
 
 
+# --parallel: the same update on several cores, as (ranks, threads per rank); each row in fresh
+# processes. Targets: seconds per update with 2 threads on an idle 2-core machine (the issue).
+PARALLEL_ROWS = ((1, 1), (2, 1), (1, 2))
+PARALLEL_TARGET = {("transfer", 12): 3.7, ("spsp", 12): 8.8}
+
+
+def _timed_rank(rank: int, world: int, port: int, job: tuple, results) -> None:
+    """One rank of a timed run (spawned): `updates` updates after a warm-up one."""
+    method, n, updates, threads = job
+    os.environ.update(
+        RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world),
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port),
+    )  # fmt: skip
+    dist = Dist.from_environment("cpu")
+    with tempfile.TemporaryDirectory() as run_dir:
+        args = replace(
+            Args(), method=method, n_agents=n, threads=threads, shards=world, run_dir=run_dir,
+            progress=False, tensorboard=False,
+        )  # fmt: skip
+        trainer = Trainer(args, dist)
+        trainer.train_one_update()
+        dist.any(False, trainer.device)  # start together
+        start = time.perf_counter()
+        for _ in range(updates):
+            trainer.train_one_update()
+        if dist.main:
+            results.put((time.perf_counter() - start) / updates)  # a SimpleQueue: written now
+    end_rank()  # see there: a rank's plain exit may abort
+
+
+def seconds_per_update(method: str, n: int, updates: int, ranks: int, threads: int) -> float:
+    results = mp.get_context("spawn").SimpleQueue()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    job = (method, n, updates, threads)
+    mp.start_processes(_timed_rank, args=(ranks, port, job, results), nprocs=ranks,
+                       start_method="spawn")  # fmt: skip
+    return results.get()
+
+
+def _load() -> str:
+    load = report.load_average()
+    return "unknown" if load is None else f"{load:.2f}"
+
+
+def measure_parallel(args: argparse.Namespace) -> None:
+    defaults = Args()
+    print(
+        f"PPO seconds per update ({defaults.num_envs} envs x {defaults.num_steps} steps, "
+        f"{defaults.update_epochs} epochs x {defaults.num_minibatches} minibatches), one run on "
+        f"1 or 2 cores; 2 ranks: 2 shards (`python -m spsp_policy.ppo`'s default on 2 cores)\n"
+    )
+    head = " | ".join(f"{r} rank{'s' * (r > 1)} x {t} thread{'s' * (t > 1)}"
+                      for r, t in PARALLEL_ROWS)  # fmt: skip
+    print(f"1-minute load average at the start: {_load()}\n")
+    print(f"| network | n | {head} | target (2 ranks) |\n|---|---|---|---|---|---|")
+    for method in args.methods:
+        for n in args.sizes:
+            cells = [seconds_per_update(method, n, args.updates, r, t) for r, t in PARALLEL_ROWS]
+            target = PARALLEL_TARGET.get((method, n))
+            goal = f"<= {target} s (2 threads, idle)" if target else "<= 1 rank x 2 threads"
+            row = " | ".join(f"{c:.2f} s" for c in cells)
+            print(f"| {method} | {n} | {row} | {goal} |", flush=True)
+    print(f"\n1-minute load average at the end: {_load()}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="n agents")
+    parser.add_argument(
+        "--parallel", action="store_true",
+        help="seconds per update as 1 rank x 1 thread, 2 ranks x 1 thread, 1 rank x 2 threads",
+    )  # fmt: skip
     report.add_markdown_option(parser)
     args = parser.parse_args()
+    if args.parallel:  # printed only: docs/training.md keeps its rows, with the machine's load
+        if args.markdown:
+            parser.error("--parallel prints its table; it has no section to --markdown")
+        measure_parallel(args)
+        return
     run = report.Run("ppo_throughput", threads=f"{args.threads} thread(s)")
     with run.capture():
         measure(args)

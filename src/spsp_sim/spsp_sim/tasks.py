@@ -294,7 +294,7 @@ class WolvesPredation(Task):
                     f"{C.OBSTACLE_PLACEMENT_HALF_SIDE}]^2"
                 )
             first = clear.to(torch.int8).argmax(-1)
-            s.landmark_pos[:, k] = candidates[torch.arange(s.num_envs), first]
+            s.landmark_pos[:, k] = candidates[torch.arange(s.num_envs, device=gen.device), first]
             s.landmark_exists[:, k] = needed
 
     def _place_agents(self, s: SwarmState, gen: torch.Generator) -> None:

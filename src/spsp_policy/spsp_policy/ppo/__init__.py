@@ -13,8 +13,16 @@ weights: the curriculum by model reload (food n = 3 -> 6 -> 12 ..., wolves (3, 1
     python -m spsp_policy.ppo --method spsp --task food --n-agents 3 --run-dir runs/spsp-food-3
     python -m spsp_policy.ppo --resume runs/spsp-food-3     # continue it, in a later session
 
+Several processes train one run data-parallel, each stepping its shards of the environments
+(the same results on any number of ranks that divides the shard count):
+
+    python -m spsp_policy.ppo ...                        # 2 ranks on a 2-core machine
+    torchrun --nproc-per-node 4 -m spsp_policy.ppo ...   # 4 ranks (several nodes: --nnodes)
+
 Modules: args (Args and the command line), algorithm (GAE and the loss as pure functions),
-train (Trainer and the loop), checkpoint (save, load, stop on a signal).
+train (Trainer and the loop), rollout (the rollout's tensors), checkpoint (save, load, stop on
+a signal), shards (the environments' slices and the global normalizers), distributed (ranks,
+the launcher).
 """
 
 from spsp_policy.ppo.algorithm import (
@@ -37,18 +45,24 @@ from spsp_policy.ppo.args import (
     task_record,
 )
 from spsp_policy.ppo.checkpoint import load_checkpoint, save_checkpoint
-from spsp_policy.ppo.train import Rollout, Trainer, main, train
+from spsp_policy.ppo.distributed import Dist, launch
+from spsp_policy.ppo.rollout import Rollout
+from spsp_policy.ppo.shards import Shard
+from spsp_policy.ppo.train import Trainer, main, train
 
 __all__ = [
     "CHECKPOINT",
     "POLICY",
     "Args",
+    "Dist",
     "PPOLoss",
     "Rollout",
     "RunningMeanStd",
+    "Shard",
     "Trainer",
     "build_parser",
     "gae",
+    "launch",
     "load_checkpoint",
     "log_prob_entropy",
     "main",

@@ -71,6 +71,8 @@ def ppo_loss(
     pi_coef: float,
     ent_coef: float,
     ds_coef: float,
+    adv_moments: tuple[Tensor, Tensor] | None = None,
+    count: Tensor | None = None,
 ) -> PPOLoss:
     """Eq. (5): L = vf_coef L_V + pi_coef L_pi - ent_coef H + ds_coef L_ds, over a minibatch.
 
@@ -78,32 +80,39 @@ def ppo_loss(
     per agent, [M, n]; `mask` (1 for a real agent, 0 for padding) restricts every mean to the
     real agents. The advantages are normalized over the minibatch's real agents here, so callers
     pass them raw. With clip_value, the value loss is clipped around old_values as in CleanRL.
+
+    For one part of a minibatch split over shards, `adv_moments` (mean, std) and `count` (real
+    agents) are the whole minibatch's: each term is then this part's share of the whole's, and
+    the parts' losses sum to the loss of the whole minibatch.
     """
     log_ratio = logp - old_logp
     ratio = log_ratio.exp()
-    valid = mask.bool()
-    adv = (advantages - advantages[valid].mean()) / (advantages[valid].std() + 1e-8)
+    if adv_moments is None:
+        valid = mask.bool()
+        adv_moments = advantages[valid].mean(), advantages[valid].std()
+    adv = (advantages - adv_moments[0]) / (adv_moments[1] + 1e-8)
     loss_pi = masked_mean(
-        torch.max(-adv * ratio, -adv * ratio.clamp(1 - clip_coef, 1 + clip_coef)), mask
+        torch.max(-adv * ratio, -adv * ratio.clamp(1 - clip_coef, 1 + clip_coef)), mask, count
     )
     if clip_value:
         v_clipped = old_values + (values - old_values).clamp(-clip_coef, clip_coef)
         loss_v = 0.5 * masked_mean(
-            torch.max((values - returns) ** 2, (v_clipped - returns) ** 2), mask
+            torch.max((values - returns) ** 2, (v_clipped - returns) ** 2), mask, count
         )
     else:
-        loss_v = 0.5 * masked_mean((values - returns) ** 2, mask)
-    ent = masked_mean(entropy, mask)
+        loss_v = 0.5 * masked_mean((values - returns) ** 2, mask, count)
+    ent = masked_mean(entropy, mask, count)
     total = vf_coef * loss_v + pi_coef * loss_pi - ent_coef * ent + ds_coef * semantic_loss
     with torch.no_grad():
-        approx_kl = masked_mean((ratio - 1) - log_ratio, mask)
-        clipfrac = masked_mean(((ratio - 1).abs() > clip_coef).float(), mask)
+        approx_kl = masked_mean((ratio - 1) - log_ratio, mask, count)
+        clipfrac = masked_mean(((ratio - 1).abs() > clip_coef).float(), mask, count)
     return PPOLoss(total, loss_pi, loss_v, ent, approx_kl, clipfrac)
 
 
-def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
-    """Mean of x over mask's 1s (padded agents count for nothing); 0 when the mask is empty."""
-    return (x * mask).sum() / mask.sum().clamp_min(1)
+def masked_mean(x: Tensor, mask: Tensor, count: Tensor | None = None) -> Tensor:
+    """Mean of x over mask's 1s (padded agents count for nothing); 0 when the mask is empty.
+    With `count` (the 1s of a larger mask, >= 1), the sum over this mask divided by it."""
+    return (x * mask).sum() / (mask.sum().clamp_min(1) if count is None else count)
 
 
 def sample_actions(logits: Tensor, generator: torch.Generator | None = None) -> Tensor:
@@ -133,7 +142,25 @@ class RunningMeanStd:
         x = x.double().flatten()
         if x.numel() == 0:
             return
-        mean, var, n = x.mean(), x.var(unbiased=False), x.numel()
+        self.update_moments(x.mean(), x.var(unbiased=False), x.numel())
+
+    def update_sums(self, count: Tensor, total: Tensor, square: Tensor) -> None:
+        """Merge in a batch given by its count, sum and sum of squares (which add over ranks)."""
+        mean = total / count
+        self.update_moments(mean, (square / count - mean * mean).clamp_min(0.0), count)
+
+    def scales(self, sums: Tensor) -> list[Tensor]:
+        """Merge in T batches, sums [T, 3] as for update_sums, in order; for each, the reward
+        scale sqrt(var + 1e-8) just after it (the same as T steps of update)."""
+        out = []
+        for row, count in zip(sums, sums[:, 0].tolist(), strict=True):
+            if count:
+                self.update_sums(*row)
+            out.append(torch.sqrt(self.var + 1e-8))
+        return out
+
+    def update_moments(self, mean: Tensor, var: Tensor, n: Tensor | int) -> None:
+        """Merge in a batch of n values with this mean and (biased) variance."""
         delta, total = mean - self.mean, self.count + n
         self.mean = self.mean + delta * n / total
         self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total

@@ -24,6 +24,7 @@ POLICY = "policy.safetensors"
 # total_env_steps is not among them: it sets the learning-rate schedule.
 RESUMABLE = {
     "progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates", "run_dir",
+    "ranks",
 }  # fmt: skip
 
 T = TypeVar("T")
@@ -48,7 +49,7 @@ class Args:
     total_env_steps: int = arg(
         2_000_000, "environment steps to train for (one step of one environment, all its agents)"
     )
-    num_envs: int = arg(32, "parallel environments per rollout")
+    num_envs: int = arg(32, "parallel environments per rollout, all ranks together")
     num_steps: int = arg(
         128, "steps per environment per rollout (32 x 128 = 4096 per update, as in the paper)"
     )
@@ -98,7 +99,20 @@ class Args:
     threads: int = arg(
         1, "torch intra-op threads (1: other processes on a 2-core machine cannot stall it)"
     )
-    device: str = arg("cpu", "torch device")
+    device: str = arg(
+        "cpu", "torch device: cpu or cuda (under torchrun each rank takes cuda:LOCAL_RANK)"
+    )
+    shards: int = arg(
+        0,
+        "slices of the num_envs environments, each with its own random streams: a run gives the "
+        "same results on any number of ranks that divides it. 0: the checkpoint's when "
+        "resuming, else one per rank (1 in a single process: the runs from before shards)",
+    )
+    ranks: int = arg(
+        0,
+        "processes to train on when not started by torchrun, one shard or more each; 0: "
+        "min(2, cores // threads) on cpu (fewer where they would not divide shards), 1 on cuda",
+    )
     bf16: bool = arg(
         True,
         "bfloat16 matmuls through torch.autocast in rollouts and updates (about 2x faster on "
@@ -111,6 +125,10 @@ class Args:
         self.curriculum()  # refuses out-of-range values
         if self.task != "wolves" and self.prey_accel_start != 1.0:
             raise ValueError("prey_accel_start applies to the wolves task only")
+        if self.shards < 0 or self.ranks < 0:
+            raise ValueError("shards and ranks must be >= 0 (0: chosen for you)")
+        if self.shards and self.num_envs % self.shards:
+            raise ValueError(f"num_envs {self.num_envs} is not divisible by shards {self.shards}")
 
     def curriculum(self) -> Curriculum:
         """The training curriculum these arguments describe (no curriculum by default)."""
@@ -155,11 +173,13 @@ def resume_args(run_dir: Path | str, **overrides: Any) -> Args:
 USAGE = """examples:
   python -m spsp_policy.ppo --method spsp --task food --n-agents 3 --run-dir runs/spsp-food-3
   python -m spsp_policy.ppo --resume runs/spsp-food-3     # continue it, in a later session
+  python -m spsp_policy.ppo --ranks 1 ...                  # one process (default: 2 on 2 cores)
+  torchrun --nproc-per-node 4 -m spsp_policy.ppo ...       # 4 ranks, on this or several machines
   python -m spsp_policy.ppo --method spsp --task food --n-agents 6 --run-dir runs/spsp-food-6 \\
       --init-from runs/spsp-food-3/policy.safetensors    # curriculum by model reload"""
 
 # Flags --resume accepts beside it: the rest come from the run's checkpoint.
-_WITH_RESUME = {"stop_after_updates"}
+_WITH_RESUME = {"stop_after_updates", "ranks"}
 
 
 def flag(name: str) -> str:
@@ -212,8 +232,12 @@ def parse_args(argv: list[str] | None = None) -> Args:
                 "--resume takes the run's own arguments; drop "
                 + ", ".join(flag(name) for name in extra)
             )
-        # an invocation's stop_after_updates is its own: it does not carry over from the last one
-        return resume_args(run_dir, stop_after_updates=given.get("stop_after_updates", 0))
+        # an invocation's stop_after_updates and ranks are its own: they do not carry over
+        return resume_args(
+            run_dir,
+            stop_after_updates=given.get("stop_after_updates", 0),
+            ranks=given.get("ranks", 0),
+        )
     except ValueError as err:
         parser.error(str(err))
 

@@ -3,7 +3,9 @@ optimizer, random streams and simulator state as an uninterrupted run. They are 
 between updates, where that state is consistent, and atomically.
 
 A checkpoint is a plain dict of tensors, numbers and strings (torch.load's weights_only), so
-its keys are the format: runs written by earlier versions must keep loading.
+its keys are the format: runs written by earlier versions must keep loading. Each shard's
+simulator and streams are an entry of "shards" (before shards: one, at the top level); rank 0
+writes them all, so a run resumes on any number of ranks that divides its shard count.
 """
 
 from __future__ import annotations
@@ -26,52 +28,69 @@ if TYPE_CHECKING:
 
 
 def checkpoint_state(trainer: Trainer) -> dict[str, Any]:
-    """Everything a resumed run needs to continue exactly where this one stands."""
-    return {
+    """Everything a resumed run needs to continue exactly where this one stands. Every rank
+    calls it (each contributes its shards); only rank 0's copy is written."""
+    shards = [state for rank in trainer.dist.gather([s.state() for s in trainer.shards])
+              for state in rank]  # fmt: skip
+    state = {
         "args": dataclasses.asdict(trainer.args),
         "net": trainer.net.state_dict(),
         "optimizer": trainer.optimizer.state_dict(),
-        "env_state": trainer.env.state.tensors(),
-        "env_totals": {
-            "reward": trainer.env.episode_reward,
-            "captures": trainer.env.episode_captures,
-        },
-        "env_generator": trainer.env.generator.get_state(),
+        "shards": shards,  # in shard order, whichever rank stepped them
         "torch_rng": torch.get_rng_state(),
-        "next_done": trainer.next_done,
         "return_rms": trainer.return_rms.state(),
-        "discounted": trainer.discounted,
         "update": trainer.update,
         "env_steps": trainer.env_steps,
         "wall_seconds": trainer.wall_seconds,
         "history": json.dumps(trainer.history),
     }
+    if trainer.device.type == "cuda":
+        state["cuda_rng"] = torch.cuda.get_rng_state(trainer.device)
+    return state
 
 
 def save_checkpoint(trainer: Trainer) -> None:
-    """The checkpoint and the policy file, into run_dir. Atomic: a crash or a full disk
-    mid-write leaves the previous checkpoint intact."""
-    run_dir = trainer.run_dir
-    run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / (CHECKPOINT + ".tmp")
-    try:
-        torch.save(checkpoint_state(trainer), tmp)
-        tmp.replace(run_dir / CHECKPOINT)
-        write_policy(trainer)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise OSError(
-            f"could not write a checkpoint to {run_dir} ({err}); the previous "
-            f"checkpoint, at update {trainer.saved_update}, is intact"
-        ) from err
+    """The checkpoint and the policy file, into run_dir, by rank 0 (every rank calls it).
+    Atomic: a crash or a full disk mid-write leaves the previous checkpoint intact."""
+    trainer.dist.check_replicas(trainer.net)
+    state = checkpoint_state(trainer)
+    if trainer.dist.main:
+        run_dir = trainer.run_dir
+        run_dir.mkdir(parents=True, exist_ok=True)
+        tmp = run_dir / (CHECKPOINT + ".tmp")
+        try:
+            torch.save(state, tmp)
+            tmp.replace(run_dir / CHECKPOINT)
+            write_policy(trainer)
+        except OSError as err:
+            tmp.unlink(missing_ok=True)
+            raise OSError(
+                f"could not write a checkpoint to {run_dir} ({err}); the previous "
+                f"checkpoint, at update {trainer.saved_update}, is intact"
+            ) from err
+    trainer.dist.barrier()  # no rank runs on (or exits, and gets the others killed) before it
     trainer.saved_update = trainer.update
 
 
+# the per-environment state of a checkpoint from before shards: one shard, at the top level
+_ONE_SHARD_KEYS = ("env_state", "env_totals", "env_generator", "next_done", "discounted")
+
+
+def saved_shards(path: Path) -> int | None:
+    """The shard count of the checkpoint at `path` (1 for one from before shards); None when
+    there is none."""
+    if not path.is_file():
+        return None
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    return state["args"].get("shards", 1)
+
+
 def load_checkpoint(trainer: Trainer, path: Path) -> None:
-    """Continue from a checkpoint, refusing one written with other arguments (but RESUMABLE)."""
-    state = torch.load(path, map_location=trainer.device, weights_only=True)
-    # fields added since the checkpoint was written read as their defaults
-    defaults = dataclasses.asdict(Args())
+    """Continue from a checkpoint, refusing one written with other arguments (but RESUMABLE).
+    A checkpoint resumes on any number of ranks that divides its shard count."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    # fields added since the checkpoint was written read as their defaults (shards: 1)
+    defaults = {**dataclasses.asdict(Args()), "shards": 1}
     saved = {**defaults, **state["args"]}
     saved_args = {k: v for k, v in saved.items() if k not in RESUMABLE}
     current = {k: v for k, v in dataclasses.asdict(trainer.args).items() if k not in RESUMABLE}
@@ -80,19 +99,16 @@ def load_checkpoint(trainer: Trainer, path: Path) -> None:
         raise ValueError(f"{path}: was written with other arguments ({sorted(changed)})")
     trainer.net.load_state_dict(state["net"])
     trainer.optimizer.load_state_dict(state["optimizer"])
-    for name, value in state["env_state"].items():
-        setattr(trainer.env.state, name, value)
-    trainer.env.episode_reward = state["env_totals"]["reward"]
-    trainer.env.episode_captures = state["env_totals"]["captures"]
-    trainer.env.generator.set_state(state["env_generator"])
+    shards = state.get("shards") or [{k: state[k] for k in _ONE_SHARD_KEYS}]
+    for shard in trainer.shards:
+        shard.load(shards[shard.index])
     torch.set_rng_state(state["torch_rng"])
-    trainer.next_done = state["next_done"]
-    trainer.return_rms.load(state["return_rms"])
-    trainer.discounted = state["discounted"]
+    if "cuda_rng" in state and trainer.device.type == "cuda":
+        torch.cuda.set_rng_state(state["cuda_rng"], trainer.device)
+    trainer.return_rms.load({k: v.to(trainer.device) for k, v in state["return_rms"].items()})
     trainer.update, trainer.env_steps = state["update"], state["env_steps"]
     trainer.wall_seconds = state["wall_seconds"]
     trainer.history = json.loads(state["history"])
-    trainer.next_obs = trainer.env.observe()
     trainer.saved_update = trainer.update
 
 
@@ -132,8 +148,10 @@ class StopRequest:
     def _handle(self, signum: int, frame: Any) -> None:
         if self.requested and signum == signal.SIGINT:
             raise KeyboardInterrupt
+        if not self.requested:  # a launched rank gets Ctrl-C and the launcher's SIGTERM
+            message = "\nstopping after this update (Ctrl-C again to abort)"
+            print(message, file=sys.stderr, flush=True)
         self.requested = True
-        print("\nstopping after this update (Ctrl-C again to abort)", file=sys.stderr, flush=True)
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():

@@ -1,13 +1,13 @@
 """The PPO loop, in the manner of CleanRL's ppo.py: each update collects a rollout of plain
 tensors, computes GAE, and optimizes eq. (5) over minibatches for a few epochs. The arithmetic
-is in algorithm.py, checkpoints in checkpoint.py, the arguments in args.py.
+is in algorithm.py, checkpoints in checkpoint.py, the arguments in args.py; several ranks and
+shards of the environments in distributed.py and shards.py.
 
 Every agent shares one network; each agent's reward, value and advantage are its own.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -27,49 +27,51 @@ from spsp_policy.ppo.algorithm import (
     sample_actions,
 )
 from spsp_policy.ppo.args import CHECKPOINT, Args, make_task, parse_args
-from spsp_policy.ppo.checkpoint import StopRequest, load_checkpoint, save_checkpoint
-from spsp_sim.batched_env import BatchedSwarmEnv
-from spsp_sim.observations import Observation
+from spsp_policy.ppo.checkpoint import (
+    StopRequest,
+    load_checkpoint,
+    save_checkpoint,
+    saved_shards,
+)
+from spsp_policy.ppo.distributed import (
+    Dist,
+    auto_ranks,
+    end_rank,
+    launch,
+    under_torchrun,
+    with_shards,
+)
+from spsp_policy.ppo.rollout import Batch, Rollout, Step, episode_stats, stack_steps
+from spsp_policy.ppo.shards import (
+    MinibatchNorms,
+    Shard,
+    epoch_norms,
+    forward_encoded,
+    local_shards,
+    moment_sums,
+    normalizer_terms,
+    semantic_part,
+    split_minibatch,
+)
 from spsp_sim.runtime import configure_simulation_process
 
-
-@dataclass
-class Rollout:
-    """num_steps x num_envs steps of experience, as [T, B, ...] tensors."""
-
-    obs: Observation
-    actions: Tensor
-    logprobs: Tensor
-    values: Tensor
-    rewards: Tensor  # scaled when norm_reward
-    dones: Tensor  # [T, B]: step t's observation begins an episode (see algorithm.gae)
-    next_value: Tensor  # value of the observation after the last step, to bootstrap GAE
-    finished: dict[str, Tensor]  # reward, length and success of the episodes that ended
-
-
-def stack_observations(observations: list[Observation]) -> Observation:
-    """[T] observations of [B, ...] into one of [T, B, ...]."""
-    return Observation(
-        **{
-            f.name: torch.stack([getattr(o, f.name) for o in observations])
-            for f in dataclasses.fields(Observation)
-        }
-    )
+LOSS_TERMS = ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
 
 
 @dataclass
 class Trainer:
-    """A PPO run: the network, the optimizer, the simulator and the counters."""
+    """A PPO run, or one rank's share of it: the network, the optimizer, the shards of the
+    simulator this rank steps, and the counters."""
 
     args: Args
+    dist: Dist = field(default_factory=Dist)
     net: SwarmPolicy = field(init=False)
     optimizer: torch.optim.Optimizer = field(init=False)
-    env: BatchedSwarmEnv = field(init=False)
 
     def __post_init__(self) -> None:
-        args = self.args
+        self.args = args = with_shards(self.args, self.dist.world, None)
         configure_simulation_process(args.threads)
-        self.device = torch.device(args.device)
+        self.device = self.dist.device(args.device)
         torch.manual_seed(args.seed)
         self.task = make_task(args)
         self.curriculum = args.curriculum()
@@ -89,12 +91,11 @@ class Trainer:
             self.net.load_state_dict(loaded.state_dict())
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
-        self.env = BatchedSwarmEnv(self.task, args.num_envs, self.device, seed=args.seed)
-        self.next_obs = self.env.reset()
-        n = self.env.state.num_learners
-        self.next_done = torch.zeros(args.num_envs, dtype=torch.bool, device=self.device)
+        self.shards = [
+            Shard.make(self.task, args.num_envs, k, args.shards, args.seed, self.device)
+            for k in local_shards(args.shards, self.dist)
+        ]
         self.return_rms = RunningMeanStd(self.device)
-        self.discounted = torch.zeros(args.num_envs, n, dtype=torch.float64, device=self.device)
         self.update = 0
         self.env_steps = 0
         self.wall_seconds = 0.0
@@ -105,94 +106,168 @@ class Trainer:
     def run_dir(self) -> Path:
         return Path(self.args.run_dir)
 
+    @property
+    def single(self) -> bool:
+        """One shard: the arithmetic of a single-process run, unchanged since before shards."""
+        return self.args.shards == 1
+
     def autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.args.bf16)
 
-    def collect(self) -> Rollout:
-        """One rollout of num_steps x num_envs with the current network."""
+    def act(self, shard: Shard) -> Step:
+        """One step of a shard's environments with actions sampled from the current network."""
+        obs = shard.next_obs
+        with torch.no_grad(), self.autocast():
+            out = self.net(obs)
+        action = sample_actions(out.logits.float(), shard.sampler)
+        logp, _ = log_prob_entropy(out.logits.float(), action)
+        result = shard.env.step(action, self.stage)
+        return Step(obs, shard.next_done, action, logp, out.value.float(), result)
+
+    def discount(self, shard: Shard, step: Step, reward: Tensor) -> Tensor:
+        """The real agents' discounted returns after this step, for reward scaling."""
+        running = ~step.result.done[:, None]
+        shard.discounted = shard.discounted * self.args.gamma * running + reward
+        return shard.discounted[step.obs.agent_mask]
+
+    def collect(self) -> list[Rollout]:
+        """One rollout of num_steps x E per local shard with the current network. Rewards are
+        scaled by the running std of the discounted return of every environment: at each step
+        in a single shard (the old arithmetic), at the end for several, from every step's
+        moments summed over the ranks in one all_reduce (the ranks need not step in lockstep).
+        """
         args = self.args
         # the curriculum's stage is a function of env steps: a resumed run sees the same task
         self.stage = self.curriculum.stage(self.env_steps)
-        observations, actions, logprobs, values, rewards, dones = [], [], [], [], [], []
-        finished: dict[str, list[Tensor]] = {"reward": [], "length": [], "success": []}
+        steps: list[list[Step]] = [[] for _ in self.shards]
+        rewards: list[list[Tensor]] = [[] for _ in self.shards]
+        moments = []  # per step: [count, sum, sum of squares] of this rank's discounted returns
         for _ in range(args.num_steps):
-            obs = self.next_obs
+            returns = []
+            for shard, s, r in zip(self.shards, steps, rewards, strict=True):
+                step = self.act(shard)
+                reward = step.result.reward.double()
+                if args.norm_reward:
+                    returns.append(self.discount(shard, step, reward))
+                    if self.single:
+                        self.return_rms.update(returns[0])
+                        reward = reward / torch.sqrt(self.return_rms.var + 1e-8)
+                s.append(step)
+                r.append(reward)
+                shard.next_obs, shard.next_done = step.result.observation, step.result.done
+            if args.norm_reward and not self.single:
+                moments.append(moment_sums(returns))
+        if moments:
+            scales = self.return_rms.scales(self.dist.all_reduce(torch.stack(moments)))
+            rewards = [[x / scale for x, scale in zip(r, scales, strict=True)] for r in rewards]
+        rewards = [[x.float() for x in r] for r in rewards]
+        rollouts = []
+        for shard, s, r in zip(self.shards, steps, rewards, strict=True):
             with torch.no_grad(), self.autocast():
-                out = self.net(obs)
-            action = sample_actions(out.logits.float())
-            logp, _ = log_prob_entropy(out.logits.float(), action)
-            result = self.env.step(action, self.stage)
-            reward = result.reward.double()
-            if args.norm_reward:
-                self.discounted = self.discounted * args.gamma * (~result.done[:, None]) + reward
-                self.return_rms.update(self.discounted[obs.agent_mask])
-                reward = reward / torch.sqrt(self.return_rms.var + 1e-8)
-            observations.append(obs)
-            dones.append(self.next_done)
-            actions.append(action)
-            logprobs.append(logp)
-            values.append(out.value.float())
-            rewards.append(reward.float())
-            self.next_obs, self.next_done = result.observation, result.done
-            finished["reward"].append(result.episode_reward[result.done])
-            finished["length"].append(result.episode_length[result.done])
-            finished["success"].append(result.success[result.done])
-        with torch.no_grad(), self.autocast():
-            next_value = self.net(self.next_obs).value.float()
-        return Rollout(
-            obs=stack_observations(observations),
-            actions=torch.stack(actions),
-            logprobs=torch.stack(logprobs),
-            values=torch.stack(values),
-            rewards=torch.stack(rewards),
-            dones=torch.stack(dones),
-            next_value=next_value,
-            finished={k: torch.cat(v).float() for k, v in finished.items()},
-        )
+                next_value = self.net(shard.next_obs).value.float()
+            rollouts.append(stack_steps(s, r, next_value))
+        return rollouts
 
-    def optimize(self, rollout: Rollout, advantages: Tensor, returns: Tensor) -> dict[str, float]:
+    def loss_coefs(self) -> dict[str, Any]:
+        a = self.args
+        return dict(
+            clip_coef=a.clip_coef, clip_value=a.clip_value, vf_coef=a.vf_coef,
+            pi_coef=a.pi_coef, ent_coef=a.ent_coef, ds_coef=a.ds_coef,
+        )  # fmt: skip
+
+    def optimize(self, batches: list[Batch]) -> dict[str, float]:
         """update_epochs epochs of minibatch steps on eq. (5); the mean of each loss term."""
         args = self.args
-        flat = args.batch_env_steps
-
-        def merge(x: Tensor) -> Tensor:  # [T, B, ...] -> [T * B, ...]: minibatches of steps
-            return x.reshape(flat, *x.shape[2:])
-
-        obs: Observation = rollout.obs.map(merge)
-        actions, old_logp = merge(rollout.actions), merge(rollout.logprobs)
-        advantages, returns = merge(advantages), merge(returns)
-        old_values = merge(rollout.values)
-        agents = obs.agent_mask.float()
+        flat = args.batch_env_steps  # all shards: the permutation is over the global batch
         size = flat // args.num_minibatches
-        stats: dict[str, list[float]] = {
-            k: [] for k in ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
-        }
+        terms = []  # per sample: the counts and sums behind the global normalizers
+        if not self.single:
+            terms = [normalizer_terms(b.agents, b.advantages, b.obs) for b in batches]
+        stats: dict[str, list[float]] = {k: [] for k in LOSS_TERMS}
         for _ in range(args.update_epochs):
             order = torch.randperm(flat, device=self.device)
-            for start in range(0, flat, size):
-                idx = order[start : start + size]
-                mb_obs = obs.map(lambda x, idx=idx: x[idx])
-                with self.autocast():
-                    out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
-                semantic_loss = out.semantic_loss.float()
-                logp, entropy = log_prob_entropy(out.logits.float(), actions[idx])
-                loss = ppo_loss(
-                    logp, entropy, old_logp[idx], advantages[idx], out.value.float(),
-                    old_values[idx], returns[idx], agents[idx], semantic_loss,
-                    clip_coef=args.clip_coef, clip_value=args.clip_value, vf_coef=args.vf_coef,
-                    pi_coef=args.pi_coef, ent_coef=args.ent_coef, ds_coef=args.ds_coef,
-                )  # fmt: skip
-                self.optimizer.zero_grad()
-                loss.total.backward()
-                nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
-                self.optimizer.step()
-                stats["loss_pi"].append(loss.policy.item())
-                stats["loss_v"].append(loss.value.item())
-                stats["entropy"].append(loss.entropy.item())
-                stats["loss_ds"].append(semantic_loss.item())
-                stats["approx_kl"].append(loss.approx_kl.item())
-                stats["clipfrac"].append(loss.clipfrac.item())
+            minibatches = [order[start : start + size] for start in range(0, flat, size)]
+            if self.single:
+                rows = [self.minibatch_step(batches[0], idx) for idx in minibatches]
+            else:
+                rows = self.global_epoch(batches, terms, minibatches)
+            for row in rows:
+                for key, value in zip(LOSS_TERMS, row, strict=True):
+                    stats[key].append(value)
         return {k: sum(v) / len(v) for k, v in stats.items()}
+
+    def minibatch_step(self, batch: Batch, idx: Tensor) -> list[float]:
+        """One optimizer step on one shard's minibatch (a single-process run)."""
+        args = self.args
+        mb_obs = batch.obs.map(lambda x: x[idx])
+        with self.autocast():
+            out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
+        semantic_loss = out.semantic_loss.float()
+        logp, entropy = log_prob_entropy(out.logits.float(), batch.actions[idx])
+        loss = ppo_loss(
+            logp, entropy, batch.old_logp[idx], batch.advantages[idx], out.value.float(),
+            batch.old_values[idx], batch.returns[idx], batch.agents[idx], semantic_loss,
+            **self.loss_coefs(),
+        )  # fmt: skip
+        self.optimizer.zero_grad()
+        loss.total.backward()
+        nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
+        self.optimizer.step()
+        parts = (loss.policy, loss.value, loss.entropy, semantic_loss)
+        return [x.item() for x in (*parts, loss.approx_kl, loss.clipfrac)]
+
+    def global_epoch(
+        self, batches: list[Batch], terms: list[Tensor], minibatches: list[Tensor]
+    ) -> list[list[float]]:
+        """An epoch of global minibatches (shards > 1): the normalizers of all of them first,
+        in one all_reduce, then one optimizer step each."""
+        parts = [split_minibatch(idx, self.shards, self.args.num_envs) for idx in minibatches]
+        norms = epoch_norms(terms, parts, self.dist)
+        return [
+            self.global_minibatch_step(batches, len(idx), p, n)
+            for idx, p, n in zip(minibatches, parts, norms, strict=True)
+        ]
+
+    def global_minibatch_step(
+        self, batches: list[Batch], size: int, parts: list[tuple[Tensor, Tensor]],
+        norms: MinibatchNorms,
+    ) -> list[float]:  # fmt: skip
+        """One optimizer step on a minibatch of every shard: each local shard's part computed
+        on its own with the minibatch's global normalizers, the gradients summed over the
+        shards and the ranks."""
+        args = self.args
+        noise = None
+        if args.method == "spsp" and args.ds_coef > 0:  # drawn alike on every rank
+            slots, factors = batches[0].agents.shape[-1], self.net.config.factors
+            noise = torch.randn(size, slots, factors, device=self.device)
+        self.optimizer.zero_grad()
+        total = torch.zeros(len(LOSS_TERMS), device=self.device)
+        for batch, (rows, positions) in zip(batches, parts, strict=True):
+            if rows.numel() == 0:
+                continue
+            mb_obs = batch.obs.map(lambda x, rows=rows: x[rows])
+            with self.autocast():
+                out, encoded = forward_encoded(self.net, mb_obs)
+                semantic_loss = out.semantic_loss
+                if noise is not None:
+                    semantic_loss = semantic_part(
+                        self.net, mb_obs, encoded, noise[positions], norms
+                    )
+            semantic_loss = semantic_loss.float()
+            logp, entropy = log_prob_entropy(out.logits.float(), batch.actions[rows])
+            loss = ppo_loss(
+                logp, entropy, batch.old_logp[rows], batch.advantages[rows], out.value.float(),
+                batch.old_values[rows], batch.returns[rows], batch.agents[rows], semantic_loss,
+                adv_moments=(norms.adv_mean, norms.adv_std), count=norms.agents,
+                **self.loss_coefs(),
+            )  # fmt: skip
+            loss.total.backward()
+            parts_ = (loss.policy, loss.value, loss.entropy, semantic_loss)
+            total += torch.stack([*parts_, loss.approx_kl, loss.clipfrac]).detach()
+        self.dist.all_reduce_grads(self.net.parameters(), total)
+        nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)  # global gradient
+        self.optimizer.step()
+        return total.tolist()
 
     def train_one_update(self) -> dict[str, float]:
         """Collect, GAE, optimize: one PPO update, and its row of the history."""
@@ -201,22 +276,21 @@ class Trainer:
             frac = 1.0 - self.update / args.num_updates
             self.optimizer.param_groups[0]["lr"] = frac * args.learning_rate
         start = time.perf_counter()
-        rollout = self.collect()
-        advantages, returns = gae(
-            rollout.rewards, rollout.values, rollout.dones, rollout.next_value, self.next_done,
-            gamma=args.gamma, lam=args.gae_lambda,
-        )  # fmt: skip
-        stats = self.optimize(rollout, advantages, returns)
+        rollouts = self.collect()
+        batches = []
+        for shard, r in zip(self.shards, rollouts, strict=True):
+            advantages, returns = gae(
+                r.rewards, r.values, r.dones, r.next_value, shard.next_done,
+                gamma=args.gamma, lam=args.gae_lambda,
+            )  # fmt: skip
+            batches.append(Batch.of(r, advantages, returns))
+        stats = self.optimize(batches)
         elapsed = time.perf_counter() - start
         self.update += 1
         self.env_steps += args.batch_env_steps
         self.wall_seconds += elapsed
-        fin = rollout.finished
+        stats.update(episode_stats(rollouts, self.dist, self.device))
         stats.update(
-            episodes=float(fin["reward"].numel()),
-            episode_reward=float(fin["reward"].mean()) if fin["reward"].numel() else math.nan,
-            episode_length=float(fin["length"].mean()) if fin["length"].numel() else math.nan,
-            success_rate=float(fin["success"].mean()) if fin["success"].numel() else math.nan,
             env_steps_per_s=args.batch_env_steps / elapsed,
             env_steps=float(self.env_steps),
             wall_seconds=self.wall_seconds,
@@ -231,25 +305,30 @@ class Trainer:
 
 
 def train(args: Args) -> Trainer:
-    """Train, resuming from run_dir's checkpoint when there is one."""
-    trainer = Trainer(args)
-    checkpoint = trainer.run_dir / CHECKPOINT
+    """Train, resuming from run_dir's checkpoint when there is one. Under torchrun (or the
+    launcher) this is one rank's part: every rank calls it with the same arguments."""
+    dist = Dist.from_environment(args.device)
+    checkpoint = Path(args.run_dir) / CHECKPOINT
+    trainer = Trainer(with_shards(args, dist.world, saved_shards(checkpoint)), dist)
     if checkpoint.exists():
         load_checkpoint(trainer, checkpoint)
     writer = None
-    if args.tensorboard:
+    if args.tensorboard and dist.main:
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(trainer.run_dir / "tb"))
     bar = None
-    if args.progress:
+    if args.progress and dist.main:
         from tqdm import tqdm
 
         bar = tqdm(total=args.num_updates, initial=trainer.update, unit="update")
     first = trainer.update
     with StopRequest() as stop:
         try:
-            while trainer.update < args.num_updates and not stop.requested:
+            # every rank stops after the same update: a signal may reach only some of them
+            while trainer.update < args.num_updates and not dist.any(
+                stop.requested, trainer.device
+            ):
                 if args.stop_after_updates and trainer.update - first >= args.stop_after_updates:
                     break
                 stats = trainer.train_one_update()
@@ -277,5 +356,21 @@ def train(args: Args) -> Trainer:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """`python -m spsp_policy.ppo [flags | --resume RUN_DIR]`."""
-    train(parse_args(argv))
+    """`python -m spsp_policy.ppo [flags | --resume RUN_DIR]`: under torchrun, this rank's
+    part; otherwise --ranks processes (default: one per core, at most 2) or this one alone."""
+    args = parse_args(argv)
+    if under_torchrun():
+        if args.ranks and args.ranks != Dist.from_environment(args.device).world:
+            raise SystemExit(f"error: --ranks {args.ranks}, but torchrun started other ranks")
+        train(args)
+        end_rank()
+    saved = saved_shards(Path(args.run_dir) / CHECKPOINT)
+    ranks = auto_ranks(args, saved)
+    try:
+        with_shards(args, ranks, saved)  # refuse a bad split here, not in every rank
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from err
+    if ranks == 1:
+        train(args)
+    else:
+        launch(args, ranks)
