@@ -26,7 +26,11 @@ from spsp_policy.ppo.distributed import end_rank
 
 REFERENCE = 1180  # TRANSFER's own trainer, its defaults, n = 3, on these 2-core machines
 METHODS = ("transfer", "spsp")
-SIZES = (3, 12)
+SIZES = (3, 12, 24)
+TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machine
+    ("transfer", 3): 12_000, ("transfer", 12): 2_500, ("transfer", 24): 700,
+    ("spsp", 3): 4_000, ("spsp", 12): 1_000, ("spsp", 24): 300,
+}  # fmt: skip
 
 
 def env_steps_per_s(method: str, n: int, updates: int, threads: int) -> float:
@@ -51,11 +55,22 @@ def measure(args: argparse.Namespace) -> None:
         f"{defaults.hidden}, {args.threads} thread(s); TRANSFER's reference trainer: "
         f"{REFERENCE} env steps/s at n = 3\n"
     )
-    print("| network | n | env steps/s | vs reference |\n|---|---|---|---|")
+    print(
+        "| network | n | env steps/s | s per update | vs reference | target | met |\n"
+        "|---|---|---|---|---|---|---|"
+    )
     for method in args.methods:
         for n in args.sizes:
             rate = env_steps_per_s(method, n, args.updates, args.threads)
-            print(f"| {method} | {n} | {rate:,.0f} | {rate / REFERENCE:.1f}x |", flush=True)
+            target = TARGETS.get((method, n))
+            goal, met = (
+                (f">= {target:,}", "yes" if rate >= target else "no") if target else ("", "")
+            )
+            print(
+                f"| {method} | {n} | {rate:,.0f} | {defaults.batch_env_steps / rate:.2f} | "
+                f"{rate / REFERENCE:.1f}x | {goal} | {met} |",
+                flush=True,
+            )
 
 
 # --parallel: the same update on several cores, as (ranks, threads per rank); each row in fresh
