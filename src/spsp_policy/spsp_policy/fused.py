@@ -24,13 +24,8 @@ their `*_reference`: the same function in plain PyTorch.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import platform
-import shutil
-import subprocess
-import sys
-import tempfile
 import warnings
 from functools import cache
 from pathlib import Path
@@ -40,14 +35,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from spsp_sim.native import NO_COMPILER, compile_library
+
 _SOURCE = Path(__file__).with_name("_fused.c")
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
-
-
-def _cache_dir() -> Path:
-    default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "spsp"
-    return Path(os.environ.get("SPSP_CACHE_DIR", default))
 
 
 def _cpu_flags() -> str:
@@ -69,51 +61,19 @@ def _flag_sets() -> list[list[str]]:
     return [[*fast, "-fopenmp"], fast, ["-O3", "-fopenmp"], ["-O3"]]
 
 
-def _build(compiler: str, flags: list[str], target: Path) -> str | None:
-    """Compile to `target` atomically; None on success, else the compiler's complaint."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        built = Path(tmp) / target.name
-        try:
-            done = subprocess.run(
-                [compiler, *flags, "-shared", "-fPIC", "-o", str(built), str(_SOURCE), "-lm"],
-                capture_output=True, text=True,
-            )  # fmt: skip
-        except OSError as error:  # e.g. $CC names no program
-            return str(error)[:200]
-        if done.returncode != 0:
-            return done.stderr.strip()[:200]
-        os.replace(built, target)  # concurrent first uses never see half a file
-    return None
-
-
 @cache
 def _library() -> ctypes.CDLL | None:
     """The compiled kernels, building them if needed; None (and one warning) when that fails."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        warnings.warn("no C compiler: the fused kernels run as plain PyTorch", stacklevel=3)
-        return None
-    source = _SOURCE.read_bytes()
-    complaint: str | None = None
-    for flags in _flag_sets():
-        key = source + compiler.encode() + sys.platform.encode() + " ".join(flags).encode()
-        tag = hashlib.sha256(key + _cpu_flags().encode()).hexdigest()[:16]
-        target = _cache_dir() / f"spsp_fused_{tag}.so"
-        if not target.exists() and (complaint := _build(compiler, flags, target)) is not None:
-            continue
-        try:
-            lib = ctypes.CDLL(str(target))
-        except OSError as error:  # e.g. built with -fopenmp, but no libgomp at run time
-            complaint = str(error)[:200]
-            continue
-        break
-    else:
-        warnings.warn(
-            f"could not compile {_SOURCE.name} ({complaint}); the fused kernels run as plain "
-            "PyTorch",
-            stacklevel=3,
-        )
+    lib, complaint = compile_library(_SOURCE, "fused", _flag_sets(), depends_on=_cpu_flags())
+    if lib is None:
+        if complaint == NO_COMPILER:
+            warnings.warn("no C compiler: the fused kernels run as plain PyTorch", stacklevel=3)
+        else:
+            warnings.warn(
+                f"could not compile {_SOURCE.name} ({complaint}); the fused kernels run as "
+                "plain PyTorch",
+                stacklevel=3,
+            )
         return None
     for suffix in ("f32", "f64"):
         forward = getattr(lib, f"spsp_embed_attend_forward_{suffix}")

@@ -9,12 +9,6 @@ C compiler it falls back, with a warning, to scipy's solver in a loop: same resu
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import sys
-import tempfile
 import warnings
 from functools import cache
 from pathlib import Path
@@ -22,43 +16,27 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from spsp_sim.native import NO_COMPILER, compile_library
+
 _SOURCE = Path(__file__).with_name("_assignment.c")
-
-
-def _cache_dir() -> Path:
-    default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "spsp"
-    return Path(os.environ.get("SPSP_CACHE_DIR", default))
 
 
 @cache
 def _library() -> ctypes.CDLL | None:
     """The compiled solver, building it if needed; None when no C compiler works."""
-    source = _SOURCE.read_bytes()
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        warnings.warn(
-            "no C compiler: food rewards use scipy per environment (slower)", stacklevel=3
-        )
+    lib, complaint = compile_library(_SOURCE, "assignment", [["-O2"]])
+    if lib is None:
+        if complaint == NO_COMPILER:
+            warnings.warn(
+                "no C compiler: food rewards use scipy per environment (slower)", stacklevel=3
+            )
+        else:
+            warnings.warn(
+                f"could not compile {_SOURCE.name} ({complaint}); "
+                "food rewards use scipy per environment (slower)",
+                stacklevel=3,
+            )
         return None
-    tag = hashlib.sha256(source + compiler.encode() + sys.platform.encode()).hexdigest()[:16]
-    target = _cache_dir() / f"spsp_assignment_{tag}.so"
-    if not target.exists():
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-            built = Path(tmp) / target.name
-            done = subprocess.run(
-                [compiler, "-O2", "-shared", "-fPIC", "-o", str(built), str(_SOURCE), "-lm"],
-                capture_output=True, text=True,
-            )  # fmt: skip
-            if done.returncode != 0:
-                warnings.warn(
-                    f"could not compile {_SOURCE.name} ({done.stderr.strip()[:200]}); "
-                    "food rewards use scipy per environment (slower)",
-                    stacklevel=3,
-                )
-                return None
-            os.replace(built, target)  # atomic: concurrent first uses never see half a file
-    lib = ctypes.CDLL(str(target))
     lib.spsp_batched_assignment.restype = ctypes.c_int
     lib.spsp_batched_assignment.argtypes = (
         [ctypes.c_void_p] * 3 + [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 3

@@ -1,0 +1,71 @@
+"""Small C libraries compiled with the system compiler on first use and cached.
+
+The food reward's Hungarian solver (`assignment`) and the networks' fused kernels
+(`spsp_policy.fused`) are plain C called through ctypes: no torch headers, a second or two to
+build. Libraries are cached under $SPSP_CACHE_DIR (default ~/.cache/spsp), keyed on the source,
+the compiler, the platform, the flags and whatever else the caller says the build depends on.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+NO_COMPILER = "no C compiler"
+
+
+def cache_dir() -> Path:
+    default = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "spsp"
+    return Path(os.environ.get("SPSP_CACHE_DIR", default))
+
+
+def _build(compiler: str, flags: Sequence[str], source: Path, target: Path) -> str | None:
+    """Compile to `target` atomically; None on success, else the compiler's complaint."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        built = Path(tmp) / target.name
+        try:
+            done = subprocess.run(
+                [compiler, *flags, "-shared", "-fPIC", "-o", str(built), str(source), "-lm"],
+                capture_output=True, text=True,
+            )  # fmt: skip
+        except OSError as error:  # e.g. $CC names no program
+            return str(error)[:200]
+        if done.returncode != 0:
+            return done.stderr.strip()[:200]
+        os.replace(built, target)  # concurrent first uses never see half a file
+    return None
+
+
+def compile_library(
+    source: Path, name: str, flag_sets: Sequence[Sequence[str]], depends_on: str = ""
+) -> tuple[ctypes.CDLL | None, str | None]:
+    """The library built from `source` with the first flag set that compiles and loads.
+
+    Returns (library, None), or (None, why): NO_COMPILER, or the last complaint.
+    """
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        return None, NO_COMPILER
+    text = source.read_bytes()
+    complaint: str | None = None
+    for flags in flag_sets:
+        key = text + compiler.encode() + sys.platform.encode() + " ".join(flags).encode()
+        tag = hashlib.sha256(key + depends_on.encode()).hexdigest()[:16]
+        target = cache_dir() / f"spsp_{name}_{tag}.so"
+        if not target.exists():
+            complaint = _build(compiler, flags, source, target)
+            if complaint is not None:
+                continue
+        try:
+            return ctypes.CDLL(str(target)), None
+        except OSError as error:  # e.g. built with -fopenmp, but no libgomp at run time
+            complaint = str(error)[:200]
+    return None, complaint
