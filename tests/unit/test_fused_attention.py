@@ -266,7 +266,7 @@ def network_outputs(
     return [out.logits.detach(), out.value.detach(), out.semantic_loss.detach()], grads
 
 
-@pytest.mark.parametrize("method", ["spsp", "transfer"])
+@pytest.mark.parametrize("method", ["spsp", "transfer", "spsp-k32", "spsp-skip", "spsp-nomix"])
 @pytest.mark.parametrize(
     "task",
     [FoodCollection((2, 6)), WolvesPredation((2, 5), (1, 2), (0, 2))],
@@ -276,7 +276,7 @@ def test_networks_fused_equal_reference(
     method: str, task: Task, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     torch.manual_seed(0)
-    net = build_network(NetworkConfig(method=method, hidden=32)).double()
+    net = build_network(NetworkConfig.for_method(method, hidden=32)).double()
     obs = BatchedSwarmEnv(task, num_envs=16, seed=3).observe()
     obs = obs.map(lambda t: t.double() if t.is_floating_point() else t)
     got, got_grads = network_outputs(net, obs, monkeypatch, "1")

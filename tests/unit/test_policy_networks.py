@@ -5,16 +5,17 @@ from __future__ import annotations
 import pytest
 import torch
 
+from spsp_policy.networks import METHODS as ALL_METHODS
 from spsp_policy.networks import NetworkConfig, SPSPNetwork, build_network, vae_loss
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.observations import Observation
 from spsp_sim.tasks import FoodCollection, WolvesPredation
 
-METHODS = ["spsp", "transfer"]
+METHODS = sorted(ALL_METHODS)  # the paper's two networks and the SPSP variants
 
 
 def small(method: str) -> NetworkConfig:
-    return NetworkConfig(method=method, hidden=32)
+    return NetworkConfig.for_method(method, hidden=32)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -123,3 +124,37 @@ def test_vae_loss_on_a_known_case() -> None:
     l1 = 1.0 / 5  # one feature off by 1, over the 5 features of the one entity present
     kl = -0.5 * ((1 + 0 - 1 - 1) + (1 + 2 - 0 - torch.e**2))
     assert loss.item() == pytest.approx(l1 + 4.0 * kl, rel=1e-6)
+
+
+def test_variants_change_what_they_name_and_nothing_else() -> None:
+    paper = build_network(small("spsp"))
+    params = {name: p.shape for name, p in paper.named_parameters()}
+    k32 = {name: p.shape for name, p in build_network(small("spsp-k32")).named_parameters()}
+    assert k32["mu.weight"] == (32, 32) and k32["fuse.weight"] == (32, 64)
+    assert params["mu.weight"] == (8, 32) and params["fuse.weight"] == (32, 16)
+    nomix = {name for name, _ in build_network(small("spsp-nomix")).named_parameters()}
+    assert not any(n.startswith(("hgat_mixture", "mixture")) for n in nomix)
+    assert nomix | {n for n in params if n.startswith(("hgat_mixture", "mixture"))} == set(params)
+    skip = {name: p.shape for name, p in build_network(small("spsp-skip")).named_parameters()}
+    assert skip.keys() - params.keys() == {"skip.weight"} and skip["skip.weight"] == (32, 32)
+
+
+def test_the_skip_carries_perception_past_the_factors() -> None:
+    torch.manual_seed(0)
+    obs = BatchedSwarmEnv(FoodCollection(3), num_envs=4, seed=0).observe()
+    net = build_network(small("spsp-skip"))
+    base = net.encode(obs)["message"]
+    with torch.no_grad():
+        net.skip.weight.zero_()
+    assert not torch.allclose(base, net.encode(obs)["message"])
+    # with the skip at zero, h_o is the paper's ReLU(FC([Z_d, Z_m]))
+    paper = build_network(small("spsp"))
+    paper.load_state_dict({k: v for k, v in net.state_dict().items() if k != "skip.weight"})
+    torch.testing.assert_close(paper.encode(obs)["message"], net.encode(obs)["message"])
+
+
+def test_a_config_that_contradicts_its_method_is_refused() -> None:
+    with pytest.raises(ValueError, match="spsp-k32"):
+        build_network(NetworkConfig(method="spsp-k32", hidden=32))  # factors left at 8
+    with pytest.raises(ValueError, match="unknown method"):
+        NetworkConfig.for_method("spsp-k64", hidden=32)

@@ -13,7 +13,7 @@ from safetensors.torch import save_file
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
-from spsp_policy.ppo import Args, train
+from spsp_policy.ppo import Args, parse_args, train
 
 TINY = Args(
     method="transfer", task="food", n_agents=2, hidden=16, num_envs=8, num_steps=16,
@@ -42,6 +42,31 @@ def test_short_training_beats_a_random_policy(tmp_path: Path) -> None:
     # the shaped reward is -(distance to the food) per step: a policy that heads for the food
     # earns several times more than one that wanders
     assert trained > 0.5 * untrained, (trained, untrained)
+
+
+def test_snapshots_are_kept_and_survive_a_resume(tmp_path: Path) -> None:
+    args = replace(TINY, total_env_steps=6 * 8 * 16, snapshot_every=2, run_dir=str(tmp_path))
+    first = train(replace(args, stop_after_updates=3))
+    snapshots = tmp_path / "snapshots"
+    assert sorted(p.name for p in snapshots.glob("*.safetensors")) == ["policy-u00002.safetensors"]
+    net2, record2 = load_policy(snapshots / "policy-u00002.safetensors")
+    assert record2["training"]["updates"] == 2 and first.update == 3
+    resumed = train(parse_args(["--resume", str(tmp_path)]))
+    assert resumed.update == 6
+    names = sorted(p.name for p in snapshots.glob("*.safetensors"))
+    assert names == [f"policy-u0000{u}.safetensors" for u in (2, 4, 6)]
+    # the earlier snapshot is untouched, and the last one is the run's final policy
+    again, _ = load_policy(snapshots / "policy-u00002.safetensors")
+    final, _ = load_policy(snapshots / "policy-u00006.safetensors")
+    for name, value in net2.state_dict().items():
+        assert torch.equal(value, again.state_dict()[name])
+        assert torch.equal(final.state_dict()[name], resumed.net.state_dict()[name])
+    assert any(not torch.equal(v, final.state_dict()[k]) for k, v in net2.state_dict().items())
+
+
+def test_snapshot_every_must_fall_on_checkpoints() -> None:
+    with pytest.raises(ValueError, match="multiple of checkpoint_every"):
+        replace(TINY, checkpoint_every=5, snapshot_every=7)
 
 
 @pytest.mark.parametrize("method", ["spsp", "transfer"])

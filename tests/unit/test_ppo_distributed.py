@@ -60,7 +60,9 @@ def run(command: list[str]) -> None:
 
 
 def torchrun(args: Args, ranks: int = 2) -> None:
-    module = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
+    # torchrun's logs beside the run, not in a torchelastic_* folder left in /tmp
+    logs = Path(args.run_dir).with_name(Path(args.run_dir).name + "-torchrun-logs")
+    module = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--log-dir={logs}"]
     run([*module, "--nproc-per-node", str(ranks), "-m", "spsp_policy.ppo", *flags(args)])
 
 

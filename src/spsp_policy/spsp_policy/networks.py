@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -178,19 +179,28 @@ def entity_sequence(obs: Observation) -> tuple[Tensor, Tensor]:
 class NetworkConfig:
     """Everything that fixes a network's shapes; saved beside the weights and checked on load."""
 
-    method: str  # "spsp" or "transfer"
+    method: str  # a name of METHODS: "spsp", "transfer" or an SPSP variant
     hidden: int = 128
     num_actions: int = C.NUM_ACTIONS
     factors: int = 8  # K, semantic factors of Z_d and Z_m (SPSP)
     beta: float = 4.0  # beta of the beta-VAE loss (SPSP)
     decoder_hidden: int = 32  # BiLSTM width of the VAE decoder (SPSP)
     entity_embedding: bool = True  # HGAT nodes embedded by an FC layer (SPSP; see HGAT)
+    mixture_module: bool = True  # Z_m from HGAT_m and the mixture module (SPSP)
+    semantic_skip: bool = False  # h_o also reads HGAT_m's output past the 2K factors (SPSP)
     rounds: int = 3  # inter-agent attention rounds (TRANSFER)
     self_features: int = C.SELF_FEATURES
     entity_features: int = C.ENTITY_FEATURES
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def for_method(cls, method: str, **fields: Any) -> NetworkConfig:
+        """The config of a method by name: its variant's settings over the given fields."""
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; choose one of {sorted(METHODS)}")
+        return cls(method=method, **{**fields, **METHODS[method][1]})
 
 
 @dataclass
@@ -273,12 +283,20 @@ class SPSPNetwork(SwarmPolicy):
         super().__init__()
         self.config = config
         h, k = config.hidden, config.factors
+        # the order of the modules is the order of their initialization: kept, so that the
+        # paper's network starts from the same parameters for the same seed
         self.hgat_disentangled = HeterogeneousGAT(h, config.entity_embedding)
-        self.hgat_mixture = HeterogeneousGAT(h, config.entity_embedding)
+        if config.mixture_module:
+            self.hgat_mixture = HeterogeneousGAT(h, config.entity_embedding)
         self.mu = nn.Linear(h, k)
         self.logvar = nn.Linear(h, k)
-        self.mixture = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Linear(h, k))
-        self.fuse = nn.Linear(2 * k, h)
+        if config.mixture_module:
+            self.mixture = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Linear(h, k))
+        self.fuse = nn.Linear(2 * k if config.mixture_module else k, h)
+        if config.semantic_skip:
+            # a variant, not the paper: without it all the agent perceives reaches the
+            # interaction GAT and the actor through the 2K numbers [Z_d, Z_m]
+            self.skip = nn.Linear(h, h, bias=False)
         self.decoder = nn.LSTM(k, config.decoder_hidden, batch_first=True, bidirectional=True)
         self.reconstruct = nn.Linear(2 * config.decoder_hidden, config.entity_features)
         self.interaction = GraphAttention(h, h, skip=True)
@@ -289,9 +307,17 @@ class SPSPNetwork(SwarmPolicy):
     def encode(self, obs: Observation) -> dict[str, Tensor]:
         h_d = self.hgat_disentangled(obs)
         mu, logvar = self.mu(h_d), self.logvar(h_d).clamp(-10.0, 10.0)
-        z_m = self.mixture(self.hgat_mixture(obs))
-        h_o = F.relu(self.fuse(torch.cat([mu, z_m], dim=-1)))
-        return {"message": h_o, "z_disentangled": mu, "z_logvar": logvar, "z_mixture": z_m}
+        encoded = {"z_disentangled": mu, "z_logvar": logvar}
+        if self.config.mixture_module:
+            h_m = self.hgat_mixture(obs)
+            encoded["z_mixture"] = z_m = self.mixture(h_m)
+            pre = self.fuse(torch.cat([mu, z_m], dim=-1))
+        else:
+            h_m, pre = h_d, self.fuse(mu)
+        if self.config.semantic_skip:
+            pre = pre + self.skip(h_m)
+        encoded["message"] = F.relu(pre)  # h_o
+        return encoded
 
     def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
         return self.interaction(h, neighbours, mask)
@@ -416,8 +442,22 @@ class TransferNetwork(SwarmPolicy):
         return h
 
 
+METHODS: dict[str, tuple[type[SwarmPolicy], dict[str, Any]]] = {
+    "spsp": (SPSPNetwork, {}),  # the paper's network
+    "transfer": (TransferNetwork, {}),
+    # variants of SPSP for the ablations of RESULTS.md, each its own method with its own weights
+    "spsp-k16": (SPSPNetwork, {"factors": 16}),
+    "spsp-k32": (SPSPNetwork, {"factors": 32}),
+    "spsp-skip": (SPSPNetwork, {"semantic_skip": True}),
+    "spsp-nomix": (SPSPNetwork, {"mixture_module": False}),
+}
+
+
 def build_network(config: NetworkConfig) -> SwarmPolicy:
-    networks = {"spsp": SPSPNetwork, "transfer": TransferNetwork}
-    if config.method not in networks:
-        raise ValueError(f"unknown method {config.method!r}; choose one of {sorted(networks)}")
-    return networks[config.method](config)
+    if config.method not in METHODS:
+        raise ValueError(f"unknown method {config.method!r}; choose one of {sorted(METHODS)}")
+    network, variant = METHODS[config.method]
+    differs = {k: v for k, v in variant.items() if getattr(config, k) != v}
+    if differs:
+        raise ValueError(f"method {config.method!r} needs {variant}, the config has other values")
+    return network(config)

@@ -19,12 +19,13 @@ from spsp_sim.tasks import Task
 # needs) and the latest policy (with its .json record), for evaluation and deployment.
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.safetensors"
+SNAPSHOTS = "snapshots"  # run_dir/snapshots/policy-u<update>.safetensors, never overwritten
 
 # Arguments that may change between the invocations of one run (run_dir: a run may be moved).
 # total_env_steps is not among them: it sets the learning-rate schedule.
 RESUMABLE = {
     "progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates", "run_dir",
-    "ranks",
+    "ranks", "snapshot_every",
 }  # fmt: skip
 
 T = TypeVar("T")
@@ -40,7 +41,9 @@ def arg(default: T, help: str) -> T:
 class Args:
     """Training arguments. Every field is a command-line flag (--num-envs, --init-from, ...)."""
 
-    method: str = arg("spsp", "network: spsp or transfer")
+    method: str = arg(
+        "spsp", "network: spsp, transfer, or an SPSP variant of spsp_policy.networks.METHODS"
+    )
     task: str = arg("food", "food (sheep food collection) or wolves (wolves predation)")
     n_agents: int = arg(3, "learners: sheep in food collection, wolves in predation")
     n_sheep: int = arg(1, "wolves task: prey sheep (m)")
@@ -93,6 +96,11 @@ class Args:
     checkpoint_every: int = arg(
         5, "updates between checkpoints (one is also written at the end, and on SIGINT/SIGTERM)"
     )
+    snapshot_every: int = arg(
+        0,
+        "updates between policy snapshots kept in run_dir/snapshots (policy-u<update>), which "
+        "later checkpoints never overwrite; a multiple of checkpoint_every (0: none)",
+    )
     stop_after_updates: int = arg(
         0, "updates to run in this invocation, then checkpoint and exit (0: until total_env_steps)"
     )
@@ -127,6 +135,11 @@ class Args:
             raise ValueError("prey_accel_start applies to the wolves task only")
         if self.shards < 0 or self.ranks < 0:
             raise ValueError("shards and ranks must be >= 0 (0: chosen for you)")
+        if self.snapshot_every < 0 or self.snapshot_every % self.checkpoint_every:
+            raise ValueError(
+                f"snapshot_every {self.snapshot_every} is not a multiple of checkpoint_every "
+                f"{self.checkpoint_every} (snapshots are taken with checkpoints)"
+            )
         if self.shards and self.num_envs % self.shards:
             raise ValueError(f"num_envs {self.num_envs} is not divisible by shards {self.shards}")
 
@@ -179,7 +192,7 @@ USAGE = """examples:
       --init-from runs/spsp-food-3/policy.safetensors    # curriculum by model reload"""
 
 # Flags --resume accepts beside it: the rest come from the run's checkpoint.
-_WITH_RESUME = {"stop_after_updates", "ranks"}
+_WITH_RESUME = {"stop_after_updates", "ranks", "snapshot_every"}
 
 
 def flag(name: str) -> str:
@@ -232,11 +245,13 @@ def parse_args(argv: list[str] | None = None) -> Args:
                 "--resume takes the run's own arguments; drop "
                 + ", ".join(flag(name) for name in extra)
             )
-        # an invocation's stop_after_updates and ranks are its own: they do not carry over
+        # an invocation's stop_after_updates and ranks are its own: they do not carry over;
+        # snapshot_every does, unless given
         return resume_args(
             run_dir,
             stop_after_updates=given.get("stop_after_updates", 0),
             ranks=given.get("ranks", 0),
+            **({"snapshot_every": given["snapshot_every"]} if "snapshot_every" in given else {}),
         )
     except ValueError as err:
         parser.error(str(err))

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from spsp_policy.policy_io import save_policy
-from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, Args, task_record
+from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, SNAPSHOTS, Args, task_record
 
 if TYPE_CHECKING:
     from spsp_policy.ppo.train import Trainer
@@ -62,6 +62,9 @@ def save_checkpoint(trainer: Trainer) -> None:
             torch.save(state, tmp)
             tmp.replace(run_dir / CHECKPOINT)
             write_policy(trainer)
+            every = trainer.args.snapshot_every
+            if every and trainer.update % every == 0:
+                write_policy(trainer, f"{SNAPSHOTS}/policy-u{trainer.update:05d}.safetensors")
         except OSError as err:
             tmp.unlink(missing_ok=True)
             raise OSError(
@@ -112,7 +115,7 @@ def load_checkpoint(trainer: Trainer, path: Path) -> None:
     trainer.saved_update = trainer.update
 
 
-def write_policy(trainer: Trainer) -> Path:
+def write_policy(trainer: Trainer, name: Path | str = POLICY) -> Path:
     """The network as a policy file in run_dir, with the task and how it was trained."""
     args = trainer.args
     meta = {
@@ -125,7 +128,9 @@ def write_policy(trainer: Trainer) -> Path:
             "init_from": args.init_from,
         },
     }
-    return save_policy(trainer.run_dir / POLICY, trainer.net, meta)
+    path = trainer.run_dir / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_policy(path, trainer.net, meta)
 
 
 class StopRequest:

@@ -76,8 +76,8 @@ class Trainer:
         self.task = make_task(args)
         self.curriculum = args.curriculum()
         self.stage = self.curriculum.stage(0)
-        config = NetworkConfig(
-            method=args.method, hidden=args.hidden, num_actions=self.task.num_actions
+        config = NetworkConfig.for_method(
+            args.method, hidden=args.hidden, num_actions=self.task.num_actions
         )
         self.net = build_network(config).to(self.device)
         self.init_record: dict[str, Any] | None = None

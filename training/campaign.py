@@ -1,0 +1,181 @@
+"""The training runs behind RESULTS.md, as one resumable plan.
+
+    python training/campaign.py list              # every run, its budget and where it stands
+    python training/campaign.py run --lanes 2     # train what is left, two runs at a time
+    python training/campaign.py run --only ablate # only the runs whose name contains "ablate"
+
+Each run is `python -m spsp_policy.ppo` in training/runs/<name>, on one process with one
+thread (two lanes use a 2-core machine well; see docs/training.md), two shards (so a run can
+also continue on 2 ranks alone), stopped at its budget of updates. A run that starts from
+another one's policy (the curriculum by model reload) waits until that one has its budget and
+then reads the snapshot taken there, which no later update overwrites. Stopping this script
+(Ctrl-C, SIGTERM, the end of a session) stops the runs after their update in flight, with a
+checkpoint; `run` again continues them exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RUNS = Path("training/runs")  # relative to ROOT, as the runs' records name it
+COMMON = (
+    "--total-env-steps", "20000000", "--seed", "1", "--shards", "2", "--threads", "1",
+    "--checkpoint-every", "5", "--progress", "false",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Run:
+    name: str
+    flags: tuple[str, ...]  # the task and method; COMMON adds the rest
+    updates: int  # the budget, 4096 env steps each; a multiple of 10
+    after: str | None = None  # start from this run's policy at its budget
+    init: str | None = None  # or from this policy file
+
+    @property
+    def dir(self) -> Path:
+        return RUNS / self.name
+
+    def snapshot(self, update: int) -> Path:
+        return self.dir / "snapshots" / f"policy-u{update:05d}.safetensors"
+
+    def done_updates(self) -> int:
+        record = ROOT / self.dir / "policy.json"
+        if not record.is_file():
+            return 0
+        return int(json.loads(record.read_text())["training"]["updates"])
+
+    def command(self, plan: dict[str, Run]) -> list[str]:
+        ppo = [sys.executable, "-m", "spsp_policy.ppo", "--ranks", "1"]
+        left = self.updates - self.done_updates()
+        if (ROOT / self.dir / "checkpoint.pt").is_file():
+            return [*ppo, "--resume", str(self.dir), "--stop-after-updates", str(left)]
+        init = self.init or (plan[self.after].snapshot(plan[self.after].updates) if self.after
+                             else None)  # fmt: skip
+        return [
+            *ppo, *COMMON, *self.flags, "--run-dir", str(self.dir),
+            "--snapshot-every", str(self.updates // 2), "--stop-after-updates", str(left),
+            *(("--init-from", str(init)) if init else ()),
+        ]  # fmt: skip
+
+
+def food(method: str, n: int) -> tuple[str, ...]:
+    """spsp-novae is the paper's network trained without the beta-VAE term (beta_4 = 0)."""
+    if method == "spsp-novae":
+        return ("--method", "spsp", "--task", "food", "--n-agents", str(n), "--ds-coef", "0")
+    return ("--method", method, "--task", "food", "--n-agents", str(n))
+
+
+def wolves(method: str, n: int, m: int) -> tuple[str, ...]:
+    return ("--method", method, "--task", "wolves", "--n-agents", str(n), "--n-sheep", str(m),
+            "--n-obstacles", "2")  # fmt: skip
+
+
+# Ablations of issue 12: each variant changes one thing of the paper's SPSP; all train food
+# n = 3 from scratch, then n = 6 from that policy, with the same budgets (TRANSFER alongside).
+ABLATIONS = ("spsp", "spsp-k32", "spsp-skip", "spsp-novae", "spsp-nomix", "spsp-k16", "transfer")
+ABLATION_UPDATES = {3: 360, 6: 240}
+
+
+def plan() -> dict[str, Run]:
+    runs: list[Run] = []
+    for variant in ABLATIONS:
+        n3 = Run(f"ablate-{variant}-food-3", food(variant, 3), ABLATION_UPDATES[3])
+        runs += [n3, Run(f"ablate-{variant}-food-6", food(variant, 6), ABLATION_UPDATES[6],
+                         after=n3.name)]  # fmt: skip
+    # the curriculum by model reload, equal budgets per stage for both methods
+    for method in ("spsp", "transfer"):
+        runs.append(Run(f"{method}-food-18", food(method, 18), 500,
+                        init=f"weights/{method}-food-12.safetensors"))  # fmt: skip
+        runs.append(Run(f"{method}-wolves-9-3", wolves(method, 9, 3), 370,
+                        init=f"weights/{method}-wolves-6-2.safetensors"))  # fmt: skip
+    for method in ("spsp", "transfer"):
+        runs.append(Run(f"{method}-food-24", food(method, 24), 500, after=f"{method}-food-18"))
+        runs.append(Run(f"{method}-wolves-12-4", wolves(method, 12, 4), 370,
+                        after=f"{method}-wolves-9-3"))  # fmt: skip
+    for method in ("spsp", "transfer"):
+        runs.append(Run(f"{method}-wolves-15-5", wolves(method, 15, 5), 370,
+                        after=f"{method}-wolves-12-4"))  # fmt: skip
+    return {r.name: r for r in runs}
+
+
+def ready(run: Run, runs: dict[str, Run]) -> bool:
+    return run.after is None or runs[run.after].done_updates() >= runs[run.after].updates
+
+
+def show(runs: dict[str, Run]) -> None:
+    for run in runs.values():
+        done = run.done_updates()
+        state = "done" if done >= run.updates else ("ready" if ready(run, runs) else "waits")
+        source = run.after or run.init or "scratch"
+        print(f"{run.name:28} {done:4}/{run.updates:<4} updates  {state:5}  from {source}")
+
+
+def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
+    """Keep `lanes` of the chosen runs going, in plan order, until none is left (a chosen run
+    still waits for the run it starts from); 1 if one failed."""
+    running: dict[str, subprocess.Popen] = {}
+    failed: set[str] = set()
+    stopping = False
+
+    def stop(signum: int, _frame: object) -> None:
+        nonlocal stopping
+        stopping = True
+        for proc in running.values():
+            proc.send_signal(signal.SIGTERM)  # each checkpoints after its update in flight
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    while True:
+        for name, proc in list(running.items()):
+            if proc.poll() is not None:
+                del running[name]
+                if proc.returncode != 0:
+                    failed.add(name)
+                print(f"[campaign] {name} exited {proc.returncode}", flush=True)
+        if stopping and not running:
+            return 1 if failed else 0
+        todo = [r for r in chosen.values() if r.done_updates() < r.updates
+                and r.name not in running and r.name not in failed]  # fmt: skip
+        if not todo and not running:
+            return 1 if failed else 0
+        for run in todo:
+            if stopping or len(running) >= lanes or not ready(run, runs):
+                continue
+            log = ROOT / RUNS / f"{run.name}.log"
+            log.parent.mkdir(parents=True, exist_ok=True)
+            command = run.command(runs)
+            print(f"[campaign] start {run.name}: {' '.join(command[1:])}", flush=True)
+            with log.open("a") as out:
+                running[run.name] = subprocess.Popen(
+                    command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT
+                )
+        time.sleep(5)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("verb", choices=["list", "run"])
+    parser.add_argument("--lanes", type=int, default=2, help="runs at a time (one per core)")
+    parser.add_argument("--only", default="", help="only the runs whose name contains this")
+    args = parser.parse_args()
+    runs = plan()
+    chosen = {k: r for k, r in runs.items() if args.only in k}
+    if args.verb == "list":
+        show(chosen)
+        return
+    sys.exit(train(chosen, runs, args.lanes))
+
+
+if __name__ == "__main__":
+    main()
