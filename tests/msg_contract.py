@@ -20,6 +20,7 @@ FIELDS: dict[str, dict[str, str]] = {
         "tick": "uint64",
         "states": "sequence<spsp_msgs/RobotState>",
         "episode": "uint32",
+        "terminal": "boolean",
     },
     "SemanticVector": {
         "header": "std_msgs/Header",

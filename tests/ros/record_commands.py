@@ -16,6 +16,7 @@ from spsp_ros import topics
 
 def main() -> None:
     robots = int(sys.argv[1])
+    late = {int(a) for a in sys.argv[2:]}  # robots started later: "connected" waits not for them
     rclpy.init()
     node = rclpy.create_node("command_recorder")
     qos = QoSProfile(
@@ -29,7 +30,10 @@ def main() -> None:
 
     def on_states(msg: RobotStateArray) -> None:
         ids = [r.id for r in msg.states if r.role == 0]
-        print(json.dumps({"states": msg.tick, "ids": ids}), flush=True)
+        record = {"states": msg.tick, "ids": ids, "episode": msg.episode}
+        if msg.terminal:
+            record["terminal"] = True
+        print(json.dumps(record), flush=True)
 
     subs = [
         node.create_subscription(
@@ -43,7 +47,8 @@ def main() -> None:
 
     def check_connected() -> None:  # every robot's command publisher matched: nothing is missed
         nonlocal connected
-        if not connected and all(sub.get_publisher_count() > 0 for sub in subs):
+        expected = [sub for i, sub in enumerate(subs) if i not in late]
+        if not connected and all(sub.get_publisher_count() > 0 for sub in expected):
             connected = True
             print(json.dumps({"connected": True}), flush=True)
 

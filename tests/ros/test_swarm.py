@@ -50,21 +50,21 @@ class Swarm:
         seed: int,
         episodes: int,
         neighbour_timeout_s: float = 10.0,
+        late: tuple[int, ...] = (),
         **sim: object,
     ) -> None:
-        self.env, self.procs, self.recorded = env, {}, ""
+        """`late` robots are not started: start_robot() starts them, after the sim."""
+        self.env, self.procs, self.recorded, self.pending = env, {}, "", ""
+        self.logs: dict[str, str] = {}  # each process's output, once stopped
+        self.weights, self.neighbour_timeout_s = weights, neighbour_timeout_s
         self.recorder = subprocess.Popen(
-            [sys.executable, str(RECORDER), str(ROBOTS)], env=env, stdout=subprocess.PIPE,
-            text=True,
+            [sys.executable, str(RECORDER), str(ROBOTS), *map(str, late)], env=env,
+            stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert json.loads(self.recorder.stdout.readline()) == {"ready": True}
         for i in range(ROBOTS):
-            self.procs[f"robot_{i}"] = subprocess.Popen(
-                [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
-                 f"__ns:=/robot_{i}", "-p", f"robot_id:={i}", "-p", f"weights:={weights}",
-                 "-p", f"neighbour_timeout_s:={neighbour_timeout_s}"],
-                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            )  # fmt: skip
+            if i not in late:
+                self.start_robot(i)
         # the sim starts once the recorder hears every robot, so it records from tick 1
         assert json.loads(self.recorder.stdout.readline()) == {"connected": True}
         params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
@@ -74,12 +74,24 @@ class Swarm:
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
 
+    def start_robot(self, i: int) -> None:
+        self.procs[f"robot_{i}"] = subprocess.Popen(
+            [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
+             f"__ns:=/robot_{i}", "-p", f"robot_id:={i}", "-p", f"weights:={self.weights}",
+             "-p", f"neighbour_timeout_s:={self.neighbour_timeout_s}"],
+            env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+
     def wait_for_states(self, tick: int, timeout: float) -> bool:
-        """Read the recorder until it has seen the states of `tick` or later; False on timeout.
+        """Read the recorder until it has seen the states of `tick` or later; False on timeout."""
+        return self.wait_for(lambda r: r.get("states", 0) >= tick, timeout)
+
+    def wait_for(self, wanted, timeout: float) -> dict | None:
+        """Read the recorder until a record satisfies `wanted`; that record, or None on timeout.
 
         Reads the pipe's file descriptor with a deadline (a blocking readline would wait forever
         if the swarm finished first); what it reads is kept for stop()."""
-        fd, pending = self.recorder.stdout.fileno(), ""
+        fd = self.recorder.stdout.fileno()
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             if not select.select([fd], [], [], left)[0]:
@@ -88,23 +100,24 @@ class Swarm:
             if not chunk:
                 break
             self.recorded += chunk
-            *lines, pending = (pending + chunk).split("\n")
+            *lines, self.pending = (self.pending + chunk).split("\n")
             for line in lines:
-                if json.loads(line).get("states", 0) >= tick:
-                    return True
-        return False
+                if wanted(record := json.loads(line)):
+                    return record
+        return None
 
     def wait_sim(self, timeout: float) -> str:
         out, _ = self.procs["sim"].communicate(timeout=timeout)
+        self.logs["sim"] = out
         return out
 
     def stop(self) -> tuple[dict[int, dict[int, int]], list[dict]]:
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        for proc in self.procs.values():
+        for name, proc in self.procs.items():
             try:
-                proc.communicate(timeout=20)
+                self.logs[name] = proc.communicate(timeout=20)[0] or self.logs.get(name, "")
             except subprocess.TimeoutExpired:
                 proc.kill()
         self.recorder.send_signal(signal.SIGINT)
@@ -194,29 +207,184 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     assert late and all(set(actions[t]) == {0, 1} for t in late)
 
 
+def rejoin_tick(log: str, robot: int) -> int:
+    """The tick the sim's log says `robot` rejoined at."""
+    marker = f"robot {robot} rejoins at tick "
+    assert marker in log, log
+    return int(log.split(marker, 1)[1].split()[0])
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_robot_that_starts_late_joins_the_running_swarm(
+    ros_env, tmp_path: Path, mode: str
+) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    # the sim gives up waiting for robot 2 after 3 s, starts with 0 and 1, and takes 2 in
+    # once its node (started only then) reports ready
+    swarm = Swarm(
+        ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=3.0, mode=mode,
+        rate_hz=20.0, neighbour_timeout_s=0.5,
+    )  # fmt: skip
+    try:
+        running = swarm.wait_for(lambda r: r.get("states", 0) >= 3, timeout=120)
+        assert running is not None and 2 not in running["ids"], running
+        swarm.start_robot(2)
+        joined = swarm.wait_for(lambda r: 2 in r.get("ids", []), timeout=120)
+        assert joined is not None
+        swarm.wait_for_states(joined["states"] + 10, timeout=120)
+    finally:
+        actions, _ = swarm.stop()
+    log = swarm.logs["sim"]
+    assert "starting without robots [2]: not ready after" in log, log
+    assert "robot 2 reported ready: joins at the next tick" in log, log
+    tick = rejoin_tick(log, 2)
+    assert all(2 not in actions.get(t, {}) for t in range(1, tick)), log
+    assert any(2 in actions.get(t, {}) for t in range(tick, tick + 10)), (tick, actions)
+    assert "silent" not in log, log
+
+
+def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    swarm = Swarm(
+        ros_env, weights, seed=1, episodes=0, neighbour_timeout_s=0.3, command_timeout_s=1.0,
+        drop_after_missed=3,
+    )  # fmt: skip
+    try:
+        assert swarm.wait_for_states(8, timeout=120)
+        swarm.procs["robot_2"].send_signal(signal.SIGKILL)
+        swarm.procs["robot_2"].wait()
+        gone = swarm.wait_for(lambda r: "ids" in r and 2 not in r["ids"], timeout=120)
+        assert gone is not None
+        swarm.start_robot(2)  # the node comes back: a new process, as after a crash
+        back = swarm.wait_for(lambda r: r.get("states", 0) > gone["states"]
+                              and 2 in r["ids"], timeout=120)  # fmt: skip
+        assert back is not None
+        swarm.wait_for_states(back["states"] + 10, timeout=120)
+    finally:
+        actions, _ = swarm.stop()
+    log = swarm.logs["sim"]
+    assert "robot 2 silent for 3 ticks: treated as gone" in log, log
+    tick = rejoin_tick(log, 2)
+    assert tick == back["states"], (tick, back)
+    assert any(2 in actions.get(t, {}) for t in range(tick, tick + 10)), (tick, actions)
+    assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
+
+
 def _swarm_command(weights: Path, *extra: str) -> list[str]:
     return ["ros2", "run", "spsp_bringup", "swarm", "--robots", "2", "--weights", str(weights),
             "--episodes", "1", *extra]  # fmt: skip
 
 
 def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(ros_env, tmp_path: Path) -> None:
+    """Every robot stays in play and moves: the sim starts ticking only once the policy nodes
+    (seconds to load) report ready, where it once dropped them all before they were up."""
+    from rosbags.highlevel import AnyReader
+
     weights = policy_file(tmp_path, "spsp")
+    bag = tmp_path / "bag"
     done = subprocess.run(
-        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20"),
+        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20", "--record", str(bag)),
         env=ros_env, capture_output=True, text=True, timeout=240,
     )  # fmt: skip
-    assert done.returncode == 0, done.stdout + done.stderr
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out
     assert "episode 1: S=" in done.stdout and "swarm: 1 episodes" in done.stdout
+    assert "all 2 robots ready" in out and "silent" not in out, out
+    paths: dict[int, list[tuple[float, float]]] = defaultdict(list)
+    with AnyReader([bag]) as reader:
+        wanted = [c for c in reader.connections if c.topic == "/swarm/states"]
+        for connection, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, connection.msgtype)
+            for r in msg.states:
+                paths[r.id].append((r.position.x, r.position.y))
+    assert sorted(paths) == [0, 1], out
+    for robot, points in paths.items():
+        (x0, y0), (x1, y1) = points[0], points[-1]
+        assert len(points) >= 10 and abs(x1 - x0) + abs(y1 - y0) > 0.05, (robot, points[::10])
 
 
 def test_launcher_reports_a_failed_child(ros_env, tmp_path: Path) -> None:
-    broken = tmp_path / "broken.safetensors"
-    policy_file(tmp_path, "spsp").rename(broken)  # weights without their .json config
+    broken = policy_file(tmp_path, "spsp")
+    broken.write_bytes(b"not a safetensors file")  # its .json is fine: the launcher starts it
     done = subprocess.run(
         _swarm_command(broken), env=ros_env, capture_output=True, text=True, timeout=240
     )
     assert done.returncode != 0
     assert "robot_0 exited with 2" in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (("--task", "wolves"), "was trained on the food task, not wolves"),
+        (("--robots", "0"), "--robots must be >= 1, got 0"),
+    ],
+)
+def test_launcher_refuses_weights_or_counts_that_cannot_work(
+    ros_env, tmp_path: Path, extra: tuple[str, ...], message: str
+) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    done = subprocess.run(
+        [*_swarm_command(weights), *extra], env=ros_env, capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("swarm: error: "), done.stderr
+    assert lines[0].endswith(message), done.stderr
+
+
+def test_policy_node_refuses_a_negative_robot_id(ros_env, tmp_path: Path) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    done = subprocess.run(
+        [executable("spsp_policy", "policy_node"), "--ros-args", "-p", "robot_id:=-3",
+         "-p", f"weights:={weights}"], env=ros_env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "policy_node: error: robot_id must be >= 0, got -3" in done.stdout, done.stdout
+
+
+def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path: Path) -> None:
+    """An id outside the swarm, an id taken by a running node, and weights of the other task:
+    each such node says why in one line and exits 2, while robots 0 and 1 keep the swarm going."""
+    weights = policy_file(tmp_path, "spsp")
+    wolves = save_policy(
+        tmp_path / "wolves.safetensors", build_network(NetworkConfig(method="spsp", hidden=32)),
+        {"task": {"name": "wolves"}},
+    )  # fmt: skip
+    swarm = Swarm(ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=3.0,
+                  neighbour_timeout_s=0.5)  # fmt: skip
+    bad: dict[str, subprocess.Popen] = {}
+    try:
+        assert swarm.wait_for_states(3, timeout=120)
+        for name, robot, file in (("outside", 7, weights), ("taken", 1, weights),
+                                  ("wolf", 2, wolves)):  # fmt: skip
+            bad[name] = subprocess.Popen(
+                [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
+                 f"__ns:=/robot_{robot}", "-p", f"robot_id:={robot}", "-p", f"weights:={file}"],
+                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            )  # fmt: skip
+        outputs = {name: proc.communicate(timeout=90)[0] for name, proc in bad.items()}
+        codes = {name: proc.returncode for name, proc in bad.items()}
+        later = swarm.wait_for(lambda r: r.get("states", 0) > 0, timeout=5)
+        after = swarm.wait_for(lambda r: r.get("states", 0) > later["states"] + 5, timeout=120)
+    finally:
+        for proc in bad.values():
+            if proc.poll() is None:
+                proc.kill()
+        actions, _ = swarm.stop()
+    assert codes == {"outside": 2, "taken": 2, "wolf": 2}, outputs
+    assert "robot_id 7 is not in this swarm" in outputs["outside"], outputs["outside"]
+    assert "robot_id 1 is taken: another node already publishes" in outputs["taken"]
+    assert "the weights were trained for wolf robots, and this swarm has none" in outputs["wolf"]
+    for out in outputs.values():
+        assert len([line for line in out.splitlines() if "error" in line]) == 1, out
+    assert after is not None and after["ids"] == [0, 1], swarm.logs
+    # from when the bad nodes were gone: robots 0 and 1 act, no one else does (the recorder
+    # may miss some commands of a fast lockstep swarm; the sim's log says it kept going)
+    recent = [set(ids) for t, ids in actions.items() if t > later["states"]]
+    assert recent and all(ids <= {0, 1} for ids in recent), recent
+    assert recent.count({0, 1}) >= len(recent) // 2, recent
 
 
 def test_nan_states_are_left_out_of_observations() -> None:

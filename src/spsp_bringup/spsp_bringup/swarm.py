@@ -124,6 +124,27 @@ def fake_layout(args: argparse.Namespace) -> tuple[list[tuple[float, float]], Pa
     return starts, folder / "arena.yaml"
 
 
+def weights_problem(args: argparse.Namespace) -> str | None:
+    """Why the weights cannot drive this swarm, before any process starts; None if they can.
+
+    A policy trained at another swarm size is fine (one network serves every size: the
+    paper's Fig. 3); one of the other task, or an unreadable file, is not."""
+    from spsp_policy.policy_io import PolicyFileError, read_policy_config
+
+    if args.robots < 1:
+        return f"--robots must be >= 1, got {args.robots}"
+    if not Path(args.weights).is_file():
+        return f"no weights file {args.weights}"
+    try:
+        record = read_policy_config(Path(args.weights))
+    except PolicyFileError as err:
+        return str(err)
+    task = record.get("task", {}).get("name")
+    if task != args.task:
+        return f"{args.weights} was trained on the {task} task, not {args.task}"
+    return None
+
+
 def start(child: Child, env: dict[str, str]) -> None:
     child.process = subprocess.Popen(child.argv, env=env, start_new_session=True)
 
@@ -169,8 +190,9 @@ def run(args: argparse.Namespace) -> int:
     if args.record and Path(args.record).exists():
         print(f"swarm: {args.record} exists; choose a new bag folder", file=sys.stderr)
         return 2
-    if not Path(args.weights).is_file():
-        print(f"swarm: no weights file {args.weights}", file=sys.stderr)
+    problem = weights_problem(args)
+    if problem:
+        print(f"swarm: error: {problem}", file=sys.stderr)
         return 2
     import rclpy
 

@@ -65,12 +65,16 @@ class Landmark:
 
 
 def robot_states_message(
-    reports: Iterable[RobotReport], tick: int, stamp: Time, episode: int = 1
+    reports: Iterable[RobotReport],
+    tick: int,
+    stamp: Time,
+    episode: int = 1,
+    terminal: bool = False,
 ) -> RobotStateArray:
     """One states message: every reported robot, dead ones with alive = False."""
     msg = RobotStateArray()
     msg.header.stamp, msg.header.frame_id, msg.tick = stamp, ARENA_FRAME, tick
-    msg.episode = episode
+    msg.episode, msg.terminal = episode, terminal
     for r in reports:
         robot = RobotState(id=r.robot_id, role=r.role, alive=r.alive, tick=tick)
         robot.header = msg.header
@@ -105,9 +109,11 @@ def state_reports(state: WorldState) -> list[RobotReport]:
     ]
 
 
-def states_message(state: WorldState, tick: int, stamp: Time, episode: int = 1) -> RobotStateArray:
+def states_message(
+    state: WorldState, tick: int, stamp: Time, episode: int = 1, terminal: bool = False
+) -> RobotStateArray:
     """The simulated world's robots (environment 0) as one states message."""
-    return robot_states_message(state_reports(state), tick, stamp, episode)
+    return robot_states_message(state_reports(state), tick, stamp, episode, terminal)
 
 
 def landmarks_message(

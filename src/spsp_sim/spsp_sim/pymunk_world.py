@@ -105,6 +105,16 @@ class PymunkSwarmWorld:
         self.state.exists[0, i] = False
         self._remove_body(i)
 
+    def restore_agent(self, i: int) -> None:
+        """Agent slot `i`, removed before, comes back where it left (a robot that rejoins),
+        at rest; a caught sheep stays out of play."""
+        if self.state.exists[0, i] or not self.state.alive[0, i]:
+            return
+        self.state.exists[0, i] = True
+        self.state.vel[0, i] = 0.0
+        if self.state.moving[0, i]:
+            self._add_body(i)
+
     def step(self, actions: Tensor, forces: Tensor | None = None) -> StepOutcome:
         """Advance one environment step.
 

@@ -34,6 +34,10 @@ from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
 
 ROLES = {"sheep": C.ROLE_SHEEP, "wolf": C.ROLE_WOLF}
+ROLE_NAMES = {C.ROLE_SHEEP: "sheep", C.ROLE_WOLF: "wolf"}
+JOIN_EVERY_S = 1.0  # a robot out of play repeats its ready report this often
+ID_CHECK_S = 10.0  # states seen this long, and nothing takes this robot's commands: a bad id
+SETTLE_S = 1.0  # discovery time before the first ready report, to see a duplicate id first
 # SemanticVector field <- the encoder's output of that name (round 0 only)
 FACTOR_FIELDS = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z_logvar",
                  "z_mixture": "z_mixture"}  # fmt: skip
@@ -50,6 +54,8 @@ class PolicyNode(Node):
         self.declare_parameter("neighbour_timeout_s", 0.25)
         p = self.get_parameter
         self.robot_id = int(p("robot_id").value)
+        if self.robot_id < 0:
+            raise ValueError(f"robot_id must be >= 0, got {self.robot_id}")
         weights = str(p("weights").value)
         if not weights:
             raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
@@ -77,7 +83,12 @@ class PolicyNode(Node):
         self.held_states: RobotStateArray | None = None  # states of an episode whose entities
         # have not arrived yet (two topics: no ordering between them)
         self.ready_sent = False
+        self.ready_at = 0.0
         self.states_seen = False
+        self.in_play = False  # this robot is among the latest states' robots
+        self.live_learners: list[int] = []
+        self.states_seen_at = 0.0
+        self.fatal: str | None = None  # a misconfiguration found while running: exit 2
         # deadlines and the ready check only: vectors arriving drive the rounds themselves
         self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
         self.get_logger().info(
@@ -116,14 +127,35 @@ class PolicyNode(Node):
             )
         learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
         self.ensure_subscriptions(learners)
-        self.states_seen = True
-        if not self.exchange.wants(msg.tick):
+        if not self.states_seen:
+            self.states_seen, self.states_seen_at = True, time.monotonic()
+        self.live_learners = [r.robot_id for r in reports if r.alive and r.robot_id in learners]
+        self.in_play = self.robot_id in self.live_learners
+        self.fatal = self.fatal or self.role_problem(reports)
+        if self.fatal or not self.ready_sent:  # not in the swarm yet: watch, do not act
+            return
+        if msg.terminal or not self.exchange.wants(msg.tick):  # an outcome asks no command
             return
         if msg.episode != self.entities_episode:
             self.held_states = msg
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
         self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
+
+    def role_problem(self, reports: list) -> str | None:
+        """Why this robot's weights do not fit the swarm's robots, or None: its own robot has
+        another role, or (while it is out of play) no robot has the weights' role."""
+        mine = next((r for r in reports if r.robot_id == self.robot_id), None)
+        want = ROLE_NAMES[self.brain.learner_role]
+        if mine is not None and mine.role != self.brain.learner_role:
+            return (f"robot {self.robot_id} is a {ROLE_NAMES[mine.role]} in this swarm, but the "
+                    f"weights were trained for {want} robots")  # fmt: skip
+        if mine is None and reports and not any(r.role == self.brain.learner_role
+                                                for r in reports):  # fmt: skip
+            roles = sorted({ROLE_NAMES[r.role] for r in reports})
+            return (f"the weights were trained for {want} robots, and this swarm has none "
+                    f"(its robots: {', '.join(roles)})")  # fmt: skip
+        return None
 
     # --- outputs -------------------------------------------------------------------------
     def dispatch(self, events: list[Event]) -> None:
@@ -178,20 +210,67 @@ class PolicyNode(Node):
         return C.WOLF.accel if self.brain.learner_role == C.ROLE_WOLF else C.FOOD_SHEEP.accel
 
     def on_timer(self) -> None:
-        if not self.ready_sent and self.states_seen and self.exchange.last_tick <= 0:
-            heard = all(sub.get_publisher_count() > 0 for sub in self.neighbour_subs.values())
-            connected = self.command_pub.get_subscription_count() > 0
-            if heard and connected and self.entities_seen:
-                ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
-                self.command_pub.publish(ready)
-                self.ready_sent = True
+        if self.states_seen and self.entities_seen:
+            self.report_ready()
         self.dispatch(self.exchange.check_deadline())
+
+    def hears_neighbours(self) -> bool:
+        """Every live learner whose node is up is connected both ways with this one; a robot
+        whose node is not up yet joins later and is not waited for."""
+        up = 0
+        for j in self.live_learners:
+            sub = self.neighbour_subs.get(j)
+            if sub is None or self.count_publishers(sub.topic_name) == 0:
+                continue
+            up += 1
+            if sub.get_publisher_count() == 0:
+                return False
+        return self.semantic_pub.get_subscription_count() >= up
+
+    def report_ready(self) -> None:
+        """The ready report (a tick-0 command) once connected; repeated while this robot is
+        out of play (it started late, or was dropped), so the sim lets it join."""
+        now = time.monotonic()
+        if self.command_pub.get_subscription_count() == 0:
+            if now - self.states_seen_at > ID_CHECK_S and not self.in_play:
+                self.fatal = (
+                    f"robot_id {self.robot_id} is not in this swarm: nothing takes "
+                    f"{self.command_pub.topic_name}, /swarm/states lists robots "
+                    f"{sorted(self.live_learners)}"
+                )
+            return
+        duplicate = self.count_publishers(self.command_pub.topic_name) > 1
+        if not self.ready_sent:
+            if duplicate:
+                self.fatal = (
+                    f"robot_id {self.robot_id} is taken: another node already publishes "
+                    f"{self.command_pub.topic_name}"
+                )
+                return
+            if now - self.states_seen_at < SETTLE_S:
+                return
+            if not self.hears_neighbours():
+                return  # the first vectors would be lost
+        elif duplicate:  # both started at once, or the other came after this one's ready
+            self.get_logger().warning(
+                f"another node also publishes {self.command_pub.topic_name}: a duplicate "
+                "robot_id?", throttle_duration_sec=10.0,
+            )  # fmt: skip
+            return
+        elif self.in_play or now - self.ready_at < JOIN_EVERY_S:
+            return
+        ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
+        self.command_pub.publish(ready)
+        self.ready_sent, self.ready_at = True, now
 
 
 def main(args: list[str] | None = None) -> None:
     torch.set_num_threads(1)  # many nodes share few cores: one thread each
-    with ros_node("policy_node", PolicyNode, (PolicyFileError, ValueError), args) as (_, executor):
-        spin_until(executor)
+    errors = (PolicyFileError, ValueError)
+    with ros_node("policy_node", PolicyNode, errors, args) as (node, executor):
+        spin_until(executor, lambda: node.fatal is not None)
+        if node.fatal is not None:
+            raise ValueError(node.fatal)
 
 
 if __name__ == "__main__":

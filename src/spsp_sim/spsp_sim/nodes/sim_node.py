@@ -10,13 +10,21 @@ resets are the shared task logic of `spsp_sim.tasks`.
 
 Modes:
 - lockstep: tick k is published, and the world steps when every live robot's command for tick
-  k has arrived or `command_timeout_s` has passed. Before tick 1 it waits (up to
-  `startup_timeout_s`) for every policy node to report ready with a tick-0 command. Runs are
-  reproducible: the same seed and weights give the same actions.
+  k has arrived or `command_timeout_s` has passed. Runs are reproducible: the same seed and
+  weights give the same actions.
 - realtime: steps at `rate_hz` with each robot's latest command, as hardware would.
 
+Start-up, in both modes: tick 0's states are published at once, and tick 1 waits until every
+robot's policy node has reported ready (a tick-0 command), at most `startup_timeout_s`; the
+robots still missing then are named and left out, and each joins at the tick after its node
+reports ready (late starts are normal: a policy node takes seconds to load).
+
 A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
-in a row it is treated as gone (it leaves the world) and the rest carry on.
+in a row it is treated as gone (it leaves the world) and the rest carry on. A gone robot whose
+node reports ready again (restarted, or its link back) rejoins at the next tick, where it left.
+
+The states after an episode's last step, its outcome, are published (and so recorded) with
+`terminal = true` before the reset; no command answers them.
 """
 
 from __future__ import annotations
@@ -80,10 +88,16 @@ class SimNode(Node):
         )
         self.commands: dict[int, ForceCommand] = {}
         self.tick_latencies: list[float] = []  # states published -> last command received
+        self.stale_commands = 0  # robot-ticks stepped without a command answering that tick
+        self.drops: list[tuple[int, int]] = []  # (tick, robot) of each robot treated as gone
         self.last_command_at = 0.0
         self.received_at: dict[int, float] = {}
-        self.ready: set[int] = set()
+        self.ready: set[int] = set()  # reported ready before tick 1
+        self.gone: set[int] = set()  # out of play: not ready at the start, or dropped
+        self.joining: set[int] = set()  # gone robots that reported ready: back at the next tick
         self.missed = [0] * self.n
+        self.startup_timeout = float(p("startup_timeout_s").value)
+        self.next_wait_log = time.monotonic() + 5.0
         for i in range(self.n):
             self.create_subscription(
                 ForceCommand, topics.robot_topic(i, topics.COMMAND),
@@ -118,7 +132,10 @@ class SimNode(Node):
         if not path:
             return
         stats = {"tick_latency_s": self.tick_latencies, "ticks": self.tick,
-                 "wall_s": time.monotonic() - self.first_tick_at}  # fmt: skip
+                 "wall_s": time.monotonic() - self.first_tick_at,
+                 "steps": self.sim_steps, "stale_commands": self.stale_commands,
+                 "drops": self.drops,
+                 "mode": self.mode}  # fmt: skip
         with open(path, "w") as f:
             json.dump(stats, f)
 
@@ -127,10 +144,12 @@ class SimNode(Node):
             entities_message(self.world.state, self.episode, self.sim_stamp())
         )
 
-    def publish_tick(self) -> None:
+    def publish_tick(self, terminal: bool = False) -> None:
         stamp = self.sim_stamp()
         self.clock_pub.publish(Clock(clock=stamp))
-        self.states_pub.publish(states_message(self.world.state, self.tick, stamp, self.episode))
+        self.states_pub.publish(
+            states_message(self.world.state, self.tick, stamp, self.episode, terminal)
+        )
         if self.markers_pub is not None:
             self.markers_pub.publish(self.markers(stamp))
         self.tick_started = time.monotonic()
@@ -181,8 +200,12 @@ class SimNode(Node):
                 f"robot {robot}: non-finite force {force} ignored", throttle_duration_sec=5.0
             )
             return
-        if msg.tick == 0:
-            self.ready.add(robot)
+        if msg.tick == 0:  # a policy node's ready report
+            if self.tick == 0:
+                self.ready.add(robot)
+            elif robot in self.gone and robot not in self.joining:
+                self.joining.add(robot)
+                self.get_logger().info(f"robot {robot} reported ready: joins at the next tick")
             return
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
@@ -191,6 +214,19 @@ class SimNode(Node):
         if lockstep_running and all(i in self.commands for i in self.live_robots()):
             self.advance()
 
+    def leave(self, robot: int) -> None:
+        self.gone.add(robot)
+        self.world.remove_agent(robot)
+
+    def admit_joining(self) -> None:
+        """Robots that reported ready while gone come back, from the tick about to start."""
+        for robot in sorted(self.joining):
+            self.gone.discard(robot)
+            self.missed[robot] = 0
+            self.world.restore_agent(robot)
+            self.get_logger().info(f"robot {robot} rejoins at tick {self.tick + 1}")
+        self.joining.clear()
+
     def live_robots(self) -> list[int]:
         s = self.world.state
         return [i for i in range(self.n) if bool(s.exists[0, i]) and bool(s.alive[0, i])]
@@ -198,13 +234,26 @@ class SimNode(Node):
     def on_timer(self) -> None:
         if self.finished:
             return
-        if self.tick == 0:  # lockstep start: wait for every policy node to be ready
-            waited = time.monotonic() - self.started
-            if self.mode == "lockstep" and len(self.ready) < self.n:
-                if waited < float(self.get_parameter("startup_timeout_s").value):
-                    return
-                missing = sorted(set(range(self.n)) - self.ready)
-                self.get_logger().warning(f"starting without robots {missing}: not ready")
+        if self.tick == 0:  # start-up: wait for every policy node to be ready
+            now = time.monotonic()
+            waited, missing = now - self.started, sorted(set(range(self.n)) - self.ready)
+            if missing and waited < self.startup_timeout:
+                if now >= self.next_wait_log:
+                    self.next_wait_log = now + 5.0
+                    self.get_logger().info(
+                        f"waiting for robots {missing} to report ready "
+                        f"({len(self.ready)} of {self.n} ready after {waited:.0f} s)"
+                    )
+                return
+            if missing:
+                self.get_logger().warning(
+                    f"starting without robots {missing}: not ready after {waited:.1f} s; each "
+                    "joins at the tick after its node reports ready"
+                )
+                for i in missing:
+                    self.leave(i)
+            else:
+                self.get_logger().info(f"all {self.n} robots ready after {waited:.1f} s")
             self.tick = 1
             self.first_tick_at = time.monotonic()
             self.publish_tick()
@@ -224,13 +273,17 @@ class SimNode(Node):
             cmd = self.commands.get(i)
             if cmd is not None and now - self.received_at.get(i, now) > self.timeout:
                 cmd = None  # realtime: a command older than the timeout is not obeyed
+            if cmd is None or cmd.tick != self.tick:
+                self.stale_commands += 1  # realtime: obeys the latest command, if not too old
             if cmd is None:
                 self.missed[i] += 1
                 if self.missed[i] >= self.drop_after:
                     self.get_logger().warning(
-                        f"robot {i} silent for {self.missed[i]} ticks: treated as gone"
+                        f"robot {i} silent for {self.missed[i]} ticks: treated as gone "
+                        "(it rejoins when its node reports ready again)"
                     )
-                    self.world.remove_agent(i)
+                    self.leave(i)
+                    self.drops.append((self.tick, i))
                 continue
             self.missed[i] = 0
             if cmd.action >= 0:
@@ -256,6 +309,8 @@ class SimNode(Node):
         status.agents_alive = len(self.live_robots())
         self.episode_pub.publish(status)
         if self.world.done:
+            self.tick += 1
+            self.publish_tick(terminal=True)  # the outcome, in the record before the reset
             self.get_logger().info(
                 f"episode {self.episode}: success={self.world.success} "
                 f"reward={self.world.episode_reward:.3f} length={status.step}"
@@ -265,10 +320,10 @@ class SimNode(Node):
                 return
             self.episode += 1
             self.world.reset()
-            for i in range(self.n):  # robots that were dropped stay gone
-                if self.missed[i] >= self.drop_after:
-                    self.world.remove_agent(i)
+            for i in self.gone:  # robots out of play stay out until they report ready
+                self.world.remove_agent(i)
             self.publish_episode_start()
+        self.admit_joining()
         self.tick += 1
         self.publish_tick()
 
