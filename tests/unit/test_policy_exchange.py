@@ -236,9 +236,11 @@ def test_vectors_of_a_future_tick_wait_for_it() -> None:
     one, two = vectors_of(1, "spsp", tick=2)[0], vectors_of(2, "spsp", tick=2)[0]
     assert ex.receive(2, 0, 1, one) == [] and ex.receive(2, 0, 2, two) == []
     assert ex.pending.tick == 1 and ex.waiting_for() == [1, 2]
-    # the next tick's states: robot 0 abandons tick 1, and the early vectors complete tick 2
+    # the next tick's states: robot 0 finishes tick 1 without its neighbours (their arrival is
+    # its deadline), then the early vectors complete tick 2
     out = ex.start(2, state, slot_ids)
-    assert [(type(e), e.tick) for e in out] == [(Vector, 2), (Command, 2)]
+    kinds = [(type(e), e.tick) for e in out]
+    assert kinds == [(LeftOut, 1), (Command, 1), (Vector, 2), (Command, 2)], kinds
     assert ex.start(2, state, slot_ids) == [] and ex.start(1, state, slot_ids) == []
     assert not ex.wants(0) and not ex.wants(2) and ex.wants(3)
 
@@ -286,3 +288,17 @@ def test_a_robot_not_among_the_live_keeps_quiet() -> None:
     state, slot_ids = world(robots=(1, 2, 3))
     assert ex.start(1, state, slot_ids) == [] and ex.pending is None
     assert ex.last_tick == 1 and not ex.wants(1)
+
+
+def test_a_robot_slower_than_the_ticks_still_commands_every_tick() -> None:
+    """Real time on a loaded machine: states come faster than the neighbours' vectors; every
+    tick still ends in a command (once one used to abandon the other, none ever went out)."""
+    ex, clock = exchange("transfer")
+    state, slot_ids = world()
+    commands = []
+    for tick in range(1, 6):
+        clock.now += 0.1 * TIMEOUT  # well within a round's deadline: nothing times out
+        commands += [e.tick for e in only(ex.start(tick, state, slot_ids), Command)]
+        commands += [e.tick for e in only(ex.check_deadline(), Command)]
+    assert commands == [1, 2, 3, 4], commands
+    assert ex.pending.tick == 5

@@ -131,19 +131,28 @@ class Exchange:
 
     def start(self, tick: int, state: SwarmState, slot_ids: list[int]) -> list[Event]:
         """A new tick's states: this robot's round-0 vector, and what follows from the vectors
-        that came early. A tick still in progress is abandoned. Nothing for a tick `wants`
-        refuses, nor when this robot is not among the live robots of `state`."""
+        that came early. Nothing for a tick `wants` refuses, nor when this robot is not among
+        the live robots of `state`.
+
+        A tick still in progress is finished first, without the vectors still missing: newer
+        states are its deadline. Abandoning it instead starved a real-time robot whose rounds
+        took longer than a tick (no command ever went out, and the sim dropped it); in
+        lockstep newer states come only after the sim stopped waiting, so the late command is
+        merely ignored."""
         if not self.wants(tick):
             return []
+        events: list[Event] = []
+        while self.pending is not None:
+            events += self._advance(deadline_passed=True)
         self.last_tick = tick
         perception = self.brain.perceive(state, slot_ids)
         if perception is None:
-            return []  # not (or no longer) among the live robots
+            return events  # not (or no longer) among the live robots
         encoded = self.brain.encode(perception)
         message = encoded["message"]
         self.pending = PendingTick(tick, 0, message, perception, self.clock())
         factors = {k: v for k, v in encoded.items() if k != "message"}
-        return [self._vector(tick, 0, message, factors), *self._advance()]
+        return [*events, self._vector(tick, 0, message, factors), *self._advance()]
 
     def receive(self, tick: int, round_: int, sender: int, values: Sequence[float]) -> list[Event]:
         """A neighbour's vector of (`tick`, `round_`); the rounds it completes."""
