@@ -219,10 +219,11 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
     ros_env, tmp_path: Path, mode: str
 ) -> None:
     weights = policy_file(tmp_path, "spsp")
-    # the sim gives up waiting for robot 2 after 3 s, starts with 0 and 1, and takes 2 in
+    # the sim gives up waiting for robot 2 after 15 s (0 and 1 are ready long before, even on
+    # a loaded machine), starts with 0 and 1, and takes 2 in
     # once its node (started only then) reports ready
     swarm = Swarm(
-        ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=3.0, mode=mode,
+        ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=15.0, mode=mode,
         rate_hz=20.0, neighbour_timeout_s=0.5,
     )  # fmt: skip
     try:
@@ -352,7 +353,7 @@ def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path:
         tmp_path / "wolves.safetensors", build_network(NetworkConfig(method="spsp", hidden=32)),
         {"task": {"name": "wolves"}},
     )  # fmt: skip
-    swarm = Swarm(ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=3.0,
+    swarm = Swarm(ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=15.0,
                   neighbour_timeout_s=0.5)  # fmt: skip
     bad: dict[str, subprocess.Popen] = {}
     try:

@@ -96,6 +96,8 @@ class SimNode(Node):
         self.gone: set[int] = set()  # out of play: not ready at the start, or dropped
         self.joining: set[int] = set()  # gone robots that reported ready: back at the next tick
         self.missed = [0] * self.n
+        # when each robot came into play: its first command may take that long over a slow link
+        self.in_play_since: dict[int, float] = {}
         self.startup_timeout = float(p("startup_timeout_s").value)
         self.next_wait_log = time.monotonic() + 5.0
         for i in range(self.n):
@@ -223,6 +225,7 @@ class SimNode(Node):
         for robot in sorted(self.joining):
             self.gone.discard(robot)
             self.missed[robot] = 0
+            self.in_play_since[robot] = time.monotonic()
             self.world.restore_agent(robot)
             self.get_logger().info(f"robot {robot} rejoins at tick {self.tick + 1}")
         self.joining.clear()
@@ -256,6 +259,7 @@ class SimNode(Node):
                 self.get_logger().info(f"all {self.n} robots ready after {waited:.1f} s")
             self.tick = 1
             self.first_tick_at = time.monotonic()
+            self.in_play_since = dict.fromkeys(range(self.n), self.first_tick_at)
             self.publish_tick()
             return
         if self.mode == "lockstep":
@@ -275,6 +279,8 @@ class SimNode(Node):
                 cmd = None  # realtime: a command older than the timeout is not obeyed
             if cmd is None or cmd.tick != self.tick:
                 self.stale_commands += 1  # realtime: obeys the latest command, if not too old
+            if cmd is None and now - self.in_play_since.get(i, now) < self.timeout:
+                continue  # no command yet, but it has not been in play long: not missed
             if cmd is None:
                 self.missed[i] += 1
                 if self.missed[i] >= self.drop_after:
