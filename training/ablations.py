@@ -1,6 +1,9 @@
 """The ablation table of RESULTS.md, from the campaign's ablation runs.
 
-    python training/ablations.py --episodes 500      # -> results/ablations.{md,json,png}
+    python training/ablations.py --episodes 500   # -> results/ablations/: table.md, ...
+
+(a folder of its own: results/*.json are the shipped policies' evaluations, one per weights
+file, and tests/unit/test_shipped_results.py re-evaluates each)
 
 Each variant trained food n = 3 from scratch, then n = 6 from that policy, with the same
 budgets (training/campaign.py); its n = 6 policy, at the snapshot taken at the budget, is
@@ -68,9 +71,9 @@ def build(episodes: int, out: Path) -> dict[str, Any]:
             print(f"{variant} on n = {n}: S% {row[f'on-{n}']['S%']['mean']:.1f}", flush=True)
         results[variant] = row
     out.mkdir(parents=True, exist_ok=True)
-    (out / "ablations.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "ablations.md").write_text(table(results, episodes))
-    plot_curves([ROOT / runs[f"ablate-{v}-food-6"].dir for v in results], out / "ablations.png")
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "table.md").write_text(table(results, episodes))
+    plot_curves([ROOT / runs[f"ablate-{v}-food-6"].dir for v in results], out / "curves.png")
     return results
 
 
@@ -103,7 +106,7 @@ def table(results: dict[str, Any], episodes: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=500)
-    parser.add_argument("--out", type=Path, default=ROOT / "results")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "ablations")
     args = parser.parse_args()
     configure_simulation_process(1)
     build(args.episodes, args.out)
