@@ -128,9 +128,7 @@ def write_policy(trainer: Trainer, name: Path | str = POLICY) -> Path:
             "init_from": args.init_from,
         },
     }
-    path = trainer.run_dir / name
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return save_policy(path, trainer.net, meta)
+    return save_policy(trainer.run_dir / name, trainer.net, meta)  # it makes the folder
 
 
 class StopRequest:
