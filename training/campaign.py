@@ -16,6 +16,7 @@ checkpoint; `run` again continues them exactly.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import signal
@@ -174,6 +175,9 @@ def main() -> None:
     if args.verb == "list":
         show(chosen)
         return
+    if importlib.util.find_spec("spsp_policy") is None:  # else every run fails at its start
+        sys.exit(f"campaign: {sys.executable} cannot import spsp_policy: run `make setup` and "
+                 "`source env.sh` first")
     sys.exit(train(chosen, runs, args.lanes))
 
 
