@@ -176,8 +176,10 @@ def main() -> None:
         show(chosen)
         return
     if importlib.util.find_spec("spsp_policy") is None:  # else every run fails at its start
-        sys.exit(f"campaign: {sys.executable} cannot import spsp_policy: run `make setup` and "
-                 "`source env.sh` first")
+        sys.exit(
+            f"campaign: {sys.executable} cannot import spsp_policy: run `make setup` and "
+            "`source env.sh` first"
+        )
     sys.exit(train(chosen, runs, args.lanes))
 
 

@@ -1,6 +1,6 @@
 """A recorded run holds its own results: each episode's outcome, recomputed from the bag alone
 with tools other than the project's (the `mcap` library's ROS 2 decoder, scipy's Hungarian
-matching), agrees with what /swarm/episode reported."""
+matching), agrees with what /swarm/episode reported: the sim's episodes and the bridge's run."""
 
 from __future__ import annotations
 
@@ -35,6 +35,8 @@ def decode(bag: Path) -> dict[str, list]:
 def solved(sheep: list[tuple[float, float]], food: list[tuple[float, float]]) -> bool:
     """Food collection's success: the assignment of sheep to food with the least total
     distance leaves every pair closer than SUCCESS_DISTANCE."""
+    if len(sheep) < len(food):  # robots not yet tracked (the bridge's first states)
+        return False
     cost = np.array([[math.dist(s, f) for f in food] for s in sheep])
     rows, cols = linear_sum_assignment(cost)
     return len(rows) == len(food) and bool((cost[rows, cols] < SUCCESS_DISTANCE).all())
@@ -68,3 +70,25 @@ def test_every_episode_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
     for episode, tick, _ in [t for t in ticks if t[2]]:
         assert all(t < tick for e, t, _ in ticks if e == episode and not _), episode
         assert all(t > tick for e, t, _ in ticks if e > episode), episode
+
+
+def test_the_bridge_run_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
+    """One run through the bridge and fake robots: its last states are terminal and solved."""
+    bag = tmp_path / "bag"
+    done = subprocess.run(
+        ["ros2", "run", "spsp_bringup", "swarm", "--backend", "bridge", "--robots", "3",
+         "--weights", str(WEIGHTS), "--seed", "2", "--record", str(bag)],
+        env=ros_env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    messages = decode(bag)
+    [status] = [m for m in messages["/swarm/episode"] if m.done]
+    assert status.success, done.stdout  # the run the bridge test solves: a solved state to find
+    [terminal] = [m for m in messages["/swarm/states"] if m.terminal]
+    assert terminal is messages["/swarm/states"][-1] and terminal.tick == status.step + 1
+    food = [(e.position.x, e.position.y) for e in messages["/swarm/entities"][-1].entities
+            if e.kind == KIND_FOOD]  # fmt: skip
+    sheep = [(r.position.x, r.position.y) for r in terminal.states if r.alive]
+    assert solved(sheep, food)
+    assert not any(solved([(r.position.x, r.position.y) for r in m.states if r.alive], food)
+                   for m in messages["/swarm/states"][:-1])  # fmt: skip

@@ -17,7 +17,9 @@ vrpn_mocap or motion_capture_tracking publish them; velocities are estimated fro
 The emergency stop (/swarm/estop, std_msgs/Bool) latches: `true` stops every robot until a
 `false` clears it. A robot whose commands or poses stop for longer than their timeouts gets zero
 velocity (the watchdog). Real robots cannot be teleported, so a run is one episode: it ends on
-success (or after `max_steps`, if set), every robot is stopped, and the node exits.
+success (or after `max_steps`, if set), every robot is stopped, and the node exits. The states
+it scored last go out once more with `terminal = true` (as the sim's do before a reset), so a
+bag of the run holds its outcome.
 """
 
 from __future__ import annotations
@@ -306,9 +308,9 @@ class BridgeNode(Node):
             state.accel[0, slot] = self.bodies[robot_id][1].accel
         return state, slot_ids
 
-    def publish_states(self, reports: list[RobotReport]) -> None:
+    def publish_states(self, reports: list[RobotReport], terminal: bool = False) -> None:
         stamp = self.get_clock().now().to_msg()
-        self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1))
+        self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1, terminal))
 
     def landmarks(self) -> list[Landmark]:
         return [
@@ -344,6 +346,8 @@ class BridgeNode(Node):
         self.episode_pub.publish(status)
         if status.done:
             self.finished = True
+            self.tick += 1  # the scored states, marked terminal: the record holds the outcome
+            self.publish_states(reports, terminal=True)
             self.send_velocities()  # every robot to zero
             self.get_logger().info(
                 f"episode 1: success={status.success} reward={self.episode_reward:.3f} "
