@@ -17,5 +17,10 @@ setup(
     maintainer_email="spsp@example.org",
     description="SPSP and TRANSFER swarm policies, PPO training and the policy node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["policy_node = spsp_policy.nodes.policy_node:main"]},
+    entry_points={
+        "console_scripts": [
+            "policy_node = spsp_policy.nodes.policy_node:main",
+            "policy_container = spsp_policy.nodes.policy_container:main",
+        ]
+    },
 )

@@ -17,6 +17,7 @@ import pytest
 import torch
 from ament_index_python.packages import get_package_prefix
 
+from spsp_bringup.swarm import robot_groups
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
@@ -51,9 +52,12 @@ class Swarm:
         episodes: int,
         neighbour_timeout_s: float = 10.0,
         late: tuple[int, ...] = (),
+        processes: int | None = None,
         **sim: object,
     ) -> None:
-        """`late` robots are not started: start_robot() starts them, after the sim."""
+        """`late` robots are not started: start_robot() starts them, after the sim. With
+        `processes`, the robots run in that many policy_container processes (the launcher's
+        groups), else one policy_node process each."""
         self.env, self.procs, self.recorded, self.pending = env, {}, "", ""
         self.logs: dict[str, str] = {}  # each process's output, once stopped
         self.weights, self.neighbour_timeout_s = weights, neighbour_timeout_s
@@ -62,9 +66,18 @@ class Swarm:
             stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert json.loads(self.recorder.stdout.readline()) == {"ready": True}
-        for i in range(ROBOTS):
-            if i not in late:
-                self.start_robot(i)
+        if processes is None:
+            for i in range(ROBOTS):
+                if i not in late:
+                    self.start_robot(i)
+        else:
+            for group in robot_groups(ROBOTS, processes):
+                self.procs[f"robots_{group[0]}-{group[-1]}"] = subprocess.Popen(
+                    [executable("spsp_policy", "policy_container"), "--ros-args", "-p",
+                     f"robot_ids:={group}", "-p", f"weights:={self.weights}",
+                     "-p", f"neighbour_timeout_s:={self.neighbour_timeout_s}"],
+                    env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                )  # fmt: skip
         # the sim starts once the recorder hears every robot, so it records from tick 1
         assert json.loads(self.recorder.stdout.readline()) == {"connected": True}
         params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
@@ -166,10 +179,16 @@ def _landmarks(world: PymunkSwarmWorld):
     ]
 
 
+@pytest.mark.parametrize("processes", [None, 1, 2], ids=["P=N", "P=1", "P=2"])
 @pytest.mark.parametrize("method", ["spsp", "transfer"])
-def test_lockstep_swarm_matches_in_process_rollout(ros_env, tmp_path: Path, method: str) -> None:
+def test_lockstep_swarm_matches_in_process_rollout(
+    ros_env, tmp_path: Path, method: str, processes: int | None
+) -> None:
+    """Tick by tick the actions of the robots computed alone: one process per robot (P = N),
+    all in one policy_container (batched), or split over two."""
     weights = policy_file(tmp_path, method)
-    swarm = Swarm(ros_env, weights, seed=3, episodes=1, command_timeout_s=30.0)
+    swarm = Swarm(ros_env, weights, seed=3, episodes=1, command_timeout_s=30.0,
+                  processes=processes)  # fmt: skip
     try:
         log = swarm.wait_sim(timeout=240)
     finally:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import pytest
 import torch
 
-from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
+from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions
 from spsp_policy.exchange import Command, Exchange, LeftOut, Refused, Vector
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_sim import constants as C
@@ -101,6 +101,89 @@ def run_swarm(method: str, tick: int = 1) -> dict[int, list]:
                 events[i] += out
                 queue += [(i, v) for v in only(out, Vector)]
     return events
+
+
+def run_batched_swarm(method: str, tick: int = 1, silent: tuple[int, ...] = ()) -> dict[int, list]:
+    """`run_swarm` with deferred exchanges, one process's way: one perceive and encode pass for
+    all, then each round's requests computed together; `silent` robots never send."""
+    net = network(method)
+    clock = FakeClock()
+    batch = BatchedBrains(net, list(POSITIONS), C.ROLE_SHEEP, D_I, D_I)
+    swarm = {i: Exchange(b, TIMEOUT, clock, deferred=True) for i, b in batch.brains.items()}
+    state, slot_ids = world()
+    perceptions = batch.perceive(state, slot_ids)
+    encoded = batch.encode({i: p for i, p in perceptions.items() if p is not None})
+    events = {i: [] for i in swarm}
+    queue = []
+
+    def take(i: int, out: list) -> None:
+        events[i] += out
+        queue.extend((i, v) for v in only(out, Vector) if i not in silent)
+
+    for i, ex in swarm.items():
+        take(i, ex.start_perceived(tick, perceptions[i], encoded.get(i)))
+    while True:
+        while queue:
+            sender, vector = queue.pop(0)
+            for i, ex in swarm.items():
+                if i != sender:
+                    take(i, ex.receive(vector.tick, vector.round, sender, vector.values.tolist()))
+        waiting = [i for i, ex in swarm.items() if ex.request is not None]
+        if not waiting:
+            if any(ex.pending is not None for ex in swarm.values()):
+                clock.now += 2 * TIMEOUT  # the silent robots' deadline
+                for i, ex in swarm.items():
+                    take(i, ex.check_deadline())
+                continue
+            return events
+        snapshot = {i: swarm[i].request for i in waiting}
+        for round_ in sorted({r.round for r in snapshot.values()}):
+            ids = [i for i, r in snapshot.items() if r.round == round_]
+            requests = [snapshot[i] for i in ids]
+            results = batch.interact(round_, [(r.own, r.neighbours) for r in requests],
+                                     [r.last for r in requests])  # fmt: skip
+            for i, (h, action) in zip(ids, results, strict=True):
+                take(i, swarm[i].resolve(h, action))
+
+
+@pytest.mark.parametrize("method", ["spsp", "transfer"])
+def test_deferred_exchanges_with_batched_brains_give_the_same_vectors_and_actions(
+    method: str,
+) -> None:
+    """Many robots in one process (the policy container): the same messages and commands."""
+    alone, batched = run_swarm(method), run_batched_swarm(method)
+    for i in POSITIONS:
+        assert only(batched[i], Command) == only(alone[i], Command)
+        mine, theirs = only(batched[i], Vector), only(alone[i], Vector)
+        assert [(v.tick, v.round, v.position) for v in mine] == [
+            (v.tick, v.round, v.position) for v in theirs]  # fmt: skip
+        for a, b in zip(mine, theirs, strict=True):
+            torch.testing.assert_close(a.values, b.values)
+            assert a.factors.keys() == b.factors.keys()
+            for k in a.factors:
+                torch.testing.assert_close(a.factors[k], b.factors[k])
+
+
+def test_a_deferred_exchange_leaves_a_silent_neighbour_out_at_the_deadline() -> None:
+    events = run_batched_swarm("transfer", silent=(2,))
+    for i in (0, 1):  # robot 2 is their neighbour, robot 3 nobody's
+        assert [e.round for e in only(events[i], LeftOut)] == [0, 1, 2]
+        assert [e.missing for e in only(events[i], LeftOut)] == [[2], [2], [2]]
+    assert all(len(only(e, Command)) == 1 for e in events.values())
+
+
+def test_new_states_finish_a_deferred_tick_whose_round_waits_to_be_computed() -> None:
+    net = network("transfer")
+    batch = BatchedBrains(net, [3], C.ROLE_SHEEP, D_I, D_I)
+    ex = Exchange(batch.brains[3], TIMEOUT, FakeClock(), deferred=True)
+    state, slot_ids = world()
+    out = ex.start(1, state, slot_ids)  # robot 3 has no neighbours: round 0 is ready at once
+    assert [type(e) for e in out] == [Vector] and ex.request is not None
+    out = ex.start(2, state, slot_ids)  # tick 1 finished here, computed at once
+    assert [(type(e), e.tick) for e in out][-4:] == [(Vector, 1), (Vector, 1), (Command, 1),
+                                                      (Vector, 2)]  # fmt: skip
+    alone = Exchange(RobotBrain(net, 3, C.ROLE_SHEEP, D_I, D_I), TIMEOUT, FakeClock())
+    assert only(out, Command) == only(alone.start(1, state, slot_ids), Command)
 
 
 # --- complete rounds -------------------------------------------------------------------------

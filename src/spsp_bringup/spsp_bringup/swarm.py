@@ -2,12 +2,14 @@
 
     ros2 run spsp_bringup swarm --task food --robots 6 --weights weights/spsp-food-6.safetensors \\
         --episodes 5 --record runs/bags/demo
+    ros2 run spsp_bringup swarm --robots 100 --processes 2 --weights ...  # 50 robots a process
     ros2 run spsp_bringup swarm --backend bridge --robots 3 --weights ...   # fake robots
     ros2 run spsp_bringup swarm --backend bridge --real-robots --bridge-params fleet.yaml ...
 
 Each process starts with `ros2 run`, as a launch file would: the sim node, then
-`policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot,
-and, with --record, `ros2 bag record -a`. Episode results are printed as they come (from
+`policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot
+(with `--processes P`: P `policy_container` processes, each hosting a group of robots), and,
+with --record, `ros2 bag record -a`. Episode results are printed as they come (from
 /swarm/episode). Ctrl-C (or the sim node finishing its episodes) stops every process with
 SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every child exited cleanly.
 """
@@ -51,25 +53,35 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
         ]  # fmt: skip
         children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
-    for i in range(args.robots):
-        children.append(
-            Child(
-                f"robot_{i}",
-                ros2_run(
-                    "spsp_policy",
-                    "policy_node",
-                    "-r",
-                    f"__ns:={topics.robot_namespace(i)}",
-                    "-p",
-                    f"robot_id:={i}",
-                    "-p",
-                    f"weights:={args.weights}",
-                ),
-            )
-        )
+    children += plan_policies(args.robots, args.processes or args.robots, args.weights)
     if args.record:
         children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))
     return children
+
+
+def robot_groups(robots: int, processes: int) -> list[list[int]]:
+    """Robot ids 0..robots-1 in `processes` contiguous groups, sizes differing by one at most."""
+    size, extra = divmod(robots, processes)
+    groups, start = [], 0
+    for k in range(processes):
+        end = start + size + (k < extra)
+        groups.append(list(range(start, end)))
+        start = end
+    return groups
+
+
+def plan_policies(robots: int, processes: int, weights: str) -> list[Child]:
+    """One policy_node process per robot, or (fewer processes) policy_container processes
+    hosting a group of robots each."""
+    if processes == robots:
+        return [Child(f"robot_{i}", ros2_run(
+            "spsp_policy", "policy_node", "-r", f"__ns:={topics.robot_namespace(i)}",
+            "-p", f"robot_id:={i}", "-p", f"weights:={weights}",
+        )) for i in range(robots)]  # fmt: skip
+    return [Child(f"robots_{g[0]}-{g[-1]}", ros2_run(
+        "spsp_policy", "policy_container", "-p", f"robot_ids:=[{', '.join(map(str, g))}]",
+        "-p", f"weights:={weights}",
+    )) for g in robot_groups(robots, processes)]  # fmt: skip
 
 
 def plan_bridge(args: argparse.Namespace) -> list[Child]:
@@ -133,6 +145,8 @@ def weights_problem(args: argparse.Namespace) -> str | None:
 
     if args.robots < 1:
         return f"--robots must be >= 1, got {args.robots}"
+    if args.processes is not None and not 1 <= args.processes <= args.robots:
+        return f"--processes must be between 1 and --robots ({args.robots}), got {args.processes}"
     if not Path(args.weights).is_file():
         return f"no weights file {args.weights}"
     try:
@@ -186,7 +200,6 @@ def run(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
-    children = plan(args)
     if args.record and Path(args.record).exists():
         print(f"swarm: {args.record} exists; choose a new bag folder", file=sys.stderr)
         return 2
@@ -194,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         print(f"swarm: error: {problem}", file=sys.stderr)
         return 2
+    children = plan(args)
     import rclpy
 
     from spsp_msgs.msg import EpisodeStatus
@@ -285,6 +299,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-hz", type=float, default=10.0, help="realtime mode step rate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--record", type=Path, help="record every topic to this new bag folder")
+    p.add_argument(
+        "--processes", type=int, metavar="P",
+        help="robots split over P policy_container processes (default: one policy_node "
+        "process per robot, as on real robots)",
+    )  # fmt: skip
     bridge = p.add_argument_group("robots (--backend bridge: the hardware bridge, not the sim)")
     bridge.add_argument("--backend", choices=["sim", "bridge"], default="sim")
     bridge.add_argument("--real-robots", action="store_true",

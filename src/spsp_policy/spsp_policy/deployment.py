@@ -47,6 +47,24 @@ class Perception:
     neighbours: list[int]  # ids of the learners within D_I, this robot excluded, sorted
 
 
+def in_play(state: SwarmState, slot_ids: list[int], robot_id: int) -> bool:
+    """Whether `robot_id` is among the live learners of `state`."""
+    if robot_id not in slot_ids[: state.num_learners]:
+        return False
+    return bool(state.alive[0, slot_ids.index(robot_id)])
+
+
+def perception_of(
+    obs: Observation, state: SwarmState, slot_ids: list[int], robot_id: int
+) -> Perception:
+    """A robot's perception, from the observations of the whole learner set."""
+    slot = slot_ids.index(robot_id)
+    row = obs.adjacency[0, slot]
+    n = state.num_learners
+    neighbours = sorted(slot_ids[j] for j in range(n) if bool(row[j]) and j != slot)
+    return Perception(obs, slot, slot_ids, neighbours)
+
+
 class RobotBrain:
     """The policy as one robot runs it."""
 
@@ -68,16 +86,10 @@ class RobotBrain:
 
     def perceive(self, state: SwarmState, slot_ids: list[int]) -> Perception | None:
         """None when this robot is not among the live learners of `state`."""
-        n = state.num_learners
-        if self.robot_id not in slot_ids[:n]:
-            return None
-        slot = slot_ids.index(self.robot_id)
-        if not bool(state.alive[0, slot]):
+        if not in_play(state, slot_ids, self.robot_id):
             return None
         obs = build_observations(state, self.observation_radius, self.interaction_radius)
-        row = obs.adjacency[0, slot]
-        neighbours = sorted(slot_ids[j] for j in range(n) if bool(row[j]) and j != slot)
-        return Perception(obs, slot, slot_ids, neighbours)
+        return perception_of(obs, state, slot_ids, self.robot_id)
 
     @torch.no_grad()
     def encode(self, perception: Perception) -> dict[str, Tensor]:
@@ -97,6 +109,70 @@ class RobotBrain:
         """Greedy action (argmax) and the logits."""
         logits, _ = self.net.heads(h)
         return int(logits.argmax()), logits
+
+
+class BatchedBrains:
+    """The robots of one process (one network, one role, the same radii), computed together:
+    one observation pass per tick for all of them, and one forward pass per step (encode, each
+    interaction round) for those that have reached it. Each robot's results are those its own
+    `RobotBrain` would give (to float rounding: a batched matrix product may sum in another
+    order)."""
+
+    def __init__(
+        self,
+        net: SwarmPolicy,
+        robot_ids: list[int],
+        learner_role: int,
+        observation_radius: float = C.OBSERVATION_RADIUS,
+        interaction_radius: float = C.INTERACTION_RADIUS,
+    ) -> None:
+        self.net = net.eval()
+        self.brains = {
+            i: RobotBrain(net, i, learner_role, observation_radius, interaction_radius)
+            for i in robot_ids
+        }
+        self.observation_radius, self.interaction_radius = observation_radius, interaction_radius
+
+    def perceive(self, state: SwarmState, slot_ids: list[int]) -> dict[int, Perception | None]:
+        """Every robot's perception (None: not among the live learners), from one pass."""
+        live = [i for i in self.brains if in_play(state, slot_ids, i)]
+        if not live:
+            return dict.fromkeys(self.brains)
+        obs = build_observations(state, self.observation_radius, self.interaction_radius)
+        return {i: perception_of(obs, state, slot_ids, i) if i in live else None
+                for i in self.brains}  # fmt: skip
+
+    @torch.no_grad()
+    def encode(self, perceptions: dict[int, Perception]) -> dict[int, dict[str, Tensor]]:
+        """The robots' encoder outputs (one observation, the one `perceive` built)."""
+        if not perceptions:
+            return {}
+        obs = next(iter(perceptions.values())).observation
+        slots = [p.slot for p in perceptions.values()]
+        encoded = self.net.encode(obs.map(lambda x: x[:, slots]))
+        return {i: {k: v[0, j] for k, v in encoded.items()}
+                for j, i in enumerate(perceptions)}  # fmt: skip
+
+    @torch.no_grad()
+    def interact(
+        self, round_: int, rows: list[tuple[Tensor, list[Tensor]]], act: list[bool]
+    ) -> list[tuple[Tensor, int | None]]:
+        """One round for several robots: (own vector, neighbours' vectors) each; the outputs,
+        with the greedy action where `act` (the tick's last round)."""
+        width = 1 + max(len(neighbours) for _, neighbours in rows)
+        own = torch.stack([o for o, _ in rows])
+        keys = own.new_zeros(len(rows), width, own.shape[-1])
+        mask = torch.zeros(len(rows), width, dtype=torch.bool)
+        for r, (o, neighbours) in enumerate(rows):
+            keys[r, : 1 + len(neighbours)] = torch.stack([o, *neighbours])
+            mask[r, : 1 + len(neighbours)] = True
+        h = self.net.interact(own, keys, mask, round_)
+        actions: list[int | None] = [None] * len(rows)
+        if any(act):
+            logits, _ = self.net.heads(h)
+            best = logits.argmax(-1).tolist()
+            actions = [int(a) if want else None for a, want in zip(best, act, strict=True)]
+        return list(zip(h.unbind(0), actions, strict=True))
 
 
 def swarm_rollout_actions(brains: dict[int, RobotBrain], state: SwarmState, slot_ids: list[int]):

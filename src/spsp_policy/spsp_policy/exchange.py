@@ -19,6 +19,12 @@ neighbour's vector as floats, the time from the `clock` it was given) and each r
 `LeftOut` and `Refused` carry `warn`, True at most once per `warn_every_s` each (a throttled
 warning). The policy node (`spsp_policy.nodes.policy_node`) converts messages to and from these
 and drives `check_deadline` from a timer; tests drive it with a fake clock.
+
+A `deferred` exchange computes nothing itself: a round whose vectors are in becomes `request`
+(a `Round`), and the caller computes it, with those of other robots, in one forward pass
+(`spsp_policy.deployment.BatchedBrains`), then hands back the result with `resolve`. That is how
+one process runs many robots (`spsp_policy.nodes.policy_container`); the robots' vectors and
+commands are the same as when each computes its own.
 """
 
 from __future__ import annotations
@@ -81,6 +87,18 @@ Event = Vector | Command | LeftOut | Refused
 
 
 @dataclass
+class Round:
+    """A round ready to compute (a deferred exchange's `request`): this robot's vector and its
+    neighbours' that came, in id order."""
+
+    tick: int
+    round: int
+    own: Tensor
+    neighbours: list[Tensor]
+    last: bool  # the tick's last round: its result gives the action
+
+
+@dataclass
 class PendingTick:
     """The tick in progress: the round being gathered and when it started."""
 
@@ -115,8 +133,11 @@ class Exchange:
         timeout_s: float,
         clock: Callable[[], float] = time.monotonic,
         warn_every_s: float = WARN_EVERY_S,
+        deferred: bool = False,
     ) -> None:
         self.brain, self.timeout, self.clock = brain, float(timeout_s), clock
+        self.deferred = deferred
+        self.request: Round | None = None  # deferred: the round waiting for `resolve`
         self.size = brain.net.config.hidden
         self.inbox: dict[tuple[int, int, int], Tensor] = {}  # (tick, round, sender)
         self.pending: PendingTick | None = None
@@ -141,14 +162,25 @@ class Exchange:
         merely ignored."""
         if not self.wants(tick):
             return []
+        return self.start_perceived(tick, self.brain.perceive(state, slot_ids))
+
+    def start_perceived(
+        self, tick: int, perception: Perception | None, encoded: dict[str, Tensor] | None = None
+    ) -> list[Event]:
+        """`start` with this robot's perception of the tick (None: not among the live robots)
+        and, if computed already (with other robots' in one pass), its encoder output."""
+        if not self.wants(tick):
+            return []
         events: list[Event] = []
-        while self.pending is not None:
-            events += self._advance(deadline_passed=True)
+        while self.pending is not None:  # finished here and now, deferred or not
+            if self.request is not None:
+                events += self._resolve_now()
+            else:
+                events += self._advance(deadline_passed=True, now=True)
         self.last_tick = tick
-        perception = self.brain.perceive(state, slot_ids)
         if perception is None:
             return events  # not (or no longer) among the live robots
-        encoded = self.brain.encode(perception)
+        encoded = encoded if encoded is not None else self.brain.encode(perception)
         message = encoded["message"]
         self.pending = PendingTick(tick, 0, message, perception, self.clock())
         factors = {k: v for k, v in encoded.items() if k != "message"}
@@ -168,9 +200,22 @@ class Exchange:
 
     def check_deadline(self) -> list[Event]:
         """Called often (a timer): past the round's deadline, complete it without the silent."""
-        if self.pending is not None and self.clock() - self.pending.started > self.timeout:
+        if (self.pending is not None and self.request is None
+                and self.clock() - self.pending.started > self.timeout):  # fmt: skip
             return self._advance(deadline_passed=True)
         return []
+
+    def resolve(self, h: Tensor, action: int | None = None) -> list[Event]:
+        """A deferred exchange's `request`, computed: the round's output `h` (and, for the
+        last round, the action from it); what follows."""
+        if self.request is None:
+            raise RuntimeError("resolve() without a request")
+        self.request = None
+        return [*self._finish_round(h, action), *self._advance()]
+
+    def _resolve_now(self) -> list[Event]:
+        r = self.request
+        return self.resolve(self.brain.interact(r.round, r.own, r.neighbours))
 
     # --- the rounds ----------------------------------------------------------------------
     def waiting_for(self) -> list[int]:
@@ -180,9 +225,11 @@ class Exchange:
         p = self.pending
         return [j for j in p.perception.neighbours if (p.tick, p.round, j) not in self.inbox]
 
-    def _advance(self, deadline_passed: bool = False) -> list[Event]:
+    def _advance(self, deadline_passed: bool = False, now: bool = False) -> list[Event]:
+        """Complete the rounds whose vectors are in (or whose deadline passed); a deferred
+        exchange stops at the first with its `request`, unless `now`."""
         events: list[Event] = []
-        while self.pending is not None:
+        while self.pending is not None and self.request is None:
             p = self.pending
             tick, round_ = p.tick, p.round
             arrived = [j for j in p.perception.neighbours if (tick, round_, j) in self.inbox]
@@ -192,17 +239,25 @@ class Exchange:
                 missing = sorted(set(p.perception.neighbours) - set(arrived))
                 events.append(LeftOut(tick, round_, missing, self._warn_silent()))
             vectors = [self.inbox[(tick, round_, j)] for j in arrived]
-            h = self.brain.interact(round_, p.vector, vectors)
             deadline_passed = False
-            if round_ + 1 < self.brain.rounds:
-                p.round, p.vector, p.started = round_ + 1, h, self.clock()
-                events.append(self._vector(tick, round_ + 1, h))
-                continue
-            action, _ = self.brain.act(h)
-            events.append(Command(tick, action))
-            self.pending = None
-            self.inbox = {k: v for k, v in self.inbox.items() if k[0] > tick}
+            if self.deferred and not now:
+                last = round_ + 1 >= self.brain.rounds
+                self.request = Round(tick, round_, p.vector, vectors, last)
+                return events
+            events += self._finish_round(self.brain.interact(round_, p.vector, vectors))
         return events
+
+    def _finish_round(self, h: Tensor, action: int | None = None) -> list[Event]:
+        """The round in progress gave `h`: the next round's vector, or the tick's command."""
+        p = self.pending
+        if p.round + 1 < self.brain.rounds:
+            p.round, p.vector, p.started = p.round + 1, h, self.clock()
+            return [self._vector(p.tick, p.round, h)]
+        if action is None:
+            action, _ = self.brain.act(h)
+        self.pending = None
+        self.inbox = {k: v for k, v in self.inbox.items() if k[0] > p.tick}
+        return [Command(p.tick, action)]
 
     def _vector(
         self, tick: int, round_: int, values: Tensor, factors: dict[str, Tensor] | None = None

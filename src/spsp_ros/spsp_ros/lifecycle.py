@@ -137,6 +137,8 @@ def ros_node(
         node = make_node()
         executor = make_executor()
         executor.add_node(node)
+        for hosted in getattr(node, "hosted", ()):  # a container's robots: their parameter
+            executor.add_node(hosted)  # services answer too (node.destroy_node frees them)
         yield node, executor
         status = 0
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -14,18 +14,25 @@ converts the messages to and from its plain values and wires it to topics and a 
 
 Before the first tick it reports ready (a tick-0 command) once it hears every other robot's
 semantic topic, so that a lockstep run starts with the whole swarm connected.
+
+The same class serves as one of many robots in a `policy_container` process (`host`): then its
+node keeps its own name, parameters and publishers, and the container does the rest for all
+its robots at once (states, entities, neighbours' vectors, the timer, the forward passes).
 """
 
 from __future__ import annotations
 
 import time
+from typing import Protocol
 
 import torch
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import RobotBrain
+from spsp_policy.deployment import BatchedBrains, RobotBrain
 from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
+from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, reports_from_message
@@ -43,39 +50,60 @@ FACTOR_FIELDS = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z
                  "z_mixture": "z_mixture"}  # fmt: skip
 
 
+def declare_policy_parameters(node: Node) -> tuple[str, str, float, float, float]:
+    """The policy parameters every robot's node has (a container's too): weights, role, D_O,
+    D_I, neighbour_timeout_s, declared on `node` and read."""
+    node.declare_parameter("weights", "")
+    node.declare_parameter("role", "")
+    node.declare_parameter("observation_radius", C.OBSERVATION_RADIUS)
+    node.declare_parameter("interaction_radius", C.INTERACTION_RADIUS)
+    node.declare_parameter("neighbour_timeout_s", 0.25)
+    p = node.get_parameter
+    weights = str(p("weights").value)
+    if not weights:
+        raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
+    radii = float(p("observation_radius").value), float(p("interaction_radius").value)
+    return weights, str(p("role").value), *radii, float(p("neighbour_timeout_s").value)
+
+
+def learner_role(record: dict, role: str) -> int:
+    """The role the weights drive: the parameter's, or the one of the task they learned."""
+    task = record.get("task", {}).get("name")
+    role = role or ("wolf" if task == "wolves" else "sheep")
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {sorted(ROLES)}, not {role!r}")
+    return ROLES[role]
+
+
 class PolicyNode(Node):
-    def __init__(self) -> None:
-        super().__init__("policy")
+    def __init__(self, host: PolicyHost | None = None, robot_id: int | None = None) -> None:
+        """Alone (`host` None): robot `robot_id` parameter's own process. Hosted: robot
+        `robot_id` of a container, whose network, batch and topics it uses."""
+        overrides = [] if host is None else [Parameter("robot_id", value=robot_id),
+                                             *host.parameters]  # fmt: skip
+        super().__init__("policy", namespace=topics.robot_namespace(robot_id)
+                         if host is not None else None, parameter_overrides=overrides)  # fmt: skip
+        self.host = host
         self.declare_parameter("robot_id", 0)
-        self.declare_parameter("weights", "")
-        self.declare_parameter("role", "")
-        self.declare_parameter("observation_radius", C.OBSERVATION_RADIUS)
-        self.declare_parameter("interaction_radius", C.INTERACTION_RADIUS)
-        self.declare_parameter("neighbour_timeout_s", 0.25)
-        p = self.get_parameter
-        self.robot_id = int(p("robot_id").value)
+        self.robot_id = int(self.get_parameter("robot_id").value)
         if self.robot_id < 0:
             raise ValueError(f"robot_id must be >= 0, got {self.robot_id}")
-        weights = str(p("weights").value)
-        if not weights:
-            raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
-        net, record = load_policy(weights)
-        task = record.get("task", {}).get("name")
-        role = str(p("role").value) or ("wolf" if task == "wolves" else "sheep")
-        if role not in ROLES:
-            raise ValueError(f"role must be one of {sorted(ROLES)}, not {role!r}")
-        self.brain = RobotBrain(
-            net, self.robot_id, ROLES[role],
-            float(p("observation_radius").value), float(p("interaction_radius").value),
-        )  # fmt: skip
-        self.timeout = float(p("neighbour_timeout_s").value)
+        weights, role, d_o, d_i, self.timeout = declare_policy_parameters(self)
+        if host is None:
+            net, record = load_policy(weights)
+            self.brain = RobotBrain(net, self.robot_id, learner_role(record, role), d_o, d_i)
+        else:
+            net, self.brain = host.net, host.batch.brains[self.robot_id]
         # the inbox, rounds and deadlines (ROS-free); this node converts and wires it
-        self.exchange = Exchange(self.brain, self.timeout, time.monotonic)
+        self.exchange = Exchange(self.brain, self.timeout, time.monotonic,
+                                 deferred=host is not None)  # fmt: skip
 
         self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
         self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
-        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
-        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
+        if host is None:
+            self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+            self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities,
+                                     qos.ENTITIES)  # fmt: skip
         self.neighbour_subs: dict[int, object] = {}
         self.landmarks: list[Landmark] = []
         self.entities_seen = False
@@ -89,10 +117,12 @@ class PolicyNode(Node):
         self.live_learners: list[int] = []
         self.states_seen_at = 0.0
         self.fatal: str | None = None  # a misconfiguration found while running: exit 2
-        # deadlines and the ready check only: vectors arriving drive the rounds themselves
-        self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
+        if host is None:  # deadlines and the ready check only: vectors drive the rounds
+            self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
+        role_name = ROLE_NAMES[self.brain.learner_role]
         self.get_logger().info(
-            f"robot {self.robot_id}: {net.config.method} policy from {weights}, role {role}"
+            f"robot {self.robot_id}: {net.config.method} policy from {weights}, role {role_name}"
+            + (" (in a container)" if host is not None else "")
         )
 
     # --- inputs --------------------------------------------------------------------------
@@ -119,28 +149,28 @@ class PolicyNode(Node):
 
     def on_states(self, msg: RobotStateArray) -> None:
         reports = reports_from_message(msg)
-        bad = [r.robot_id for r in reports if not r.finite]
-        if bad:
-            self.get_logger().warning(
-                f"tick {msg.tick}: non-finite state of robots {bad}, left out",
-                throttle_duration_sec=2.0,
-            )
+        warn_non_finite(self, msg.tick, reports)
         learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
         self.ensure_subscriptions(learners)
-        if not self.states_seen:
-            self.states_seen, self.states_seen_at = True, time.monotonic()
-        self.live_learners = [r.robot_id for r in reports if r.alive and r.robot_id in learners]
-        self.in_play = self.robot_id in self.live_learners
-        self.fatal = self.fatal or self.role_problem(reports)
-        if self.fatal or not self.ready_sent:  # not in the swarm yet: watch, do not act
-            return
-        if msg.terminal or not self.exchange.wants(msg.tick):  # an outcome asks no command
+        if not self.observe(msg, reports, learners):
             return
         if msg.episode != self.entities_episode:
             self.held_states = msg
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
         self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
+
+    def observe(self, msg: RobotStateArray, reports: list, learners: list[int]) -> bool:
+        """Take in a states message: who is in play, misconfigurations; whether this robot
+        acts on it (in the swarm, a new tick, not an outcome)."""
+        if not self.states_seen:
+            self.states_seen, self.states_seen_at = True, time.monotonic()
+        self.live_learners = [r.robot_id for r in reports if r.alive and r.robot_id in learners]
+        self.in_play = self.robot_id in self.live_learners
+        self.fatal = self.fatal or self.role_problem(reports)
+        if self.fatal or not self.ready_sent:  # not in the swarm yet: watch, do not act
+            return False
+        return not msg.terminal and self.exchange.wants(msg.tick)  # an outcome asks nothing
 
     def role_problem(self, reports: list) -> str | None:
         """Why this robot's weights do not fit the swarm's robots, or None: its own robot has
@@ -163,6 +193,8 @@ class PolicyNode(Node):
         for event in events:
             if isinstance(event, Vector):
                 self.publish_vector(event)
+                if self.host is not None:  # its robots have it now; others over DDS
+                    self.host.deliver(self, event)
             elif isinstance(event, Command):
                 self.publish_command(event.tick, event.action)
             elif isinstance(event, LeftOut):
@@ -210,13 +242,16 @@ class PolicyNode(Node):
         return C.WOLF.accel if self.brain.learner_role == C.ROLE_WOLF else C.FOOD_SHEEP.accel
 
     def on_timer(self) -> None:
-        if self.states_seen and self.entities_seen:
+        entities_seen = self.host.entities_seen if self.host is not None else self.entities_seen
+        if self.states_seen and entities_seen:
             self.report_ready()
         self.dispatch(self.exchange.check_deadline())
 
     def hears_neighbours(self) -> bool:
         """Every live learner whose node is up is connected both ways with this one; a robot
         whose node is not up yet joins later and is not waited for."""
+        if self.host is not None:
+            return self.host.hears_neighbours(self)
         up = 0
         for j in self.live_learners:
             sub = self.neighbour_subs.get(j)
@@ -262,6 +297,26 @@ class PolicyNode(Node):
         ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
         self.command_pub.publish(ready)
         self.ready_sent, self.ready_at = True, now
+
+
+def warn_non_finite(node: Node, tick: int, reports: list) -> None:
+    bad = [r.robot_id for r in reports if not r.finite]
+    if bad:
+        node.get_logger().warning(
+            f"tick {tick}: non-finite state of robots {bad}, left out", throttle_duration_sec=2.0
+        )
+
+
+class PolicyHost(Protocol):
+    """What a hosted PolicyNode needs of its container."""
+
+    net: SwarmPolicy
+    batch: BatchedBrains
+    entities_seen: bool
+    parameters: list[Parameter]  # the policy parameters its robots' nodes are given
+
+    def deliver(self, sender: PolicyNode, vector: Vector) -> None: ...
+    def hears_neighbours(self, node: PolicyNode) -> bool: ...
 
 
 def main(args: list[str] | None = None) -> None:

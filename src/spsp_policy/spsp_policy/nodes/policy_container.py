@@ -1,0 +1,181 @@
+"""Many robots' policy nodes in one process: a large simulated swarm on one computer.
+
+    ros2 run spsp_policy policy_container --ros-args -p robot_ids:="[0, 1, 2, 3]" \\
+        -p weights:=weights/spsp-food-12.safetensors
+
+Every robot keeps its own node, `/robot_<id>/policy`, with its own parameters, and publishes its
+own `semantic` vectors and `cmd_force` as a `policy_node` process would: `ros2 topic echo
+/robot_3/semantic` and a bag see the same messages. What the robots share is done once for all
+of them: the process subscribes once to /swarm/states and /swarm/entities, builds the
+observations once per tick, and runs each step (encode, every interaction round) of the robots
+that reached it as one batched forward pass (`spsp_policy.deployment.BatchedBrains`). A robot's
+vector reaches its neighbours in the same process directly (the message it publishes is the
+same) and the robots of other processes over DDS; the process subscribes once to each robot it
+does not host. So a round costs N x (P - 1) DDS deliveries for N robots in P processes, not
+N x (N - 1).
+
+One process per robot stays the way to run real robots (each has its own computer); for
+simulation, `ros2 run spsp_bringup swarm --processes P` splits the robots over P containers.
+"""
+
+from __future__ import annotations
+
+import torch
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
+from spsp_policy.deployment import BatchedBrains
+from spsp_policy.exchange import Vector
+from spsp_policy.nodes.policy_node import (
+    PolicyNode,
+    declare_policy_parameters,
+    learner_role,
+    warn_non_finite,
+)
+from spsp_policy.policy_io import PolicyFileError, load_policy
+from spsp_ros import qos, topics
+from spsp_ros.convert import Landmark, reports_from_message
+from spsp_ros.lifecycle import ros_node, spin_until
+from spsp_sim.reports import assemble_state
+
+
+class PolicyContainer(Node):
+    """The robots of `robot_ids`, each its own hosted `PolicyNode`; this node holds what they
+    share (subscriptions, the timer, the batch) and drives them."""
+
+    def __init__(self) -> None:
+        super().__init__("policy_container")
+        self.declare_parameter("robot_ids", Parameter.Type.INTEGER_ARRAY)
+        try:
+            ids = self.get_parameter("robot_ids").value
+        except Exception:  # rclpy raises when an array parameter was declared but not given
+            ids = None
+        if not ids:
+            raise ValueError("parameter 'robot_ids' is empty: give the robots, e.g. \"[0, 1]\"")
+        ids = [int(i) for i in ids]
+        if min(ids) < 0 or len(set(ids)) != len(ids):
+            raise ValueError(f"robot_ids must be distinct and >= 0, got {ids}")
+        weights, role, d_o, d_i, timeout = declare_policy_parameters(self)
+        self.net, record = load_policy(weights)
+        self.batch = BatchedBrains(self.net, ids, learner_role(record, role), d_o, d_i)
+        self.parameters = [Parameter(name, value=self.get_parameter(name).value) for name in
+                           ("weights", "role", "observation_radius", "interaction_radius",
+                            "neighbour_timeout_s")]  # fmt: skip
+        self.entities_seen, self.entities_episode = False, 0
+        self.landmarks: list[Landmark] = []
+        self.held_states: RobotStateArray | None = None
+        self.robots = {i: PolicyNode(host=self, robot_id=i) for i in ids}
+        self.hosted = list(self.robots.values())  # `ros_node` spins and destroys them too
+        self.remote_subs: dict[int, object] = {}
+        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
+        self.create_timer(min(0.02, timeout / 5), self.on_timer)
+        self.get_logger().info(f"hosting robots {ids} in one process")
+
+    @property
+    def fatal(self) -> str | None:
+        return next((r.fatal for r in self.robots.values() if r.fatal), None)
+
+    # --- inputs --------------------------------------------------------------------------
+    def on_entities(self, msg: StaticEntities) -> None:
+        self.landmarks = [
+            Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in msg.entities
+        ]
+        self.entities_episode, self.entities_seen = msg.episode, True
+        held, self.held_states = self.held_states, None
+        if held is not None:
+            self.on_states(held)
+
+    def on_states(self, msg: RobotStateArray) -> None:
+        reports = reports_from_message(msg)
+        warn_non_finite(self, msg.tick, reports)
+        learners = [r.robot_id for r in reports if r.role == self.batch_role]
+        for rid in learners:
+            if rid not in self.robots and rid not in self.remote_subs:
+                self.remote_subs[rid] = self.create_subscription(
+                    SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
+                    self.on_remote_vector, qos.SEMANTIC,
+                )  # fmt: skip
+        acting = [r for r in self.robots.values() if r.observe(msg, reports, learners)]
+        if not acting:
+            return
+        if msg.episode != self.entities_episode:
+            self.held_states = msg
+            return
+        state, slot_ids = assemble_state(reports, self.landmarks, self.batch_role)
+        perceptions = self.batch.perceive(state, slot_ids)
+        live = {r.robot_id: perceptions[r.robot_id] for r in acting
+                if perceptions[r.robot_id] is not None}  # fmt: skip
+        encoded = self.batch.encode(live)
+        for robot in acting:
+            rid = robot.robot_id
+            robot.dispatch(robot.exchange.start_perceived(msg.tick, live.get(rid),
+                                                          encoded.get(rid)))  # fmt: skip
+        self.flush()
+
+    def on_remote_vector(self, msg: SemanticVector) -> None:
+        for robot in self.robots.values():
+            robot.dispatch(robot.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o))
+        self.flush()
+
+    def on_timer(self) -> None:
+        for robot in self.robots.values():
+            robot.on_timer()
+        self.flush()
+
+    @property
+    def batch_role(self) -> int:
+        return next(iter(self.batch.brains.values())).learner_role
+
+    # --- what hosted robots ask of it -------------------------------------------------------
+    def deliver(self, sender: PolicyNode, vector: Vector) -> None:
+        """A hosted robot's vector to the other hosted robots (it went out on DDS as well)."""
+        values = vector.values.tolist()  # what a subscriber would get from the message
+        for robot in self.robots.values():
+            if robot is not sender:
+                events = robot.exchange.receive(vector.tick, vector.round, sender.robot_id, values)
+                robot.dispatch(events)
+
+    def hears_neighbours(self, node: PolicyNode) -> bool:
+        """Every live learner of another process whose node is up is heard by this process,
+        and someone outside listens to `node` (hosted neighbours hear each other here)."""
+        remote_up = 0
+        for j in node.live_learners:
+            sub = self.remote_subs.get(j)
+            if j in self.robots or sub is None or self.count_publishers(sub.topic_name) == 0:
+                continue
+            remote_up += 1
+            if sub.get_publisher_count() == 0:
+                return False
+        return node.semantic_pub.get_subscription_count() >= min(remote_up, 1)
+
+    def flush(self) -> None:
+        """Compute every hosted robot's round that is ready, a batch per round number, until
+        none is (a result may publish the next round, which completes others' rounds)."""
+        while waiting := [r for r in self.robots.values() if r.exchange.request is not None]:
+            requests = {r.robot_id: r.exchange.request for r in waiting}
+            for round_ in sorted({q.round for q in requests.values()}):
+                ids = [i for i, q in requests.items() if q.round == round_]
+                rows = [(requests[i].own, requests[i].neighbours) for i in ids]
+                results = self.batch.interact(round_, rows, [requests[i].last for i in ids])
+                for i, (h, action) in zip(ids, results, strict=True):
+                    self.robots[i].dispatch(self.robots[i].exchange.resolve(h, action))
+
+    def destroy_node(self) -> None:
+        for robot in self.robots.values():
+            robot.destroy_node()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    torch.set_num_threads(1)  # as policy_node: several processes share few cores
+    errors = (PolicyFileError, ValueError)
+    with ros_node("policy_container", PolicyContainer, errors, args) as (node, executor):
+        spin_until(executor, lambda: node.fatal is not None)
+        if node.fatal is not None:
+            raise ValueError(node.fatal)
+
+
+if __name__ == "__main__":
+    main()
