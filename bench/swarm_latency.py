@@ -1,12 +1,15 @@
-"""Lockstep swarm latency: N policy nodes (one process each) and the sim node on this machine.
+"""Lockstep swarm latency: N robots' policy nodes and the sim node on this machine.
 
-For N in {3, 6, 12, 24} robots it runs one food-collection episode (50 ticks) in lockstep and
-prints, from the sim node's own measurements: the tick latency (states published -> last
-robot's command received) p50 and p99, the ticks per second sustained, and the resident
-memory of each policy node. The policy is an untrained SPSP network of the shipped size: the
-cost of a tick does not depend on what the weights learned.
+For N in {3, 6, 12, 24, 48, 100} robots, with one process per robot (as the launcher's default,
+up to 24 robots) and with the robots in 2 and in 1 policy_container processes, it runs one
+food-collection episode (50 ticks) in lockstep and prints, from the sim node's own
+measurements: the tick latency (states published -> last robot's command received) p50 and
+p99, the ticks per second sustained, the resident memory of all policy processes together,
+and issue 14's targets where a row has one. The policy is an untrained SPSP network of the
+shipped size: the cost of a tick does not depend on what the weights learned.
 
-    python bench/swarm_latency.py [--robots 3 6 12 24] [--method spsp] [--executor events single]
+    python bench/swarm_latency.py [--robots 3 6 12 24 48 100] [--processes N 2 1] [--method spsp]
+        [--executor events single]
     python bench/swarm_latency.py --markdown docs/benchmarks.md   # also rewrite its section
 
 With two executors (`spsp_ros.lifecycle`) each size runs with both, one after the other, so the
@@ -29,6 +32,7 @@ import report
 import torch
 from ament_index_python.packages import get_package_prefix
 
+from spsp_bringup.swarm import robot_groups
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import save_policy
 from spsp_ros.lifecycle import KINDS
@@ -45,27 +49,29 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def run(robots: int, weights: Path, domain: int, workdir: Path, executor: str) -> dict:
+def policy_argv(group: list[int], processes: int, robots: int, weights: Path) -> list[str]:
+    """The launcher's processes: policy_node for one robot each, else policy_container."""
+    if processes == robots:
+        return [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
+                f"__ns:=/robot_{group[0]}", "-p", f"robot_id:={group[0]}",
+                "-p", f"weights:={weights}"]  # fmt: skip
+    return [executable("spsp_policy", "policy_container"), "--ros-args",
+            "-p", f"robot_ids:={group}", "-p", f"weights:={weights}"]  # fmt: skip
+
+
+def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
+        executor: str) -> dict:  # fmt: skip
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=str(workdir / "log"), SPSP_EXECUTOR=executor)  # fmt: skip
-    stats = workdir / f"stats-{robots}.json"
+    stats = workdir / f"stats-{robots}-{processes}.json"
     nodes = [
         subprocess.Popen(
-            [
-                executable("spsp_policy", "policy_node"),
-                "--ros-args",
-                "-r",
-                f"__ns:=/robot_{i}",
-                "-p",
-                f"robot_id:={i}",
-                "-p",
-                f"weights:={weights}",
-            ],
+            policy_argv(group, processes, robots, weights),
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        for i in range(robots)
+        for group in robot_groups(robots, processes)
     ]
     sim = subprocess.Popen(
         [executable("spsp_sim", "sim_node"), "--ros-args", "-p", f"n_agents:={robots}",
@@ -91,11 +97,37 @@ def run(robots: int, weights: Path, domain: int, workdir: Path, executor: str) -
     latency = sorted(data["tick_latency_s"])
     return {
         "robots": robots,
+        "processes": processes,
         "p50_ms": 1e3 * statistics.median(latency),
         "p99_ms": 1e3 * latency[min(len(latency) - 1, int(0.99 * len(latency)))],
         "ticks_per_s": data["ticks"] / data["wall_s"],
-        "rss_mib": statistics.mean(memory) if memory else float("nan"),
+        "rss_mib": sum(memory) if memory else float("nan"),
     }
+
+
+# issue 14's targets: (robots, processes at most, or None: one per robot) -> ticks/s, p99 ms
+TARGETS = {(24, None): (10.0, 100.0), (24, 2): (20.0, 50.0), (100, 2): (5.0, 250.0)}
+MEMORY_TARGET_MIB = {100: 2048.0}  # all policy processes together
+
+
+def target(robots: int, processes: int) -> tuple[float, float] | None:
+    if processes == robots:
+        return TARGETS.get((robots, None))
+    return TARGETS.get((robots, 2)) if processes <= 2 else None
+
+
+def verdict(r: dict) -> str:
+    """The row's targets, met or missed."""
+    parts = []
+    goal = target(r["robots"], r["processes"])
+    if goal is not None:
+        ok = r["ticks_per_s"] >= goal[0] and r["p99_ms"] <= goal[1]
+        parts.append(f">= {goal[0]:g} ticks/s, p99 <= {goal[1]:g} ms: {'met' if ok else 'missed'}")
+    memory = MEMORY_TARGET_MIB.get(r["robots"])
+    if memory is not None and r["processes"] <= 2:
+        ok = r["rss_mib"] <= memory
+        parts.append(f"RSS <= {memory / 1024:g} GB: {'met' if ok else 'missed'}")
+    return "; ".join(parts) or "-"
 
 
 def measure(args: argparse.Namespace) -> None:
@@ -107,19 +139,30 @@ def measure(args: argparse.Namespace) -> None:
             {"task": {"name": "food"}},
         )  # fmt: skip
         print(f"{args.method}, lockstep, one episode (50 ticks) per row, {os.cpu_count()} cores\n")
-        print("| robots | executor | tick latency p50 (ms) | p99 (ms) | ticks/s | "
-              "RSS per policy node (MiB) |")  # fmt: skip
-        print("|---|---|---|---|---|---|")
+        print("| robots | policy processes | executor | tick latency p50 (ms) | p99 (ms) | "
+              "ticks/s | RSS of the policy processes (MiB) | target |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|")
         for robots in args.robots:
-            for executor in args.executor:
-                r = run(robots, weights, args.domain, workdir, executor)
-                print(f"| {r['robots']} | {executor} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | "
-                      f"{r['ticks_per_s']:.1f} | {r['rss_mib']:.0f} |", flush=True)  # fmt: skip
+            for processes in sorted({robots if p == "N" else min(int(p), robots)
+                                     for p in args.processes}, reverse=True):  # fmt: skip
+                if processes == robots and robots > args.max_one_per_robot:
+                    continue  # hundreds of ~280 MiB processes: more memory than the machine
+                for executor in args.executor:
+                    r = run(robots, processes, weights, args.domain, workdir, executor)
+                    each = "1 per robot" if processes == robots else str(processes)
+                    print(f"| {robots} | {each} | {executor} | {r['p50_ms']:.1f} | "
+                          f"{r['p99_ms']:.1f} | {r['ticks_per_s']:.1f} | {r['rss_mib']:,.0f} | "
+                          f"{verdict(r)} |", flush=True)  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24])
+    parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24, 48, 100])
+    parser.add_argument("--processes", nargs="+", default=["N", "2", "1"],
+                        help="policy processes per row: N (one per robot, the default of the "
+                             "launcher) or a number (policy_container processes)")  # fmt: skip
+    parser.add_argument("--max-one-per-robot", type=int, default=24,
+                        help="largest swarm to run with one process per robot")  # fmt: skip
     parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
     parser.add_argument(
         "--domain", type=int, default=110, help="private ROS_DOMAIN_ID (tests use 60-100)"

@@ -4,14 +4,15 @@ Each robot's policy node runs on its own "host" (a network namespace) and the si
 base station's, joined by the userspace switch of tests/ros/netns.py (the kernel has no netem):
 every frame between two hosts crosses one hop that drops 10% of copies and delays each by a
 normal(50, 10) ms time; the clean cells take the same path with the impairment off. Per cell
-(lockstep or realtime, clean or lossy, Fast DDS's default writer heartbeat of 3 s or a faster
-one) the sim runs `--episodes` episodes of the food task with one seed, so both links start
-from the same states. It prints S% (episodes solved) with its 95% Wilson interval, the mean
+(lockstep, real time as the launcher runs it or real time with lockstep's waiting exchange;
+clean or lossy; Fast DDS's default writer heartbeat of 3 s or a faster one) the sim runs
+`--episodes` episodes of the food task with one seed, so both links start from the same
+states. It prints S% (episodes solved) with its 95% Wilson interval, the mean
 episode length in ticks, the ticks per second sustained, how often the sim dropped a silent
 robot, the longest stall (no new tick, or a robot without a command), and the target: lossy
 S% within 5 points of clean.
 
-    sudo python bench/swarm_links.py [--episodes 20] [--modes lockstep realtime]
+    sudo python bench/swarm_links.py [--episodes 20] [--modes lockstep realtime-wait realtime]
         [--heartbeat-ms default 100] [--weights weights/transfer-food-3.safetensors]
     python bench/swarm_links.py --markdown docs/benchmarks.md   # also rewrite its section
 
@@ -30,10 +31,17 @@ from pathlib import Path
 import report
 import torch
 
+from spsp_policy.presets import REALTIME_EXCHANGE
+
 sys.path.insert(0, str(report.ROOT / "tests" / "ros"))
 import netns  # the tests' namespace helpers: one copy for both
 
 TARGET_POINTS = 5.0
+# row name: the sim's mode, the policy nodes' exchange settings. "realtime" is what the launcher
+# runs; "realtime-wait" is real time with lockstep's exchange (every round waits up to 0.25 s)
+PRESET = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
+MODES = {"lockstep": ("lockstep", {}), "realtime-wait": ("realtime", {}),
+         "realtime": ("realtime", PRESET)}  # fmt: skip
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -51,8 +59,9 @@ def cell(args: argparse.Namespace, mode: str, link: netns.Link, heartbeat: float
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_LOG_DIR=str(workdir / "log"),
                PYTHONUNBUFFERED="1")  # fmt: skip
     run = netns.sim_swarm(
-        link, env, args.weights, workdir, robots=args.robots, mode=mode,
+        link, env, args.weights, workdir, robots=args.robots, mode=MODES[mode][0],
         episodes=args.episodes, seed=args.seed, timeout=args.timeout_s, heartbeat_ms=heartbeat,
+        policy_params=MODES[mode][1],
     )  # fmt: skip
     eps = run.episodes
     solved = sum(e.success for e in eps)
@@ -124,8 +133,9 @@ def hb_name(heartbeat: float | None) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20, help="per cell (>= 20 for S%%)")
-    parser.add_argument("--modes", nargs="+", choices=["lockstep", "realtime"],
-                        default=["lockstep", "realtime"])  # fmt: skip
+    parser.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES),
+                        help="realtime: with the launcher's REALTIME_EXCHANGE; realtime-wait: "
+                             "every round waits for every vector, as in lockstep")  # fmt: skip
     parser.add_argument(
         "--heartbeat-ms",
         nargs="+",

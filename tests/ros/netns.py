@@ -657,15 +657,17 @@ def _swarm(
                     progress(recording, len(hosts.robots)), rx)  # fmt: skip
 
 
-def policy_argv(i: int, weights: Path) -> list[str]:
+def policy_argv(i: int, weights: Path, params: dict[str, object] | None = None) -> list[str]:
+    extra = [a for k, v in (params or {}).items() for a in ("-p", f"{k}:={v}")]
     return [executable("spsp_policy", "policy_node"), "--ros-args", "-r", f"__ns:=/robot_{i}",
-            "-p", f"robot_id:={i}", "-p", f"weights:={weights}"]  # fmt: skip
+            "-p", f"robot_id:={i}", "-p", f"weights:={weights}", *extra]  # fmt: skip
 
 
 def sim_swarm(
     link: Link, env: dict[str, str], weights: Path, workdir: Path, *, robots: int = 3,
     mode: str = "lockstep", episodes: int = 1, seed: int = 0, timeout: float = 120.0,
     heartbeat_ms: float | None = None, link_seed: int = 0,
+    policy_params: dict[str, object] | None = None,
 ) -> SwarmRun:  # fmt: skip
     """sim_node in the base namespace, a policy node in each robot's, over `link`; the sim
     runs `episodes` and exits (it waits for the robots up to `timeout`, as the run does)."""
@@ -676,7 +678,8 @@ def sim_swarm(
     env = dds_env(env, workdir, heartbeat_ms)
     with Hosts(robots, link, link_seed) as hosts:
         return _swarm(hosts, env, workdir, base,
-                      [[policy_argv(i, weights)] for i in range(robots)], timeout)  # fmt: skip
+                      [[policy_argv(i, weights, policy_params)] for i in range(robots)],
+                      timeout)  # fmt: skip
 
 
 def bridge_swarm(

@@ -30,6 +30,8 @@ import netns
 import pytest
 from netns import CLEAN, LOSSY, Hosts, Link
 
+from spsp_policy.presets import REALTIME_EXCHANGE
+
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
 STALL_S = 2.0  # the sim's command_timeout_s (default)
 HEARTBEAT_MS = 100.0
@@ -94,11 +96,17 @@ def test_lockstep_swarm_over_lossy_links(ros_env: dict[str, str], tmp_path: Path
     check_run(run, episodes)
 
 
-def test_realtime_swarm_over_lossy_links(ros_env: dict[str, str], tmp_path: Path) -> None:
+@pytest.mark.parametrize("exchange", ["launcher", "wait"])
+def test_realtime_swarm_over_lossy_links(
+    ros_env: dict[str, str], tmp_path: Path, exchange: str
+) -> None:
+    """As the launcher runs it (REALTIME_EXCHANGE) and with lockstep's waiting exchange."""
     episodes = 2
+    params = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
     run = netns.sim_swarm(
         LOSSY, ros_env, WEIGHTS, tmp_path, mode="realtime", episodes=episodes, seed=3,
-        timeout=60, heartbeat_ms=HEARTBEAT_MS,
+        timeout=60, heartbeat_ms=HEARTBEAT_MS, policy_params=params if exchange == "launcher"
+        else None,
     )  # fmt: skip
     check_run(run, episodes)  # no drop either: not even a robot's first command counts late
 

@@ -21,6 +21,7 @@ from spsp_bringup.swarm import robot_groups
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
+from spsp_policy.presets import REALTIME_EXCHANGE
 from spsp_ros.convert import Landmark, RobotReport, reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
@@ -295,21 +296,58 @@ def _swarm_command(weights: Path, *extra: str) -> list[str]:
             "--episodes", "1", *extra]  # fmt: skip
 
 
-def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(ros_env, tmp_path: Path) -> None:
-    """Every robot stays in play and moves: the sim starts ticking only once the policy nodes
-    (seconds to load) report ready, where it once dropped them all before they were up."""
+def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) -> None:
+    """A large simulated swarm (issue 14): 100 robots in two policy_container processes play a
+    whole food episode in lockstep, every robot answering every tick (none silent, none left
+    out by a neighbour), and every robot's vector in the bag."""
     from rosbags.highlevel import AnyReader
 
     weights = policy_file(tmp_path, "spsp")
     bag = tmp_path / "bag"
     done = subprocess.run(
-        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20", "--record", str(bag)),
+        ["ros2", "run", "spsp_bringup", "swarm", "--robots", "100", "--processes", "2",
+         "--weights", str(weights), "--episodes", "1", "--record", str(bag)],
+        env=ros_env, capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out[-5000:]
+    assert "all 100 robots ready" in out and "swarm: 1 episodes" in done.stdout, out[-5000:]
+    assert f"length={C.MAX_EPISODE_STEPS}" in done.stdout, done.stdout  # untrained: time-up
+    assert "silent" not in out and "left out" not in out, out[-5000:]
+    senders: dict[int, set[int]] = defaultdict(set)  # tick -> robots whose vector is recorded
+    with AnyReader([bag]) as reader:
+        wanted = [c for c in reader.connections if c.topic.endswith("/semantic")]
+        assert len(wanted) == 100
+        for connection, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, connection.msgtype)
+            senders[msg.tick].add(msg.sender_id)
+    assert sorted(senders) == list(range(1, C.MAX_EPISODE_STEPS + 1))
+    assert all(ids == set(range(100)) for ids in senders.values())
+
+
+@pytest.mark.parametrize("processes", [(), ("--processes", "1")], ids=["P=N", "P=1"])
+def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(
+    ros_env, tmp_path: Path, processes: tuple[str, ...]
+) -> None:
+    """Every robot stays in play and moves: the sim starts ticking only once the policy nodes
+    (seconds to load) report ready, where it once dropped them all before they were up. The
+    robots use the real-time exchange (REALTIME_EXCHANGE), one process each or all in one."""
+    from rosbags.highlevel import AnyReader
+
+    weights = policy_file(tmp_path, "spsp")
+    bag = tmp_path / "bag"
+    done = subprocess.run(
+        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20", "--record", str(bag),
+                       *processes),
         env=ros_env, capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     out = done.stdout + done.stderr
     assert done.returncode == 0, out
     assert "episode 1: S=" in done.stdout and "swarm: 1 episodes" in done.stdout
     assert "all 2 robots ready" in out and "silent" not in out, out
+    wait = REALTIME_EXCHANGE["neighbour_timeout_s"]
+    preset = f"a round waits {wait:g} s for a vector, then takes the neighbour's previous one"
+    assert out.count(preset) == 2, out
     paths: dict[int, list[tuple[float, float]]] = defaultdict(list)
     with AnyReader([bag]) as reader:
         wanted = [c for c in reader.connections if c.topic == "/swarm/states"]
@@ -338,6 +376,7 @@ def test_launcher_reports_a_failed_child(ros_env, tmp_path: Path) -> None:
     [
         (("--task", "wolves"), "was trained on the food task, not wolves"),
         (("--robots", "0"), "--robots must be >= 1, got 0"),
+        (("--processes", "3"), "--processes must be between 1 and --robots (2), got 3"),
     ],
 )
 def test_launcher_refuses_weights_or_counts_that_cannot_work(
@@ -362,6 +401,24 @@ def test_policy_node_refuses_a_negative_robot_id(ros_env, tmp_path: Path) -> Non
     )  # fmt: skip
     assert done.returncode == 2, done.stdout + done.stderr
     assert "policy_node: error: robot_id must be >= 0, got -3" in done.stdout, done.stdout
+
+
+@pytest.mark.parametrize(
+    ("ids", "message"),
+    [("[]", "parameter 'robot_ids' is empty"),
+     ("[1, 1]", "robot_ids must be distinct and >= 0, got [1, 1]"),
+     ("[-1, 2]", "robot_ids must be distinct and >= 0, got [-1, 2]")],
+)  # fmt: skip
+def test_policy_container_refuses_bad_robot_ids(
+    ros_env, tmp_path: Path, ids: str, message: str
+) -> None:
+    weights = policy_file(tmp_path, "spsp")
+    done = subprocess.run(
+        [executable("spsp_policy", "policy_container"), "--ros-args", "-p", f"robot_ids:={ids}",
+         "-p", f"weights:={weights}"], env=ros_env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert f"policy_container: error: {message}" in done.stdout, done.stdout
 
 
 def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path: Path) -> None:

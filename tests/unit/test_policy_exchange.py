@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions
-from spsp_policy.exchange import Command, Exchange, LeftOut, Refused, Vector
+from spsp_policy.exchange import STALE_TICKS, Command, Exchange, LeftOut, Refused, Vector
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
@@ -385,3 +385,45 @@ def test_a_robot_slower_than_the_ticks_still_commands_every_tick() -> None:
         commands += [e.tick for e in only(ex.check_deadline(), Command)]
     assert commands == [1, 2, 3, 4], commands
     assert ex.pending.tick == 5
+
+
+# --- previous vectors (real time over slow links) --------------------------------------------
+
+
+def test_previous_vectors_stand_in_for_late_ones_at_the_deadline() -> None:
+    net, clock = network("spsp"), FakeClock()
+    ex = Exchange(brains(net)[0], TIMEOUT, clock, previous=True)
+    state, slot_ids = world()
+    one, two = vectors_of(1, "spsp")[0], vectors_of(2, "spsp")[0]
+    ex.start(1, state, slot_ids)
+    ex.receive(1, 0, 1, one)
+    assert only(ex.receive(1, 0, 2, two), Command)  # tick 1: both came
+    ex.start(2, state, slot_ids)
+    newer = [v + 0.5 for v in one]
+    assert ex.receive(2, 0, 1, newer) == []  # robot 2's tick-2 vector is late
+    clock.now += TIMEOUT + 0.01
+    out = ex.check_deadline()
+    assert not only(out, LeftOut), out  # robot 2 is not left out: its tick-1 vector stands in
+    brain = ex.brain
+    own = brain.encode(brain.perceive(state, slot_ids))["message"]
+    h = brain.interact(0, own, [torch.tensor(newer), torch.tensor(two)])  # in id order
+    assert only(out, Command) == [Command(2, brain.act(h)[0])]
+    # no older than STALE_TICKS: at tick 2 + STALE_TICKS + 1 robot 2's tick-1 vector is too old
+    tick = 2 + STALE_TICKS + 1
+    ex.start(tick, state, slot_ids)
+    ex.receive(tick, 0, 1, one)
+    clock.now += TIMEOUT + 0.01
+    assert [e.missing for e in only(ex.check_deadline(), LeftOut)] == [[2]]
+
+
+def test_without_previous_vectors_a_late_neighbour_is_left_out() -> None:
+    ex, clock = exchange()
+    state, slot_ids = world()
+    one, two = vectors_of(1, "spsp")[0], vectors_of(2, "spsp")[0]
+    ex.start(1, state, slot_ids)
+    ex.receive(1, 0, 1, one)
+    ex.receive(1, 0, 2, two)
+    ex.start(2, state, slot_ids)
+    ex.receive(2, 0, 1, one)
+    clock.now += TIMEOUT + 0.01
+    assert [e.missing for e in only(ex.check_deadline(), LeftOut)] == [[2]]

@@ -8,8 +8,9 @@
 
 Each process starts with `ros2 run`, as a launch file would: the sim node, then
 `policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot
-(with `--processes P`: P `policy_container` processes, each hosting a group of robots), and,
-with --record, `ros2 bag record -a`. Episode results are printed as they come (from
+(with `--processes P`: P `policy_container` processes, each hosting a group of robots; in
+real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`), and, with
+--record, `ros2 bag record -a`. Episode results are printed as they come (from
 /swarm/episode). Ctrl-C (or the sim node finishing its episodes) stops every process with
 SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every child exited cleanly.
 """
@@ -26,6 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from spsp_policy.presets import REALTIME_EXCHANGE
 from spsp_ros import topics
 
 
@@ -53,7 +55,10 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
         ]  # fmt: skip
         children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
-    children += plan_policies(args.robots, args.processes or args.robots, args.weights)
+    # the bridge's robots are real (or fake) ones: always real time
+    realtime = args.mode == "realtime" or args.backend == "bridge"
+    exchange = REALTIME_EXCHANGE if realtime else {}
+    children += plan_policies(args.robots, args.processes or args.robots, args.weights, exchange)
     if args.record:
         children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))
     return children
@@ -70,17 +75,20 @@ def robot_groups(robots: int, processes: int) -> list[list[int]]:
     return groups
 
 
-def plan_policies(robots: int, processes: int, weights: str) -> list[Child]:
+def plan_policies(
+    robots: int, processes: int, weights: str, params: dict[str, object]
+) -> list[Child]:
     """One policy_node process per robot, or (fewer processes) policy_container processes
-    hosting a group of robots each."""
+    hosting a group of robots each; `params` for all of them (the real-time preset)."""
+    extra = [a for k, v in params.items() for a in ("-p", f"{k}:={str(v).lower()}")]
     if processes == robots:
         return [Child(f"robot_{i}", ros2_run(
             "spsp_policy", "policy_node", "-r", f"__ns:={topics.robot_namespace(i)}",
-            "-p", f"robot_id:={i}", "-p", f"weights:={weights}",
+            "-p", f"robot_id:={i}", "-p", f"weights:={weights}", *extra,
         )) for i in range(robots)]  # fmt: skip
     return [Child(f"robots_{g[0]}-{g[-1]}", ros2_run(
         "spsp_policy", "policy_container", "-p", f"robot_ids:=[{', '.join(map(str, g))}]",
-        "-p", f"weights:={weights}",
+        "-p", f"weights:={weights}", *extra,
     )) for g in robot_groups(robots, processes)]  # fmt: skip
 
 

@@ -16,6 +16,7 @@ compares a swarm of nodes against it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -24,7 +25,6 @@ from torch import Tensor
 from spsp_policy.networks import SwarmPolicy
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
-from spsp_sim.reports import finite
 from spsp_sim.state import SwarmState
 
 
@@ -32,7 +32,9 @@ def vector_problem(values: list[float], size: int) -> str | None:
     """Why a neighbour's vector cannot be used (wrong length, NaN, infinite), or None."""
     if len(values) != size:
         return f"has {len(values)} values, this network exchanges {size}"
-    if not all(map(finite, values)):
+    # one float64 sum of float32 values cannot overflow: it is finite iff every value is
+    # (a NaN or an infinity carries through), at a fraction of a per-value check's cost
+    if not math.isfinite(sum(values)):
         return "holds NaN or infinite values"
     return None
 
@@ -59,9 +61,8 @@ def perception_of(
 ) -> Perception:
     """A robot's perception, from the observations of the whole learner set."""
     slot = slot_ids.index(robot_id)
-    row = obs.adjacency[0, slot]
-    n = state.num_learners
-    neighbours = sorted(slot_ids[j] for j in range(n) if bool(row[j]) and j != slot)
+    row = obs.adjacency[0, slot, : state.num_learners]
+    neighbours = sorted(slot_ids[j] for j in row.nonzero().flatten().tolist() if j != slot)
     return Perception(obs, slot, slot_ids, neighbours)
 
 

@@ -4,7 +4,10 @@ Per tick a robot encodes its observation, publishes the result as round 0, and f
 interaction round (one for SPSP, three for TRANSFER) waits for the same tick's and round's
 vectors of its neighbours within D_I, combines them with its own (`RobotBrain.interact`) and
 publishes the result as the next round, until the last round gives its action. A round never
-waits longer than `timeout_s` after it started: a silent neighbour is left out of it.
+waits longer than `timeout_s` after it started: a silent neighbour is left out of it, or, with
+`previous`, contributes its latest vector of that round from an earlier tick (at most
+STALE_TICKS back). On slow links in real time that is the better trade: the paper's rounds
+need a network hop each, and waiting for them made every command several ticks late.
 
 `Exchange` holds that state: the inbox of neighbours' vectors by (tick, round, sender), the tick
 in progress and its round's deadline. Its inputs are plain values (a tick's `SwarmState`, a
@@ -134,9 +137,11 @@ class Exchange:
         clock: Callable[[], float] = time.monotonic,
         warn_every_s: float = WARN_EVERY_S,
         deferred: bool = False,
+        previous: bool = False,
     ) -> None:
         self.brain, self.timeout, self.clock = brain, float(timeout_s), clock
-        self.deferred = deferred
+        self.deferred, self.previous = deferred, previous
+        self.latest: dict[tuple[int, int], tuple[int, Tensor]] = {}  # (round, sender) -> newest
         self.request: Round | None = None  # deferred: the round waiting for `resolve`
         self.size = brain.net.config.hidden
         self.inbox: dict[tuple[int, int, int], Tensor] = {}  # (tick, round, sender)
@@ -193,10 +198,26 @@ class Exchange:
         problem = vector_problem(values, self.size)
         if problem is not None:  # leave the neighbour out rather than crash the robot
             return [Refused(tick, sender, problem, self._warn_refused())]
-        self.inbox[(tick, round_, sender)] = torch.tensor(values, dtype=torch.float32)
+        self._store(tick, round_, sender, torch.tensor(values, dtype=torch.float32))
         if self.pending is not None and tick == self.pending.tick:
             return self._advance()
         return []
+
+    def take(self, tick: int, round_: int, sender: int, vector: Tensor) -> None:
+        """A vector of a robot of this process (well-formed: this process computed it), only
+        stored; `poll` then completes the rounds it and others completed (one pass for many,
+        where `receive` makes one per vector)."""
+        if tick + STALE_TICKS >= self.last_tick:
+            self._store(tick, round_, sender, vector)
+
+    def poll(self) -> list[Event]:
+        """The rounds that the vectors stored by `take` complete."""
+        return self._advance() if self.pending is not None else []
+
+    def _store(self, tick: int, round_: int, sender: int, vector: Tensor) -> None:
+        self.inbox[(tick, round_, sender)] = vector
+        if self.previous and tick >= self.latest.get((round_, sender), (-1, None))[0]:
+            self.latest[(round_, sender)] = (tick, vector)
 
     def check_deadline(self) -> list[Event]:
         """Called often (a timer): past the round's deadline, complete it without the silent."""
@@ -233,12 +254,13 @@ class Exchange:
             p = self.pending
             tick, round_ = p.tick, p.round
             arrived = [j for j in p.perception.neighbours if (tick, round_, j) in self.inbox]
+            vectors = [self.inbox[(tick, round_, j)] for j in arrived]
             if len(arrived) < len(p.perception.neighbours):
                 if not deadline_passed:
                     return events
-                missing = sorted(set(p.perception.neighbours) - set(arrived))
-                events.append(LeftOut(tick, round_, missing, self._warn_silent()))
-            vectors = [self.inbox[(tick, round_, j)] for j in arrived]
+                vectors, missing = self._at_deadline(tick, round_, p.perception.neighbours)
+                if missing:
+                    events.append(LeftOut(tick, round_, missing, self._warn_silent()))
             deadline_passed = False
             if self.deferred and not now:
                 last = round_ + 1 >= self.brain.rounds
@@ -246,6 +268,23 @@ class Exchange:
                 return events
             events += self._finish_round(self.brain.interact(round_, p.vector, vectors))
         return events
+
+    def _at_deadline(
+        self, tick: int, round_: int, neighbours: list[int]
+    ) -> tuple[list[Tensor], list[int]]:
+        """A round's vectors at its deadline, in id order: this tick's, or (`previous`) the
+        latest earlier one; and the neighbours left out for want of either."""
+        vectors, missing = [], []
+        for j in neighbours:
+            vector = self.inbox.get((tick, round_, j))
+            if vector is None and self.previous:
+                then, old = self.latest.get((round_, j), (-1, None))
+                vector = old if then >= tick - STALE_TICKS else None
+            if vector is None:
+                missing.append(j)
+            else:
+                vectors.append(vector)
+        return vectors, missing
 
     def _finish_round(self, h: Tensor, action: int | None = None) -> list[Event]:
         """The round in progress gave `h`: the next round's vector, or the tick's command."""

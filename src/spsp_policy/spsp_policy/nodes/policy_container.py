@@ -25,12 +25,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import BatchedBrains
+from spsp_policy.deployment import BatchedBrains, vector_problem
 from spsp_policy.exchange import Vector
 from spsp_policy.nodes.policy_node import (
+    POLICY_PARAMETERS,
     PolicyNode,
     declare_policy_parameters,
     learner_role,
+    live_learners,
     warn_non_finite,
 )
 from spsp_policy.policy_io import PolicyFileError, load_policy
@@ -56,15 +58,18 @@ class PolicyContainer(Node):
         ids = [int(i) for i in ids]
         if min(ids) < 0 or len(set(ids)) != len(ids):
             raise ValueError(f"robot_ids must be distinct and >= 0, got {ids}")
-        weights, role, d_o, d_i, timeout = declare_policy_parameters(self)
-        self.net, record = load_policy(weights)
-        self.batch = BatchedBrains(self.net, ids, learner_role(record, role), d_o, d_i)
-        self.parameters = [Parameter(name, value=self.get_parameter(name).value) for name in
-                           ("weights", "role", "observation_radius", "interaction_radius",
-                            "neighbour_timeout_s")]  # fmt: skip
+        params = declare_policy_parameters(self)
+        self.net, record = load_policy(params.weights)
+        self.batch = BatchedBrains(
+            self.net, ids, learner_role(record, params.role),
+            float(params.observation_radius), float(params.interaction_radius),
+        )  # fmt: skip
+        self.parameters = [Parameter(n, value=getattr(params, n)) for n in POLICY_PARAMETERS]
+        timeout = float(params.neighbour_timeout_s)
         self.entities_seen, self.entities_episode = False, 0
         self.landmarks: list[Landmark] = []
         self.held_states: RobotStateArray | None = None
+        self.outbox: list[tuple[int, Vector]] = []  # hosted robots' vectors not yet handed out
         self.robots = {i: PolicyNode(host=self, robot_id=i) for i in ids}
         self.hosted = list(self.robots.values())  # `ros_node` spins and destroys them too
         self.remote_subs: dict[int, object] = {}
@@ -97,7 +102,8 @@ class PolicyContainer(Node):
                     SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
                     self.on_remote_vector, qos.SEMANTIC,
                 )  # fmt: skip
-        acting = [r for r in self.robots.values() if r.observe(msg, reports, learners)]
+        live = live_learners(reports, learners)
+        acting = [r for r in self.robots.values() if r.observe(msg, reports, learners, live)]
         if not acting:
             return
         if msg.episode != self.entities_episode:
@@ -115,8 +121,17 @@ class PolicyContainer(Node):
         self.flush()
 
     def on_remote_vector(self, msg: SemanticVector) -> None:
+        """A vector of another process's robot: checked and converted once, for all."""
+        if vector_problem(msg.h_o, self.net.config.hidden) is not None:
+            for robot in self.robots.values():  # each refuses it, with its warning
+                robot.dispatch(robot.exchange.receive(msg.tick, msg.round, msg.sender_id,
+                                                      msg.h_o))  # fmt: skip
+            return
+        values = torch.tensor(msg.h_o, dtype=torch.float32)
         for robot in self.robots.values():
-            robot.dispatch(robot.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o))
+            robot.exchange.take(msg.tick, msg.round, msg.sender_id, values)
+        for robot in self.robots.values():
+            robot.dispatch(robot.exchange.poll())
         self.flush()
 
     def on_timer(self) -> None:
@@ -130,12 +145,11 @@ class PolicyContainer(Node):
 
     # --- what hosted robots ask of it -------------------------------------------------------
     def deliver(self, sender: PolicyNode, vector: Vector) -> None:
-        """A hosted robot's vector to the other hosted robots (it went out on DDS as well)."""
-        values = vector.values.tolist()  # what a subscriber would get from the message
-        for robot in self.robots.values():
-            if robot is not sender:
-                events = robot.exchange.receive(vector.tick, vector.round, sender.robot_id, values)
-                robot.dispatch(events)
+        """A hosted robot's vector (it went out on DDS as well), for the other hosted robots:
+        queued, and handed to them all at once by `flush`. A non-finite one (NaN weights?)
+        is kept from them, as other processes' robots refuse it."""
+        if bool(torch.isfinite(vector.values).all()):
+            self.outbox.append((sender.robot_id, vector))
 
     def hears_neighbours(self, node: PolicyNode) -> bool:
         """Every live learner of another process whose node is up is heard by this process,
@@ -151,9 +165,14 @@ class PolicyContainer(Node):
         return node.semantic_pub.get_subscription_count() >= min(remote_up, 1)
 
     def flush(self) -> None:
-        """Compute every hosted robot's round that is ready, a batch per round number, until
-        none is (a result may publish the next round, which completes others' rounds)."""
-        while waiting := [r for r in self.robots.values() if r.exchange.request is not None]:
+        """Hand the queued vectors to the hosted robots and compute every round that is
+        ready, a batch per round number, until none is (a result publishes the next round's
+        vectors, which complete other robots' rounds)."""
+        while True:
+            self.hand_out()
+            waiting = [r for r in self.robots.values() if r.exchange.request is not None]
+            if not waiting:
+                return
             requests = {r.robot_id: r.exchange.request for r in waiting}
             for round_ in sorted({q.round for q in requests.values()}):
                 ids = [i for i, q in requests.items() if q.round == round_]
@@ -161,6 +180,18 @@ class PolicyContainer(Node):
                 results = self.batch.interact(round_, rows, [requests[i].last for i in ids])
                 for i, (h, action) in zip(ids, results, strict=True):
                     self.robots[i].dispatch(self.robots[i].exchange.resolve(h, action))
+
+    def hand_out(self) -> None:
+        """The queued vectors to every other hosted robot (the very tensors published: the
+        same values a subscriber gets from the message), then one pass of each one's rounds."""
+        while self.outbox:
+            queued, self.outbox = self.outbox, []
+            for robot in self.robots.values():
+                for sender, v in queued:
+                    if sender != robot.robot_id:
+                        robot.exchange.take(v.tick, v.round, sender, v.values)
+            for robot in self.robots.values():
+                robot.dispatch(robot.exchange.poll())
 
     def destroy_node(self) -> None:
         for robot in self.robots.values():

@@ -23,6 +23,7 @@ its robots at once (states, entities, neighbours' vectors, the timer, the forwar
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Protocol
 
 import torch
@@ -50,20 +51,34 @@ FACTOR_FIELDS = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z
                  "z_mixture": "z_mixture"}  # fmt: skip
 
 
-def declare_policy_parameters(node: Node) -> tuple[str, str, float, float, float]:
-    """The policy parameters every robot's node has (a container's too): weights, role, D_O,
-    D_I, neighbour_timeout_s, declared on `node` and read."""
+POLICY_PARAMETERS = ("weights", "role", "observation_radius", "interaction_radius",
+                     "neighbour_timeout_s", "previous_vectors")  # fmt: skip
+
+
+@dataclass
+class PolicyParameters:
+    """The policy parameters every robot's node has (a container's too)."""
+
+    weights: str
+    role: str
+    observation_radius: float  # D_O
+    interaction_radius: float  # D_I
+    neighbour_timeout_s: float  # the longest a round waits for a neighbour's vector
+    previous_vectors: bool  # at that deadline: the neighbour's previous vector, not none
+
+
+def declare_policy_parameters(node: Node) -> PolicyParameters:
+    """Declare POLICY_PARAMETERS on `node` and read them."""
     node.declare_parameter("weights", "")
     node.declare_parameter("role", "")
     node.declare_parameter("observation_radius", C.OBSERVATION_RADIUS)
     node.declare_parameter("interaction_radius", C.INTERACTION_RADIUS)
     node.declare_parameter("neighbour_timeout_s", 0.25)
-    p = node.get_parameter
-    weights = str(p("weights").value)
-    if not weights:
+    node.declare_parameter("previous_vectors", False)
+    params = PolicyParameters(*(node.get_parameter(n).value for n in POLICY_PARAMETERS))
+    if not params.weights:
         raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
-    radii = float(p("observation_radius").value), float(p("interaction_radius").value)
-    return weights, str(p("role").value), *radii, float(p("neighbour_timeout_s").value)
+    return params
 
 
 def learner_role(record: dict, role: str) -> int:
@@ -88,15 +103,20 @@ class PolicyNode(Node):
         self.robot_id = int(self.get_parameter("robot_id").value)
         if self.robot_id < 0:
             raise ValueError(f"robot_id must be >= 0, got {self.robot_id}")
-        weights, role, d_o, d_i, self.timeout = declare_policy_parameters(self)
+        params = declare_policy_parameters(self)
+        self.timeout = float(params.neighbour_timeout_s)
         if host is None:
-            net, record = load_policy(weights)
-            self.brain = RobotBrain(net, self.robot_id, learner_role(record, role), d_o, d_i)
+            net, record = load_policy(params.weights)
+            self.brain = RobotBrain(
+                net, self.robot_id, learner_role(record, params.role),
+                float(params.observation_radius), float(params.interaction_radius),
+            )  # fmt: skip
         else:
             net, self.brain = host.net, host.batch.brains[self.robot_id]
         # the inbox, rounds and deadlines (ROS-free); this node converts and wires it
         self.exchange = Exchange(self.brain, self.timeout, time.monotonic,
-                                 deferred=host is not None)  # fmt: skip
+                                 deferred=host is not None,
+                                 previous=bool(params.previous_vectors))  # fmt: skip
 
         self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
         self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
@@ -111,7 +131,7 @@ class PolicyNode(Node):
         self.held_states: RobotStateArray | None = None  # states of an episode whose entities
         # have not arrived yet (two topics: no ordering between them)
         self.ready_sent = False
-        self.ready_at = 0.0
+        self.ready_at = self.checked_at = 0.0
         self.states_seen = False
         self.in_play = False  # this robot is among the latest states' robots
         self.live_learners: list[int] = []
@@ -120,8 +140,10 @@ class PolicyNode(Node):
         if host is None:  # deadlines and the ready check only: vectors drive the rounds
             self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
         role_name = ROLE_NAMES[self.brain.learner_role]
+        late = "takes the neighbour's previous one" if params.previous_vectors else "goes without"
         self.get_logger().info(
-            f"robot {self.robot_id}: {net.config.method} policy from {weights}, role {role_name}"
+            f"robot {self.robot_id}: {net.config.method} policy from {params.weights}, "
+            f"role {role_name}; a round waits {self.timeout:g} s for a vector, then {late}"
             + (" (in a container)" if host is not None else "")
         )
 
@@ -160,12 +182,14 @@ class PolicyNode(Node):
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
         self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
 
-    def observe(self, msg: RobotStateArray, reports: list, learners: list[int]) -> bool:
-        """Take in a states message: who is in play, misconfigurations; whether this robot
-        acts on it (in the swarm, a new tick, not an outcome)."""
+    def observe(self, msg: RobotStateArray, reports: list, learners: list[int],
+                live: list[int] | None = None) -> bool:  # fmt: skip
+        """Take in a states message: who is in play (`live`: the live learners, if known),
+        misconfigurations; whether this robot acts on it (in the swarm, a new tick, not an
+        outcome)."""
         if not self.states_seen:
             self.states_seen, self.states_seen_at = True, time.monotonic()
-        self.live_learners = [r.robot_id for r in reports if r.alive and r.robot_id in learners]
+        self.live_learners = live if live is not None else live_learners(reports, learners)
         self.in_play = self.robot_id in self.live_learners
         self.fatal = self.fatal or self.role_problem(reports)
         if self.fatal or not self.ready_sent:  # not in the swarm yet: watch, do not act
@@ -266,6 +290,9 @@ class PolicyNode(Node):
         """The ready report (a tick-0 command) once connected; repeated while this robot is
         out of play (it started late, or was dropped), so the sim lets it join."""
         now = time.monotonic()
+        if self.ready_sent and self.in_play and now - self.checked_at < JOIN_EVERY_S:
+            return  # in the swarm: the graph checks below once a second are enough
+        self.checked_at = now
         if self.command_pub.get_subscription_count() == 0:
             if now - self.states_seen_at > ID_CHECK_S and not self.in_play:
                 self.fatal = (
@@ -297,6 +324,11 @@ class PolicyNode(Node):
         ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
         self.command_pub.publish(ready)
         self.ready_sent, self.ready_at = True, now
+
+
+def live_learners(reports: list, learners: list[int]) -> list[int]:
+    known = set(learners)
+    return [r.robot_id for r in reports if r.alive and r.robot_id in known]
 
 
 def warn_non_finite(node: Node, tick: int, reports: list) -> None:

@@ -231,8 +231,8 @@ class SimNode(Node):
         self.joining.clear()
 
     def live_robots(self) -> list[int]:
-        s = self.world.state
-        return [i for i in range(self.n) if bool(s.exists[0, i]) and bool(s.alive[0, i])]
+        s = self.world.state  # one tensor op: this runs for every command of a tick
+        return (s.exists[0, : self.n] & s.alive[0, : self.n]).nonzero().flatten().tolist()
 
     def on_timer(self) -> None:
         if self.finished:
