@@ -49,14 +49,17 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def policy_argv(group: list[int], processes: int, robots: int, weights: Path) -> list[str]:
-    """The launcher's processes: policy_node for one robot each, else policy_container."""
+def policy_argv(group: list[int], processes: int, robots: int, weights: Path,
+                params: dict[str, object] | None = None) -> list[str]:  # fmt: skip
+    """The launcher's processes: policy_node for one robot each, else policy_container;
+    `params` for every robot (the launcher's REALTIME_EXCHANGE in real time)."""
+    extra = [a for k, v in (params or {}).items() for a in ("-p", f"{k}:={str(v).lower()}")]
     if processes == robots:
         return [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
                 f"__ns:=/robot_{group[0]}", "-p", f"robot_id:={group[0]}",
-                "-p", f"weights:={weights}"]  # fmt: skip
+                "-p", f"weights:={weights}", *extra]  # fmt: skip
     return [executable("spsp_policy", "policy_container"), "--ros-args",
-            "-p", f"robot_ids:={group}", "-p", f"weights:={weights}"]  # fmt: skip
+            "-p", f"robot_ids:={group}", "-p", f"weights:={weights}", *extra]  # fmt: skip
 
 
 def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
@@ -64,14 +67,16 @@ def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=str(workdir / "log"), SPSP_EXECUTOR=executor)  # fmt: skip
     stats = workdir / f"stats-{robots}-{processes}.json"
+    groups = robot_groups(robots, processes)
+    cpu_files = [workdir / f"cpu-{robots}-{processes}-{k}.json" for k in range(len(groups))]
     nodes = [
         subprocess.Popen(
-            policy_argv(group, processes, robots, weights),
+            policy_argv(group, processes, robots, weights, {"stats_path": cpu}),
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        for group in robot_groups(robots, processes)
+        for group, cpu in zip(groups, cpu_files, strict=True)
     ]
     sim = subprocess.Popen(
         [executable("spsp_sim", "sim_node"), "--ros-args", "-p", f"n_agents:={robots}",
@@ -96,6 +101,7 @@ def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
     data = json.loads(stats.read_text())
     latency = sorted(data["tick_latency_s"])
     return {
+        "cpu": cpu_breakdown(cpu_files, data["ticks"]),
         "robots": robots,
         "processes": processes,
         "p50_ms": 1e3 * statistics.median(latency),
@@ -103,6 +109,24 @@ def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
         "ticks_per_s": data["ticks"] / data["wall_s"],
         "rss_mib": sum(memory) if memory else float("nan"),
     }
+
+
+PARTS = ("observation", "forward", "publish")  # inside the callbacks (cpu_account.py)
+CALLBACKS = ("states", "vectors", "timer", "entities")
+
+
+def cpu_breakdown(files: list[Path], ticks: int) -> dict[str, float]:
+    """The policy processes' CPU per tick (ms, all processes together), by part."""
+    records = [json.loads(f.read_text()) for f in files if f.is_file()]
+    if not records or ticks <= 0:
+        return {}
+    total = sum(r["process_cpu_s"] for r in records)
+    main = sum(r["main_thread_cpu_s"] for r in records)
+    callbacks = sum(r["seconds"].get(k, 0.0) for r in records for k in CALLBACKS)
+    parts = {k: sum(r["seconds"].get(k, 0.0) for r in records) for k in PARTS}
+    out = {"total": total, "DDS threads": total - main, "executor": main - callbacks, **parts}
+    out["messages, bookkeeping"] = callbacks - sum(parts.values())
+    return {k: 1e3 * v / ticks for k, v in out.items()}
 
 
 # issue 14's targets: (robots, processes at most, or None: one per robot) -> ticks/s, p99 ms
@@ -142,6 +166,7 @@ def measure(args: argparse.Namespace) -> None:
         print("| robots | policy processes | executor | tick latency p50 (ms) | p99 (ms) | "
               "ticks/s | RSS of the policy processes (MiB) | target |")  # fmt: skip
         print("|---|---|---|---|---|---|---|---|")
+        rows = []
         for robots in args.robots:
             for processes in sorted({robots if p == "N" else min(int(p), robots)
                                      for p in args.processes}, reverse=True):  # fmt: skip
@@ -153,6 +178,29 @@ def measure(args: argparse.Namespace) -> None:
                     print(f"| {robots} | {each} | {executor} | {r['p50_ms']:.1f} | "
                           f"{r['p99_ms']:.1f} | {r['ticks_per_s']:.1f} | {r['rss_mib']:,.0f} | "
                           f"{verdict(r)} |", flush=True)  # fmt: skip
+                    rows.append(r)
+        print_breakdown(rows)
+
+
+def print_breakdown(rows: list[dict]) -> None:
+    """Where the policy processes' CPU goes per tick, for every row."""
+    kinds = ["DDS threads", "executor", "messages, bookkeeping", *PARTS]
+    print("\nThe policy processes' CPU time per tick (ms, all processes together; a tick's "
+          "wall time is at least that over the cores free): Fast DDS's own threads, the "
+          "executor taking and deserializing messages, the callbacks' message conversion and "
+          "exchange bookkeeping, the observation, the forward passes, publishing.\n")  # fmt: skip
+    print("| robots | policy processes | total | " + " | ".join(kinds) + " |")
+    print("|---|---|---|" + "---|" * len(kinds))
+    for r in rows:
+        cpu = r["cpu"]
+        if not cpu:
+            continue
+        each = "1 per robot" if r["processes"] == r["robots"] else str(r["processes"])
+        print(
+            f"| {r['robots']} | {each} | {cpu['total']:.1f} | "
+            + " | ".join(f"{cpu[k]:.1f}" for k in kinds)
+            + " |"
+        )
 
 
 def main() -> None:
@@ -170,8 +218,7 @@ def main() -> None:
     parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
     report.add_markdown_option(parser)
     args = parser.parse_args()
-    # the policy nodes set no thread count: each runs torch's default, this process's too
-    threads = f"policy nodes at torch's default of {torch.get_num_threads()} thread(s) each"
+    threads = f"policy processes at 1 torch thread each; this process at {torch.get_num_threads()}"
     bench = report.Run("swarm_latency", threads=threads)
     with bench.capture():
         measure(args)

@@ -24,10 +24,12 @@ from pathlib import Path
 
 import report
 import torch
-from swarm_latency import executable, rss_mib
+from swarm_latency import executable, policy_argv, rss_mib
 
+from spsp_bringup.swarm import robot_groups
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import save_policy
+from spsp_policy.presets import REALTIME_EXCHANGE
 
 RSS_GROWTH_TARGET = 0.05
 
@@ -42,12 +44,12 @@ def soak(args: argparse.Namespace, workdir: Path) -> dict:
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
     stats = workdir / "stats.json"
     procs: dict[str, subprocess.Popen] = {}
-    for i in range(args.robots):
-        procs[f"robot_{i}"] = subprocess.Popen(
-            [executable("spsp_policy", "policy_node"), "--ros-args", "-r", f"__ns:=/robot_{i}",
-             "-p", f"robot_id:={i}", "-p", f"weights:={weights}"],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
+    processes = args.processes or args.robots
+    for group in robot_groups(args.robots, processes):  # as the launcher runs real time
+        argv = policy_argv(group, processes, args.robots, weights, REALTIME_EXCHANGE)
+        procs[f"robot_{group[0]}"] = subprocess.Popen(
+            argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
     log = (workdir / "sim.log").open("w")
     procs["sim"] = subprocess.Popen(
         [executable("spsp_sim", "sim_node"), "--ros-args", "-p", f"n_agents:={args.robots}",
@@ -103,7 +105,9 @@ def measure(args: argparse.Namespace) -> None:
         r = soak(args, Path(tmp))
     policies = [v for k, v in r["growth"].items() if k.startswith("robot_")]
     worst = max(r["growth"].values()) if r["growth"] else float("nan")
-    print(f"{args.method}, {args.robots} robots, real time at {args.rate_hz:g} Hz, "
+    each = f"in {args.processes} policy processes" if args.processes else "one process each"
+    print(f"{args.method}, {args.robots} robots ({each}, the launcher's real-time exchange), "
+          f"real time at {args.rate_hz:g} Hz, "
           f"{args.minutes:g} min after start-up; RSS growth from {args.warmup_s:.0f} s in to "
           f"the end\n")  # fmt: skip
     print("| figure | measured | target |")
@@ -123,8 +127,11 @@ def measure(args: argparse.Namespace) -> None:
         print(f"| RSS growth, policy nodes median | {100 * statistics.median(policies):+.1f}% | "
               "< 5% |")  # fmt: skip
     sim_rss = r["rss"].get("sim", float("nan"))
-    node_rss = statistics.mean(v for k, v in r["rss"].items() if k.startswith("robot_"))
-    print(f"| RSS at the end | sim {sim_rss:.0f} MiB, policy node mean {node_rss:.0f} MiB | - |")
+    node_rss = [v for k, v in r["rss"].items() if k.startswith("robot_")]
+    print(
+        f"| RSS at the end | sim {sim_rss:.0f} MiB, policy processes mean "
+        f"{statistics.mean(node_rss):.0f} MiB, all {sum(node_rss):,.0f} MiB | - |"
+    )
 
 
 def main() -> None:
@@ -132,6 +139,7 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=24)
     parser.add_argument("--rate-hz", type=float, default=10.0)
     parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--processes", type=int, help="policy processes (default: 1 per robot)")
     parser.add_argument("--warmup-s", type=float, default=60.0, help="RSS baseline this far in")
     parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
     parser.add_argument("--domain", type=int, default=111, help="private ROS_DOMAIN_ID")

@@ -27,18 +27,19 @@ from rclpy.parameter import Parameter
 from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import BatchedBrains, vector_problem
 from spsp_policy.exchange import Vector
+from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.nodes.policy_node import (
     POLICY_PARAMETERS,
     PolicyNode,
     declare_policy_parameters,
     learner_role,
     live_learners,
+    run_policy_process,
     warn_non_finite,
 )
-from spsp_policy.policy_io import PolicyFileError, load_policy
+from spsp_policy.policy_io import load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, reports_from_message
-from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim.reports import assemble_state
 
 
@@ -73,10 +74,33 @@ class PolicyContainer(Node):
         self.robots = {i: PolicyNode(host=self, robot_id=i) for i in ids}
         self.hosted = list(self.robots.values())  # `ros_node` spins and destroys them too
         self.remote_subs: dict[int, object] = {}
+        self.declare_parameter("stats_path", "")  # CPU by part, written at exit (benchmarks)
+        self.stats_path = str(self.get_parameter("stats_path").value)
+        self.cpu = CpuAccount()
+        if self.stats_path:
+            self.account()
         self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
         self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
         self.create_timer(min(0.02, timeout / 5), self.on_timer)
         self.get_logger().info(f"hosting robots {ids} in one process")
+
+    def account(self) -> None:
+        """Count the CPU time of the callbacks and of the parts inside them (`stats_path`)."""
+        cpu = self.cpu
+        for kind, name in (("states", "on_states"), ("vectors", "on_remote_vector"),
+                           ("timer", "on_timer"), ("entities", "on_entities")):  # fmt: skip
+            setattr(self, name, cpu.wrap(kind, getattr(self, name)))
+        for kind, name in (("observation", "perceive"), ("forward", "encode"),
+                           ("forward", "interact")):  # fmt: skip
+            setattr(self.batch, name, cpu.wrap(kind, getattr(self.batch, name)))
+        for robot in self.robots.values():
+            for name in ("publish_vector", "publish_command"):
+                setattr(robot, name, cpu.wrap("publish", getattr(robot, name)))
+
+    def write_stats(self) -> None:
+        if self.stats_path:
+            ticks = max(r.exchange.last_tick for r in self.robots.values())
+            self.cpu.write(self.stats_path, ticks=ticks, robots=len(self.robots))
 
     @property
     def fatal(self) -> str | None:
@@ -200,12 +224,7 @@ class PolicyContainer(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    torch.set_num_threads(1)  # as policy_node: several processes share few cores
-    errors = (PolicyFileError, ValueError)
-    with ros_node("policy_container", PolicyContainer, errors, args) as (node, executor):
-        spin_until(executor, lambda: node.fatal is not None)
-        if node.fatal is not None:
-            raise ValueError(node.fatal)
+    run_policy_process("policy_container", PolicyContainer, args)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ its robots at once (states, entities, neighbours' vectors, the timer, the forwar
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -34,6 +35,7 @@ from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticE
 from spsp_policy.deployment import BatchedBrains, RobotBrain
 from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
 from spsp_policy.networks import SwarmPolicy
+from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, reports_from_message
@@ -46,6 +48,7 @@ ROLE_NAMES = {C.ROLE_SHEEP: "sheep", C.ROLE_WOLF: "wolf"}
 JOIN_EVERY_S = 1.0  # a robot out of play repeats its ready report this often
 ID_CHECK_S = 10.0  # states seen this long, and nothing takes this robot's commands: a bad id
 SETTLE_S = 1.0  # discovery time before the first ready report, to see a duplicate id first
+NEWCOMER_S = 10.0  # a duplicate seen this soon after this node's first ready: this one is new
 # SemanticVector field <- the encoder's output of that name (round 0 only)
 FACTOR_FIELDS = {"z_disentangled": "z_disentangled", "z_disentangled_logvar": "z_logvar",
                  "z_mixture": "z_mixture"}  # fmt: skip
@@ -120,6 +123,11 @@ class PolicyNode(Node):
 
         self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
         self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
+        self.declare_parameter("stats_path", "")  # CPU by part, written at exit (benchmarks)
+        self.stats_path = str(self.get_parameter("stats_path").value)
+        self.cpu = CpuAccount()
+        if self.stats_path and host is None:
+            self.account(self.cpu)
         if host is None:
             self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
             self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities,
@@ -131,7 +139,7 @@ class PolicyNode(Node):
         self.held_states: RobotStateArray | None = None  # states of an episode whose entities
         # have not arrived yet (two topics: no ordering between them)
         self.ready_sent = False
-        self.ready_at = self.checked_at = 0.0
+        self.ready_at = self.checked_at = self.first_ready_at = 0.0
         self.states_seen = False
         self.in_play = False  # this robot is among the latest states' robots
         self.live_learners: list[int] = []
@@ -146,6 +154,21 @@ class PolicyNode(Node):
             f"role {role_name}; a round waits {self.timeout:g} s for a vector, then {late}"
             + (" (in a container)" if host is not None else "")
         )
+
+    def account(self, cpu: CpuAccount) -> None:
+        """Count the CPU time of this node's callbacks and of the parts inside them."""
+        for kind, name in (("states", "on_states"), ("vectors", "on_semantic"),
+                           ("timer", "on_timer"), ("entities", "on_entities"),
+                           ("publish", "publish_vector"),
+                           ("publish", "publish_command")):  # fmt: skip
+            setattr(self, name, cpu.wrap(kind, getattr(self, name)))
+        for kind, name in (("observation", "perceive"), ("forward", "encode"),
+                           ("forward", "interact"), ("forward", "act")):  # fmt: skip
+            setattr(self.brain, name, cpu.wrap(kind, getattr(self.brain, name)))
+
+    def write_stats(self) -> None:
+        if self.stats_path:
+            self.cpu.write(self.stats_path, ticks=self.exchange.last_tick, robots=1)
 
     # --- inputs --------------------------------------------------------------------------
     def on_entities(self, msg: StaticEntities) -> None:
@@ -187,6 +210,8 @@ class PolicyNode(Node):
         """Take in a states message: who is in play (`live`: the live learners, if known),
         misconfigurations; whether this robot acts on it (in the swarm, a new tick, not an
         outcome)."""
+        if msg.tick > 0:
+            (self.host.cpu if self.host is not None else self.cpu).mark()
         if not self.states_seen:
             self.states_seen, self.states_seen_at = True, time.monotonic()
         self.live_learners = live if live is not None else live_learners(reports, learners)
@@ -313,7 +338,16 @@ class PolicyNode(Node):
                 return
             if not self.hears_neighbours():
                 return  # the first vectors would be lost
-        elif duplicate:  # both started at once, or the other came after this one's ready
+        elif duplicate and now - self.first_ready_at < NEWCOMER_S:
+            # the graph showed the other node only after this one's ready (discovery under
+            # load can take seconds): the newcomer is this one, so it steps down
+            self.fatal = (
+                f"robot_id {self.robot_id} is taken: another node already publishes "
+                f"{self.command_pub.topic_name} (seen {now - self.first_ready_at:.1f} s after "
+                "this node's ready report)"
+            )
+            return
+        elif duplicate:  # the other came after this one: it steps down (above)
             self.get_logger().warning(
                 f"another node also publishes {self.command_pub.topic_name}: a duplicate "
                 "robot_id?", throttle_duration_sec=10.0,
@@ -322,7 +356,10 @@ class PolicyNode(Node):
         elif self.in_play or now - self.ready_at < JOIN_EVERY_S:
             return
         ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
+        ready.header.stamp = self.get_clock().now().to_msg()
         self.command_pub.publish(ready)
+        if not self.ready_sent:
+            self.first_ready_at = now
         self.ready_sent, self.ready_at = True, now
 
 
@@ -346,18 +383,27 @@ class PolicyHost(Protocol):
     batch: BatchedBrains
     entities_seen: bool
     parameters: list[Parameter]  # the policy parameters its robots' nodes are given
+    cpu: CpuAccount
 
     def deliver(self, sender: PolicyNode, vector: Vector) -> None: ...
     def hears_neighbours(self, node: PolicyNode) -> bool: ...
 
 
-def main(args: list[str] | None = None) -> None:
+def run_policy_process(program: str, make_node: Callable[[], Node],
+                       args: list[str] | None) -> None:  # fmt: skip
+    """A policy process's life (policy_node's, policy_container's): spin until stopped or a
+    misconfiguration (exit 2 with its reason), then write the CPU record if asked."""
     torch.set_num_threads(1)  # many nodes share few cores: one thread each
     errors = (PolicyFileError, ValueError)
-    with ros_node("policy_node", PolicyNode, errors, args) as (node, executor):
+    with ros_node(program, make_node, errors, args) as (node, executor):
         spin_until(executor, lambda: node.fatal is not None)
+        node.write_stats()
         if node.fatal is not None:
             raise ValueError(node.fatal)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_policy_process("policy_node", PolicyNode, args)
 
 
 if __name__ == "__main__":
