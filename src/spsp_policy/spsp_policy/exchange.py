@@ -142,6 +142,7 @@ class Exchange:
         self.brain, self.timeout, self.clock = brain, float(timeout_s), clock
         self.deferred, self.previous = deferred, previous
         self.latest: dict[tuple[int, int], tuple[int, Tensor]] = {}  # (round, sender) -> newest
+        self.stored: dict[tuple[int, int], int] = {}  # (tick, round) -> vectors in the inbox
         self.request: Round | None = None  # deferred: the round waiting for `resolve`
         self.size = brain.net.config.hidden
         self.inbox: dict[tuple[int, int, int], Tensor] = {}  # (tick, round, sender)
@@ -212,9 +213,15 @@ class Exchange:
 
     def poll(self) -> list[Event]:
         """The rounds that the vectors stored by `take` complete."""
-        return self._advance() if self.pending is not None else []
+        p = self.pending
+        if p is None or self.stored.get((p.tick, p.round), 0) < len(p.perception.neighbours):
+            return []  # too few vectors in for this round: no need to look (a container polls
+            # every robot for every vector from another process)
+        return self._advance()
 
     def _store(self, tick: int, round_: int, sender: int, vector: Tensor) -> None:
+        if (tick, round_, sender) not in self.inbox:
+            self.stored[(tick, round_)] = self.stored.get((tick, round_), 0) + 1
         self.inbox[(tick, round_, sender)] = vector
         if self.previous and tick >= self.latest.get((round_, sender), (-1, None))[0]:
             self.latest[(round_, sender)] = (tick, vector)
@@ -296,6 +303,7 @@ class Exchange:
             action, _ = self.brain.act(h)
         self.pending = None
         self.inbox = {k: v for k, v in self.inbox.items() if k[0] > p.tick}
+        self.stored = {k: v for k, v in self.stored.items() if k[0] > p.tick}
         return [Command(p.tick, action)]
 
     def _vector(
