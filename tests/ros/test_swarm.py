@@ -252,6 +252,9 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
         swarm.start_robot(2)
         joined = swarm.wait_for(lambda r: 2 in r.get("ids", []), timeout=120)
         assert joined is not None
+        # the recorder, too, matches robot 2's new publisher late: it may miss its first few
+        # commands (a lockstep swarm plays tens of ticks a second), so wait for one to come
+        acted = swarm.wait_for(lambda r: r.get("id") == 2 and "action" in r, timeout=120)
         swarm.wait_for_states(joined["states"] + 10, timeout=120)
     finally:
         actions, _ = swarm.stop()
@@ -260,7 +263,8 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
     assert "robot 2 reported ready: joins at the next tick" in log, log
     tick = rejoin_tick(log, 2)
     assert all(2 not in actions.get(t, {}) for t in range(1, tick)), log
-    assert any(2 in actions.get(t, {}) for t in range(tick, tick + 10)), (tick, actions)
+    assert acted is not None and acted["tick"] >= tick, (tick, acted)
+    # not silent once in: in lockstep every tick after the join waited for robot 2's command
     assert "silent" not in log, log
 
 
@@ -280,6 +284,9 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
         back = swarm.wait_for(lambda r: r.get("states", 0) > gone["states"]
                               and 2 in r["ids"], timeout=120)  # fmt: skip
         assert back is not None
+        # the recorder may match the new node's publisher a few ticks late: wait for a command
+        acted = swarm.wait_for(lambda r: r.get("id") == 2 and r.get("tick", 0) >= back["states"],
+                               timeout=120)  # fmt: skip
         swarm.wait_for_states(back["states"] + 10, timeout=120)
     finally:
         actions, _ = swarm.stop()
@@ -287,7 +294,7 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
     assert "robot 2 silent for 3 ticks: treated as gone" in log, log
     tick = rejoin_tick(log, 2)
     assert tick == back["states"], (tick, back)
-    assert any(2 in actions.get(t, {}) for t in range(tick, tick + 10)), (tick, actions)
+    assert acted is not None and "action" in acted, (tick, actions)
     assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
 
 
