@@ -85,10 +85,14 @@ def table(results: dict[str, Any], episodes: int) -> str:
         f"on n = {n}: S% / MEL" for n in TESTED
     )
     lines = [head + " |", "|" + "---|" * (3 + len(TESTED))]
+
+    def number(value: float | None, digits: int = 1) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"  # MEL: no episode solved
+
     for variant, row in results.items():
         cells = [
-            f"{row[f'on-{n}']['S%']['mean']:.1f} ± {row[f'on-{n}']['S%']['ci95']:.1f} / "
-            f"{row[f'on-{n}']['MEL']['mean']:.1f}"
+            f"{number(row[f'on-{n}']['S%']['mean'])} ± {number(row[f'on-{n}']['S%']['ci95'])} / "
+            f"{number(row[f'on-{n}']['MEL']['mean'])}"
             for n in TESTED
         ]
         lines.append(
