@@ -23,7 +23,7 @@ from spsp_policy.progress import plot_curves
 from spsp_sim.runtime import configure_simulation_process
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from campaign import ABLATIONS, ROOT, plan
+from campaign import ABLATIONS, ROOT, SECOND_SEED, plan
 
 TESTED = (6, 9, 12)
 CHANGES = {
@@ -54,8 +54,10 @@ def training_record(run_dir: Path) -> dict[str, Any]:
 def build(episodes: int, out: Path) -> dict[str, Any]:
     runs = plan()
     results: dict[str, Any] = {}
-    for variant in ABLATIONS:
-        n3, n6 = runs[f"ablate-{variant}-food-3"], runs[f"ablate-{variant}-food-6"]
+    rows = [(v, "") for v in ABLATIONS] + [(v, "-seed2") for v in SECOND_SEED]
+    for variant, seed in rows:
+        n3, n6 = runs[f"ablate-{variant}-food-3{seed}"], runs[f"ablate-{variant}-food-6{seed}"]
+        variant = variant + (" (seed 2)" if seed else "")
         policy = ROOT / n6.snapshot(n6.updates)
         if not policy.is_file():
             print(f"{variant}: {policy.relative_to(ROOT)} missing (run not finished); skipped")
@@ -73,7 +75,8 @@ def build(episodes: int, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "table.md").write_text(table(results, episodes))
-    plot_curves([ROOT / runs[f"ablate-{v}-food-6"].dir for v in results], out / "curves.png")
+    plot_curves([ROOT / Path(row["policy"]).parents[1] for row in results.values()],
+                out / "curves.png")  # fmt: skip
     return results
 
 
@@ -96,7 +99,7 @@ def table(results: dict[str, Any], episodes: int) -> str:
             for n in TESTED
         ]
         lines.append(
-            f"| `{variant}` | {CHANGES[variant]} | {steps(row['n3']['first_95'])} | "
+            f"| `{variant}` | {CHANGES[variant.split()[0]]} | {steps(row['n3']['first_95'])} | "
             + " | ".join(cells) + " |"
         )  # fmt: skip
     lines.append("")

@@ -85,6 +85,7 @@ def wolves(method: str, n: int, m: int) -> tuple[str, ...]:
 # n = 3 from scratch, then n = 6 from that policy, with the same budgets (TRANSFER alongside).
 ABLATIONS = ("spsp", "spsp-k32", "spsp-skip", "spsp-novae", "spsp-nomix", "spsp-k16", "transfer")
 ABLATION_UPDATES = {3: 360, 6: 240}
+SECOND_SEED = ("spsp", "spsp-skip")  # the one variant ahead beyond the intervals, and its base
 
 
 def plan() -> dict[str, Run]:
@@ -93,6 +94,11 @@ def plan() -> dict[str, Run]:
         n3 = Run(f"ablate-{variant}-food-3", food(variant, 3), ABLATION_UPDATES[3])
         runs += [n3, Run(f"ablate-{variant}-food-6", food(variant, 6), ABLATION_UPDATES[6],
                          after=n3.name)]  # fmt: skip
+    for variant in SECOND_SEED:  # the same runs with seed 2: is spsp-skip's lead real?
+        n3 = Run(f"ablate-{variant}-food-3-seed2", (*food(variant, 3), "--seed", "2"),
+                 ABLATION_UPDATES[3])  # fmt: skip
+        runs += [n3, Run(f"ablate-{variant}-food-6-seed2", (*food(variant, 6), "--seed", "2"),
+                         ABLATION_UPDATES[6], after=n3.name)]  # fmt: skip
     # the curriculum by model reload, equal budgets per stage for both methods
     for method in ("spsp", "transfer"):
         runs.append(Run(f"{method}-food-18", food(method, 18), 500,
