@@ -93,6 +93,11 @@ def reports_from_message(msg: RobotStateArray) -> list[RobotReport]:
     ]
 
 
+def landmarks_from_message(msg: StaticEntities) -> list[Landmark]:
+    """The entities of an entities message, as the ROS-free deployment code takes them."""
+    return [Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in msg.entities]
+
+
 def _xy(vector) -> tuple[float, float]:
     return vector.x, vector.y
 

@@ -39,7 +39,7 @@ from spsp_policy.nodes.policy_node import (
 )
 from spsp_policy.policy_io import load_policy
 from spsp_ros import qos, topics
-from spsp_ros.convert import Landmark, reports_from_message
+from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
 from spsp_sim.reports import assemble_state
 
 
@@ -108,9 +108,7 @@ class PolicyContainer(Node):
 
     # --- inputs --------------------------------------------------------------------------
     def on_entities(self, msg: StaticEntities) -> None:
-        self.landmarks = [
-            Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in msg.entities
-        ]
+        self.landmarks = landmarks_from_message(msg)
         self.entities_episode, self.entities_seen = msg.episode, True
         held, self.held_states = self.held_states, None
         if held is not None:
@@ -135,12 +133,12 @@ class PolicyContainer(Node):
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.batch_role)
         perceptions = self.batch.perceive(state, slot_ids)
-        live = {r.robot_id: perceptions[r.robot_id] for r in acting
-                if perceptions[r.robot_id] is not None}  # fmt: skip
-        encoded = self.batch.encode(live)
+        perceived = {r.robot_id: perceptions[r.robot_id] for r in acting
+                     if perceptions[r.robot_id] is not None}  # fmt: skip
+        encoded = self.batch.encode(perceived)
         for robot in acting:
             rid = robot.robot_id
-            robot.dispatch(robot.exchange.start_perceived(msg.tick, live.get(rid),
+            robot.dispatch(robot.exchange.start_perceived(msg.tick, perceived.get(rid),
                                                           encoded.get(rid)))  # fmt: skip
         self.flush()
 

@@ -38,7 +38,7 @@ from spsp_policy.networks import SwarmPolicy
 from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_ros import qos, topics
-from spsp_ros.convert import Landmark, reports_from_message
+from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
@@ -172,9 +172,7 @@ class PolicyNode(Node):
 
     # --- inputs --------------------------------------------------------------------------
     def on_entities(self, msg: StaticEntities) -> None:
-        self.landmarks = [
-            Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in msg.entities
-        ]
+        self.landmarks = landmarks_from_message(msg)
         self.entities_episode = msg.episode
         self.entities_seen = True
         held, self.held_states = self.held_states, None
