@@ -27,3 +27,5 @@ fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$SPSP_ROOT/log/ros}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# what sourcing /opt/ros/jazzy/setup.bash sets: tools read it (rosbag2 writes it into bags)
+export ROS_DISTRO="${ROS_DISTRO:-jazzy}"

@@ -5,6 +5,8 @@
 `counts TOPIC_A N_A TOPIC_B N_B`: waits until each publisher is matched (by the recorder), sends
 N_A SemanticVector (tick = 0..N_A-1) and N_B std_msgs/String messages, waits until every one is
 acknowledged, prints `done`, then spins.
+`readers TOPIC`: waits (10 s at most) for a ros2cli node's subscription to TOPIC and prints
+its `reliability durability`, then runs on.
 Every mode prints `ready` once its publishers exist and runs until SIGINT.
 """
 
@@ -76,11 +78,27 @@ def counts(node: Node, topic_a: str, n_a: str, topic_b: str, n_b: str) -> None:
     print("done", flush=True)
 
 
+def readers(node: Node, topic: str) -> None:
+    print("ready", flush=True)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        found = [i for i in node.get_subscriptions_info_by_topic(topic)
+                 if i.node_name.startswith("_ros2cli")]  # fmt: skip
+        if found:
+            qos = found[0].qos_profile
+            print(f"{qos.reliability.short_key} {qos.durability.short_key}", flush=True)
+            return
+    print("no reader", flush=True)
+
+
 def main() -> int:
     rclpy.init()
     node = rclpy.create_node("ros2lite_peer")
     try:
-        {"latched": latched, "rate": rate, "counts": counts}[sys.argv[1]](node, *sys.argv[2:])
+        {"latched": latched, "rate": rate, "counts": counts, "readers": readers}[sys.argv[1]](
+            node, *sys.argv[2:]
+        )
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
             rclpy.spin(node)
     finally:

@@ -9,106 +9,31 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import yaml
 from ament_index_python.packages import get_package_share_directory
+from cli_process import ROOT, ROS2, STEP_TIMEOUT_S, Process, ros2
 from msg_samples import message_to_dict, sample_message, spsp_message_types
+from ros2lite import graph
 from ros2lite.yaml_format import echo_text, message_to_yaml
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout
 
-ROOT = Path(__file__).resolve().parents[2]
-VENV = Path(os.environ.get("VIRTUAL_ENV", ROOT / ".venv"))
-ROS2 = VENV / "bin" / "ros2"
 PEER = Path(__file__).with_name("ros2lite_peer.py")
-STEP_TIMEOUT_S = 25.0
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _launcher() -> None:
-    if not ROS2.exists():
-        pytest.fail(f"run tools/bootstrap.sh first: no launcher at {ROS2}")
-
-
-class Process:
-    """A child process whose stdout lines are collected by a thread, to wait on them."""
-
-    def __init__(self, args: list[str], env: dict[str, str]) -> None:
-        self.popen = subprocess.Popen(
-            args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.popen.stdout is not None
-        for line in self.popen.stdout:
-            self.lines.put(line)
-
-    def wait_for_line(self, match: Callable[[str], bool], timeout: float = STEP_TIMEOUT_S) -> str:
-        """The first new stdout line that matches; fails the test after `timeout` seconds."""
-        deadline = time.monotonic() + timeout
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                line = self.lines.get(timeout=left)
-            except queue.Empty:
-                break
-            self.seen.append(line)
-            if match(line):
-                return line
-        pytest.fail(f"no matching line from {self.popen.args} in {timeout} s: {self.seen}")
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = STEP_TIMEOUT_S) -> tuple[int, str]:
-        """Sends `sig`, waits for the exit; returns (exit code, stderr)."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(sig)
-        try:
-            self.popen.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
-        assert self.popen.stderr is not None
-        return self.popen.returncode, self.popen.stderr.read()
-
-
-@pytest.fixture
-def spawn(ros_env: dict[str, str]) -> Iterator[Callable[..., Process]]:
-    """Starts processes in the test's ROS environment; stops any still running at the end."""
-    started: list[Process] = []
-
-    def start(*args: str) -> Process:
-        process = Process(list(args), ros_env)
-        started.append(process)
-        return process
-
-    yield start
-    for process in reversed(started):
-        process.stop()
 
 
 def peer(spawn: Callable[..., Process], *args: str) -> Process:
     process = spawn(sys.executable, str(PEER), *args)
     process.wait_for_line(lambda line: line.strip() == "ready")
     return process
-
-
-def ros2(
-    env: dict[str, str], *args: str, timeout: float = STEP_TIMEOUT_S
-) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(ROS2), *args], env=env, capture_output=True, text=True, timeout=timeout
-    )
 
 
 # --- YAML, without DDS -----------------------------------------------------------------------
@@ -203,42 +128,96 @@ def test_every_spsp_type_parses_back_to_its_values() -> None:
 # --- topic echo / list / hz --------------------------------------------------------------------
 
 
-def test_echo_once_prints_the_published_semantic_vector(
+TRIES = 20
+
+
+def test_echo_once_on_a_transient_local_topic_returns_every_time(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
-    """Transient local publisher: only QoS adapted to it gets the one message it sent."""
+    """Transient local publisher: only QoS adapted to it gets the one message it sent, so echo
+    must see the publisher before it subscribes (or subscribe again once it does)."""
     from spsp_msgs.msg import SemanticVector
 
-    peer(spawn, "latched", "/ros2lite_test/semantic")
-    done = ros2(ros_env, "topic", "echo", "--once", "/ros2lite_test/semantic")
+    topic = "/ros2lite_test/semantic"
+    peer(spawn, "latched", topic)
+    expected = message_to_dict(sample_message(SemanticVector))
+    for i in range(TRIES):
+        typed = ("spsp_msgs/msg/SemanticVector",) if i % 2 else ()  # both ways of asking
+        done = ros2(ros_env, "topic", "echo", "--once", topic, *typed, timeout=30)
+        assert done.returncode == 0, (i, done.stderr)
+        assert done.stdout.endswith("\n---\n"), (i, done.stdout)  # no warning line first
+        assert done.stdout.count("---\n") == 1
+        assert yaml.safe_load(done.stdout[: -len("---\n")]) == expected, i
+
+
+def test_echo_takes_the_qos_of_a_publisher_that_starts_later(
+    ros_env: dict[str, str], spawn: Callable[..., Process]
+) -> None:
+    """With no publisher seen, echo subscribes with its preset (best effort, volatile); a
+    transient-local publisher found later gets a subscription that matches it."""
+    topic = "/ros2lite_test/late"
+    echo = spawn(str(ROS2), "topic", "echo", "--spin-time", "0.1", topic,
+                 "spsp_msgs/msg/SemanticVector")  # fmt: skip
+    time.sleep(0.1 + graph.SETTLE_S + 1.5)  # echo has subscribed with its preset by now
+    peer(spawn, "latched", topic)
+    echo.wait_for_line(lambda line: line == "---\n")
+    time.sleep(1.0)  # the old subscription is gone from the graph
+    reader = peer(spawn, "readers", topic)
+    assert reader.wait_for_line(lambda line: True) == "reliable transient_local\n"
+
+
+def test_echo_csv_prints_rosidl_s_comma_separated_fields(
+    ros_env: dict[str, str], spawn: Callable[..., Process]
+) -> None:
+    from spsp_msgs.msg import SemanticVector
+
+    def flat(value: object) -> str:  # every leaf in field order, depth first, as str()
+        if isinstance(value, dict):
+            return ",".join(flat(v) for v in value.values())
+        if isinstance(value, list):
+            return ",".join(flat(v) for v in value)
+        return str(value)
+
+    peer(spawn, "latched", "/ros2lite_test/csv")
+    done = ros2(ros_env, "topic", "echo", "--once", "--csv", "--no-daemon", "/ros2lite_test/csv")
     assert done.returncode == 0, done.stderr
-    lines = done.stdout.splitlines(keepends=True)
-    warning = "WARNING: topic [/ros2lite_test/semantic] does not appear to be published yet\n"
-    if lines and lines[0] == warning:  # discovery took longer than the grace time
-        lines = lines[1:]
-    text = "".join(lines)
-    assert text.endswith("\n---\n")
-    assert text.count("---\n") == 1
-    assert yaml.safe_load(text[: -len("---\n")]) == message_to_dict(sample_message(SemanticVector))
+    assert done.stdout == flat(message_to_dict(sample_message(SemanticVector))) + "\n"
 
 
 def test_topic_list_shows_a_published_topic_with_its_type(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
     peer(spawn, "latched", "/ros2lite_test/listed")
-    expected = "/ros2lite_test/listed [spsp_msgs/msg/SemanticVector]"
-    deadline = time.monotonic() + STEP_TIMEOUT_S
-    outputs = []
-    while time.monotonic() < deadline:  # a fresh process's discovery may miss it: ask again
-        done = ros2(ros_env, "topic", "list", "-t")
-        assert done.returncode == 0, done.stderr
-        outputs.append(done.stdout)
-        if expected in done.stdout.splitlines():
-            break
-    else:
-        pytest.fail(f"{expected!r} never listed: {outputs}")
+    done = ros2(ros_env, "topic", "list", "-t", "-s", "--no-daemon")
+    assert done.returncode == 0, done.stderr
+    assert "/ros2lite_test/listed [spsp_msgs/msg/SemanticVector]" in done.stdout.splitlines()
     plain = ros2(ros_env, "topic", "list", "--spin-time", "2")
     assert all(" [" not in line for line in plain.stdout.splitlines())
+
+
+def swarm_topics(robots: int) -> set[str]:
+    """Every topic a simulated swarm has, from the project's one list of topic names."""
+    from spsp_ros import topics
+
+    per_robot = {topics.robot_topic(i, t) for i in range(robots)
+                 for t in (topics.SEMANTIC, topics.COMMAND)}  # fmt: skip
+    swarm = {topics.STATES, topics.ENTITIES, topics.EPISODE, topics.MARKERS, topics.CLOCK}
+    return per_robot | swarm | {"/parameter_events", "/rosout"}
+
+
+def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
+    ros_env: dict[str, str], spawn: Callable[..., Process]
+) -> None:
+    weights = ROOT / "weights" / "transfer-food-6.safetensors"
+    swarm = spawn(str(ROS2), "run", "spsp_bringup", "swarm", "--robots", "6", "--weights",
+                  str(weights), "--episodes", "0", "--mode", "realtime")  # fmt: skip
+    swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
+    expected = swarm_topics(6)
+    for i in range(TRIES):
+        done = ros2(ros_env, "topic", "list", timeout=30)
+        assert done.returncode == 0, done.stderr
+        missing = expected - set(done.stdout.split())
+        assert not missing, f"listing {i + 1} of {TRIES} missed {sorted(missing)}"
 
 
 def test_hz_reports_the_rate_and_exits_cleanly_on_ctrl_c(
@@ -253,8 +232,8 @@ def test_hz_reports_the_rate_and_exits_cleanly_on_ctrl_c(
     assert re.fullmatch(
         r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: \d+\n", stats
     ), stats
-    code, stderr = hz.stop(signal.SIGINT)
-    assert code == 0, stderr
+    code, _, stderr = hz.stop(signal.SIGINT)
+    assert code == signal.SIGINT, stderr  # ros2cli's main returns signal.SIGINT on Ctrl-C
     assert "Traceback" not in stderr
 
 
@@ -283,27 +262,45 @@ def test_record_writes_every_message_and_info_lists_it(
     recorder = spawn(str(ROS2), "bag", "record", "-o", str(bag), topic_a, topic_b)
     publisher = peer(spawn, "counts", topic_a, str(n_a), topic_b, str(n_b))
     publisher.wait_for_line(lambda line: line.strip() == "done")
-    code, stderr = recorder.stop(stop_signal)
+    code, _, stderr = recorder.stop(stop_signal)
     assert code == 0, stderr
     assert f"Recording to '{bag}'" in stderr
     assert f"Subscribed to topic '{topic_a}'" in stderr
 
     counts: Counter[str] = Counter()
-    ticks, texts = set(), set()
-    with (bag / "bag.mcap").open("rb") as handle:
+    ticks, texts, delays = set(), set(), []
+    with (bag / "bag_0.mcap").open("rb") as handle:  # rosbag2's file name: <folder>_0.mcap
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
-        for _, channel, _, decoded in reader.iter_decoded_messages():
+        assert reader.get_header().profile == "ros2"
+        for _, channel, message, decoded in reader.iter_decoded_messages():
             counts[channel.topic] += 1
+            delays.append(message.log_time - message.publish_time)
             if channel.topic == topic_a:
                 ticks.add(decoded.tick)
             else:
                 texts.add(decoded.data)
+        handle.seek(0)
+        summary = make_reader(handle).get_summary()
+        records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
     assert counts == {topic_a: n_a, topic_b: n_b}
     assert ticks == set(range(n_a))
     assert texts == {f"message {i}" for i in range(n_b)}
+    # log time = receive time, publish time = the sender's stamp: apart, and in that order
+    assert all(0 < d < 5_000_000_000 for d in delays), delays[:5]
+    assert summary is not None
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        assert channel.metadata["topic_type_hash"] == installed_hash(schema.name)
+        offered = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+        assert [q["reliability"] for q in offered] == ["reliable"]
+        assert schema.encoding == "ros2msg"
+    serialized = yaml.safe_load(records["rosbag2"]["serialized_metadata"])
+    assert serialized["message_count"] == n_a + n_b
 
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap"
+    assert meta["ros_distro"] == ros_env["ROS_DISTRO"] == "jazzy"
+    assert meta["relative_file_paths"] == ["bag_0.mcap"]
     for entry in meta["topics_with_message_count"]:
         topic = entry["topic_metadata"]
         assert topic["type_description_hash"] == installed_hash(topic["type"])
@@ -312,6 +309,7 @@ def test_record_writes_every_message_and_info_lists_it(
     info = ros2(ros_env, "bag", "info", str(bag))
     assert info.returncode == 0, info.stderr
     assert "\nStorage id:        mcap\n" in info.stdout
+    assert "\nROS Distro:        jazzy\n" in info.stdout
     assert f"\nMessages:          {n_a + n_b}\n" in info.stdout
     for topic, type_name, n in [
         (topic_a, "spsp_msgs/msg/SemanticVector", n_a),
@@ -319,6 +317,82 @@ def test_record_writes_every_message_and_info_lists_it(
     ]:
         line = f"Topic: {topic} | Type: {type_name} | Count: {n} | Serialization Format: cdr"
         assert line in info.stdout
+
+
+START_NS = 1_775_520_123_000_000_042  # Apr  7 2026 00:02:03 UTC, and 42 ns
+DURATION_NS = 3_045_000_000
+
+
+def known_bag(folder: Path) -> None:
+    """A bag of two String messages, 3.045 s apart, written by ros2lite's own writer."""
+    from rclpy.qos import QoSProfile
+    from rclpy.serialization import serialize_message
+    from ros2lite.bag import BagWriter, TypeRegistry
+    from std_msgs.msg import String
+
+    types = TypeRegistry()
+    types.ensure("std_msgs/msg/String")
+    writer = BagWriter(folder)
+    writer.add_topic("/chatter", "std_msgs/msg/String", types.store, [QoSProfile(depth=10)])
+    for stamp in (START_NS, START_NS + DURATION_NS):
+        writer.write("/chatter", serialize_message(String(data="hi")), stamp, stamp - 1000)
+    writer.close()
+
+
+def expected_info(files: str, size: int) -> str:
+    """rosbag2 Jazzy's text for `known_bag`, written out by hand (format_bag_metadata.cpp)."""
+    kib = f"{size / 1024:.1f} KiB"
+    return (
+        "\n"
+        f"Files:             {files}\n"
+        f"Bag size:          {kib}\n"
+        "Storage id:        mcap\n"
+        "ROS Distro:        jazzy\n"
+        "Duration:          3.045000000s\n"
+        "Start:             Apr  7 2026 00:02:03.000000042 (1775520123.000000042)\n"
+        "End:               Apr  7 2026 00:02:06.045000042 (1775520126.045000042)\n"
+        "Messages:          2\n"
+        "Topic information: Topic: /chatter | Type: std_msgs/msg/String | Count: 2 | "
+        "Serialization Format: cdr\n"
+        "Service:           0\n"
+        "Service information: \n"
+    )
+
+
+def test_bag_info_prints_jazzy_s_text_for_a_folder_and_for_its_mcap_file(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    bag = tmp_path / "known"
+    known_bag(bag)
+    env = dict(ros_env, TZ="UTC")
+    folder_size = sum(f.stat().st_size for f in bag.iterdir())  # rosbag2: the whole folder
+    info = ros2(env, "bag", "info", str(bag))
+    assert info.returncode == 0, info.stderr
+    assert info.stdout == expected_info("known_0.mcap", folder_size)
+
+    mcap_file = bag / "known_0.mcap"  # rosbag2 reads a lone file's own records
+    info = ros2(env, "bag", "info", str(mcap_file))
+    assert info.returncode == 0, info.stderr
+    assert info.stdout == expected_info(str(mcap_file), mcap_file.stat().st_size)
+
+    names = ros2(env, "bag", "info", "-t", str(bag))
+    assert names.stdout == "/chatter\n"
+
+
+def test_bag_info_refuses_missing_and_non_bag_paths(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    missing = ros2(ros_env, "bag", "info", str(tmp_path / "nope"))
+    assert missing.returncode == 2  # ros2bag's argparse check
+    assert missing.stderr.strip().endswith(f"Bag path '{tmp_path / 'nope'}' does not exist!")
+    empty = ros2(ros_env, "bag", "info", str(tmp_path))
+    assert empty.returncode == 1
+    assert empty.stderr.strip() == f"Could not find metadata in bag directory {tmp_path}"
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file")
+    bad = ros2(ros_env, "bag", "info", str(junk))
+    assert bad.returncode == 1
+    assert bad.stderr.startswith(f"No plugin detected that could open file {junk}")
 
 
 def test_record_refuses_an_existing_output_folder(ros_env: dict[str, str], tmp_path: Path) -> None:
@@ -336,6 +410,17 @@ def test_run_unknown_package_fails_clearly(ros_env: dict[str, str]) -> None:
     assert done.stderr.strip() == "Package 'no_such_package' not found"
 
 
+FAKE_EXECUTABLE = """#!/bin/bash
+case "$1" in
+  exit) exit "$2" ;;
+  kill) kill -"$2" $$ ;;
+  trap) trap 'echo "got INT"; n=$((n + 1))' INT; echo trapping
+        while [ -z "$n" ]; do sleep 0.05; done; sleep 0.5; exit 0 ;;
+  *) echo "ran with: $*" ;;
+esac
+"""
+
+
 def fake_package(prefix: Path, package: str, executable: str) -> None:
     """An ament prefix holding one package whose executable echoes its arguments."""
     index = prefix / "share" / "ament_index" / "resource_index" / "packages"
@@ -343,11 +428,11 @@ def fake_package(prefix: Path, package: str, executable: str) -> None:
     (index / package).touch()
     script = prefix / "lib" / package / executable
     script.parent.mkdir(parents=True)
-    script.write_text('#!/bin/sh\necho "ran with: $*"\n')
+    script.write_text(FAKE_EXECUTABLE)
     script.chmod(0o755)
 
 
-def test_run_execs_the_package_executable_with_its_arguments(
+def test_run_runs_the_package_executable_as_a_child_as_ros2run_does(
     ros_env: dict[str, str], tmp_path: Path
 ) -> None:
     fake_package(tmp_path, "fake_pkg", "hello")
@@ -358,6 +443,31 @@ def test_run_execs_the_package_executable_with_its_arguments(
     missing = ros2(env, "run", "fake_pkg", "nope")
     assert missing.returncode != 0
     assert missing.stderr.strip() == "No executable found"
+    failing = ros2(env, "run", "fake_pkg", "hello", "exit", "3")
+    assert failing.returncode == 3
+    assert failing.stdout.endswith("[ros2run]: Process exited with failure 3\n")
+    killed = ros2(env, "run", "fake_pkg", "hello", "kill", "TERM")
+    assert killed.returncode == 256 - signal.SIGTERM  # sys.exit(-15), as ros2run returns it
+    assert killed.stdout.endswith("[ros2run]: Terminated\n")
+
+
+def test_run_passes_signals_to_its_child_once(ros_env: dict[str, str], tmp_path: Path) -> None:
+    fake_package(tmp_path, "fake_pkg", "hello")
+    env = dict(ros_env, AMENT_PREFIX_PATH=f"{tmp_path}{os.pathsep}{ros_env['AMENT_PREFIX_PATH']}")
+    for to_group in (False, True):
+        argv = [str(ROS2), "run", "fake_pkg", "hello", "trap"]
+        run = subprocess.Popen(
+            argv, env=env, stdout=subprocess.PIPE, text=True, start_new_session=True
+        )
+        assert run.stdout is not None
+        assert run.stdout.readline() == "trapping\n"
+        if to_group:  # a launcher's killpg, or Ctrl-C in a terminal
+            os.killpg(run.pid, signal.SIGINT)
+        else:  # kill -INT <pid of ros2 run>: ros2run would keep the node running
+            run.send_signal(signal.SIGINT)
+        out, _ = run.communicate(timeout=STEP_TIMEOUT_S)
+        assert run.returncode == 0
+        assert out == "got INT\n", (to_group, out)
 
 
 def test_a_real_ros2_on_path_takes_over(ros_env: dict[str, str], tmp_path: Path) -> None:

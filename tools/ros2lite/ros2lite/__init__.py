@@ -2,15 +2,9 @@
 
 ros2cli, `launch` and rosbag2 are on no package registry, so a venv of `ros-jazzy-*` wheels has
 no `ros2` command. ros2lite covers the verbs this project's users need, with the output of the
-real tools where it covers them:
-
-- `ros2 run <package> <executable> [args...]`: resolves `<prefix>/lib/<package>/<executable>`
-  through the ament index and execs it (`--ros-args ...` passed through).
-- `ros2 topic list [-t] [-c] [-a] [-v]`, `ros2 topic echo <topic> [<type>] [...]`,
-  `ros2 topic hz <topic> [--window N]`: echo prints each message as the YAML of
-  `rosidl_runtime_py.message_to_yaml` followed by `---`, hz prints ros2cli's rate blocks.
-- `ros2 bag record [-o DIR] (topics... | -a)` and `ros2 bag info DIR`: rosbag2 bags with MCAP
-  storage (metadata.yaml, QoS profiles, RIHS01 type hashes), written with the rosbags library.
+real tools where it covers them: `run`, `topic list|echo|hz|pub|info`, `node list|info`,
+`param list|get|set`, `interface show|list` and `bag record|info|play` (rosbag2 bags with MCAP
+storage). tools/ros2lite/README.md lists every option and every difference from ros2cli.
 
 Hand-over rule: a real ros2cli always wins. `$VENV/bin/ros2` (written by tools/bootstrap.sh)
 runs `python -m ros2lite`, and the first thing ros2lite does (`handover.real_ros2`) is look for
@@ -20,4 +14,4 @@ importable, it execs that with the same arguments and does nothing itself. Set
 ROS2LITE_NO_HANDOVER=1 to use ros2lite even then.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -1,33 +1,45 @@
 """Entry point: `python -m ros2lite <command> ...`, what `$VENV/bin/ros2` runs.
 
 Hands over to a real ros2cli first when there is one (see `handover`); otherwise parses the
-command line and runs the verb. Errors print one line to stderr and exit 1 (ros2cli prints the
-message its verb returns); Ctrl-C and SIGTERM end a verb cleanly, with exit code 0.
+command line and runs the verb. Exit codes are ros2cli's: errors print one line to stderr and
+exit 1 (ros2cli prints the message its verb returns), Ctrl-C exits 2 (`signal.SIGINT`) and a
+shutdown by SIGTERM 15, unless the verb handles them itself (`bag record` stops and exits 0).
+`ros2 run` builds only its own parser: its process stays up beside the node it runs, so it
+imports nothing else (no rclpy, no rosbags).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from . import __version__, handover
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """`ros2` with the commands ros2lite implements."""
-    from . import bag, run, topic
-
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """`ros2` with the commands ros2lite implements (or just the command `only`)."""
     parser = argparse.ArgumentParser(
         prog="ros2",
         description="ros2 is an extensible command-line tool for ROS 2 (ros2lite "
-        f"{__version__}: run, topic list/echo/hz, bag record/info).",
+        f"{__version__}: run, topic, node, param, interface, bag).",
     )
     commands = parser.add_subparsers(title="Commands", dest="command", metavar="")
     commands.required = True
+    if only == "run":
+        from . import run
+
+        run.add_parser(commands)
+        return parser
+    from . import bag, interface, node, param, run, topic
+
     run.add_parser(commands)
     topic.add_parser(commands)
     bag.add_parser(commands)
+    node.add_parser(commands)
+    param.add_parser(commands)
+    interface.add_parser(commands)
     return parser
 
 
@@ -35,14 +47,22 @@ def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the process exit code."""
     argv = sys.argv[1:] if argv is None else argv
     handover.exec_real_ros2(argv)
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv[0] if argv else None).parse_args(argv)
+    if args.command == "run":
+        try:
+            return int(args.handler(args))
+        except RuntimeError as e:
+            print(e, file=sys.stderr)
+            return 1
 
     from rclpy.executors import ExternalShutdownException
 
     try:
         return int(args.handler(args))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+    except KeyboardInterrupt:
+        return int(signal.SIGINT)
+    except ExternalShutdownException:
+        return int(signal.SIGTERM)
     except BrokenPipeError:  # `ros2 topic echo /x | head`: the reader left, nothing to report
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
@@ -52,4 +72,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C while the verb's modules are still importing
+        sys.exit(int(signal.SIGINT))

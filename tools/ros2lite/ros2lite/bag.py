@@ -1,22 +1,32 @@
-"""`ros2 bag record` and `ros2 bag info`: rosbag2 bags with MCAP storage, written by rosbags.
+"""`ros2 bag record` and `ros2 bag info`: rosbag2 bags with MCAP storage, as rosbag2 writes them.
 
-record subscribes with `raw=True` and writes each message's CDR bytes as received, stamped with
-the receive time on the node clock. Types are registered in a rosbags typestore from the
-installed `.msg` files (`share/<package>/msg/*.msg`) of the recorded types' packages and of every
-package those refer to, so the bag carries rosbag2's message definitions and RIHS01 hashes.
+record subscribes with `raw=True` and writes each message's CDR bytes as received. The bag is
+what rosbag2 (Jazzy) writes: a folder `<name>/` with `<name>_0.mcap` and `metadata.yaml`
+(version 9, `ros_distro` from $ROS_DISTRO); in the MCAP file, profile `ros2`, one `ros2msg`
+schema per type (the message definition with its dependencies, rosbag2's text), one `cdr`
+channel per topic whose metadata holds `offered_qos_profiles` (the publishers' QoS) and
+`topic_type_hash` (RIHS01), a message's log time = its receive time and publish time = its
+sender's timestamp (from the message info), and at the end the `rosbag2` metadata record. The
+MCAP file is written with the `mcap` library (rosbags' writer stamps both times alike and
+leaves the type hash out); type definitions and hashes come from a rosbags typestore filled
+from the installed `.msg` files (`share/<package>/msg/*.msg`) of the recorded types' packages
+and of every package those refer to.
+
 Each topic is subscribed once it has a publisher: with reliable only if every publisher offers
-it, transient local only if every publisher offers it (rosbag2's rule), keep-last
-RECORD_DEPTH (rosbag2 asks for 10; a Python recorder is slower, so it buffers more), and the
-publishers' QoS is stored as the topic's offered_qos_profiles. SIGINT and SIGTERM stop it: the
-messages already received are taken, then the writer closes (MCAP summary and metadata.yaml).
+it, transient local only if every publisher offers it (rosbag2's rule), keep-last RECORD_DEPTH
+(rosbag2 asks for 10; a Python recorder is slower, so it buffers more). SIGINT and SIGTERM stop
+it: the messages already received are taken, then the bag is closed (MCAP summary, metadata).
+A write that fails (a full disk) stops the recording with the error; the bag is closed with
+every message written before it.
 
-info prints rosbag2's summary layout (as in Jazzy, including its unpadded milliseconds) from
-metadata.yaml.
+info prints rosbag2's summary (Jazzy's format: nanosecond times, the folder's size) from
+metadata.yaml, or from the MCAP file itself when given one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -30,6 +40,9 @@ from typing import Any
 import rclpy
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from mcap.reader import make_reader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from rclpy.node import Node
 from rclpy.qos import (
     QoSDurabilityPolicy,
@@ -38,16 +51,6 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rosbags.interfaces import (
-    Connection,
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from . import graph
@@ -115,24 +118,28 @@ class TypeRegistry:
 # --- QoS -----------------------------------------------------------------------------------
 
 
-def _qos_time(duration: Any) -> QosTime:
+def _duration(duration: Any) -> dict[str, int]:
     sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
-    return QosTime(sec, nsec)
+    return {"sec": sec, "nsec": nsec}
 
 
-def to_bag_qos(profile: QoSProfile) -> Qos:
-    """An rclpy QoS profile as rosbags' record of it (the rmw enum values are the same)."""
-    return Qos(
-        QosHistory(int(profile.history)),
-        profile.depth,
-        QosReliability(int(profile.reliability)),
-        QosDurability(int(profile.durability)),
-        _qos_time(profile.deadline),
-        _qos_time(profile.lifespan),
-        QosLiveliness(int(profile.liveliness)),
-        _qos_time(profile.liveliness_lease_duration),
-        bool(profile.avoid_ros_namespace_conventions),
-    )
+def qos_fields(profile: QoSProfile) -> dict[str, Any]:
+    """A QoS profile as rosbag2 (metadata version 9) stores it, its fields in rosbag2's order."""
+    return {
+        "history": profile.history.short_key,
+        "depth": int(profile.depth),
+        "reliability": profile.reliability.short_key,
+        "durability": profile.durability.short_key,
+        "deadline": _duration(profile.deadline),
+        "lifespan": _duration(profile.lifespan),
+        "liveliness": profile.liveliness.short_key,
+        "liveliness_lease_duration": _duration(profile.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(profile.avoid_ros_namespace_conventions),
+    }
+
+
+def _dump(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, width=sys.maxsize)
 
 
 def record_qos(offers: list[QoSProfile]) -> QoSProfile:
@@ -153,28 +160,124 @@ def record_qos(offers: list[QoSProfile]) -> QoSProfile:
     )
 
 
+# --- the bag file --------------------------------------------------------------------------
+
+
+class BagWriter:
+    """One rosbag2 bag folder being written: `<name>_0.mcap` and, at close, `metadata.yaml`."""
+
+    def __init__(self, folder: Path) -> None:
+        folder.mkdir(parents=True)  # FileExistsError when it exists: checked before, kept here
+        self.folder = folder
+        self.file_name = f"{folder.name}_0.mcap"
+        self._stream = (folder / self.file_name).open("wb")
+        # rosbag2's defaults: no compression, chunked, indexed, with statistics
+        self._mcap = McapWriter(self._stream, compression=CompressionType.NONE)
+        self._mcap.start(profile="ros2", library="ros2lite")
+        self._schemas: dict[str, int] = {}
+        self.topics: dict[str, dict[str, Any]] = {}  # topic -> its metadata.yaml entry
+        self._channels: dict[str, int] = {}
+        self.first_ns: int | None = None
+        self.last_ns = 0
+
+    def add_topic(self, topic: str, type_name: str, store: Any, offers: list[QoSProfile]) -> None:
+        """A channel for `topic` (and the schema of its type, once per type)."""
+        definition, _ = store.generate_msgdef(type_name, ros_version=2)
+        type_hash = store.hash_rihs01(type_name)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._mcap.register_schema(
+                type_name, "ros2msg", definition.encode()
+            )
+        profiles = [qos_fields(o) for o in offers]
+        self._channels[topic] = self._mcap.register_channel(
+            topic,
+            "cdr",
+            self._schemas[type_name],
+            {"offered_qos_profiles": _dump(profiles), "topic_type_hash": type_hash},
+        )
+        self.topics[topic] = {
+            "topic_metadata": {
+                "name": topic,
+                "type": type_name,
+                "serialization_format": "cdr",
+                "offered_qos_profiles": profiles,
+                "type_description_hash": type_hash,
+            },
+            "message_count": 0,
+        }
+
+    def write(self, topic: str, data: bytes, log_ns: int, publish_ns: int) -> None:
+        self._mcap.add_message(self._channels[topic], log_ns, bytes(data), publish_ns)
+        self.topics[topic]["message_count"] += 1
+        self.first_ns = log_ns if self.first_ns is None else min(self.first_ns, log_ns)
+        self.last_ns = max(self.last_ns, log_ns)
+
+    def metadata(self) -> dict[str, Any]:
+        """rosbag2's BagMetadata (version 9), its keys in rosbag2's order."""
+        count = sum(t["message_count"] for t in self.topics.values())
+        start = self.first_ns if self.first_ns is not None else 0
+        duration = {"nanoseconds": self.last_ns - start if count else 0}
+        return {
+            "version": 9,
+            "storage_identifier": "mcap",
+            "duration": duration,
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": t["topic_metadata"], "message_count": t["message_count"]}
+                for t in self.topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [self.file_name],
+            "files": [
+                {
+                    "path": self.file_name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": duration,
+                    "message_count": count,
+                }
+            ],
+            "custom_data": {},
+            "ros_distro": os.environ.get("ROS_DISTRO", ""),
+        }
+
+    def close(self) -> None:
+        """Finishes the MCAP file (metadata record, summary) and writes metadata.yaml."""
+        meta = self.metadata()
+        try:
+            self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump(meta)})
+            self._mcap.finish()
+        finally:
+            self._stream.close()
+            text = _dump({"rosbag2_bagfile_information": meta})
+            (self.folder / "metadata.yaml").write_text(text)
+
+
 # --- record --------------------------------------------------------------------------------
 
 
 class Recorder:
     """Subscribes to the wanted topics as they appear and writes what arrives."""
 
-    def __init__(self, node: Node, writer: Writer, args: argparse.Namespace) -> None:
+    def __init__(self, node: Node, writer: BagWriter, args: argparse.Namespace) -> None:
         self.node, self.writer = node, writer
+        self.use_sim_time = bool(args.use_sim_time)
         self.all = args.all or args.all_topics
         self.include_hidden = args.include_hidden_topics
         self.regex = re.compile(args.regex) if args.regex else None
         self.exclude = re.compile(args.exclude_regex) if args.exclude_regex else None
         self.wanted = {graph.full_topic_name(node, t) for t in args.topics}
         self.types = TypeRegistry()
-        self.subscribed: dict[str, Connection] = {}
+        self.subscribed: set[str] = set()
+        self.error: OSError | None = None  # a failed write: the recording stops
         self.skipped: set[str] = set()
         self.received = 0
         self._subscriptions: list[Any] = []
 
     @property
     def discovering(self) -> bool:
-        return self.all or self.regex is not None or bool(self.wanted - self.subscribed.keys())
+        return self.all or self.regex is not None or bool(self.wanted - self.subscribed)
 
     def _wants(self, topic: str) -> bool:
         if topic in self.subscribed or topic in self.skipped:
@@ -210,22 +313,31 @@ class Recorder:
             _log("WARN", f"Topic '{topic}' of type '{type_name}' is not recorded: {e}")
             self.skipped.add(topic)
             return
-        connection = self.writer.add_connection(
-            topic,
-            type_name,
-            typestore=self.types.store,
-            offered_qos_profiles=[to_bag_qos(o) for o in offers],
-        )
-        self.subscribed[topic] = connection
+        self.writer.add_topic(topic, type_name, self.types.store, offers)
+        self.subscribed.add(topic)
         self._subscriptions.append(
             self.node.create_subscription(
-                cls, topic, partial(self._on_message, connection), record_qos(offers), raw=True
+                cls, topic, partial(self._on_message, topic), record_qos(offers), raw=True
             )
         )
         _log("INFO", f"Subscribed to topic '{topic}'")
 
-    def _on_message(self, connection: Connection, data: bytes) -> None:
-        self.writer.write(connection, self.node.get_clock().now().nanoseconds, data)
+    def _on_message(self, topic: str, data: bytes, info: dict[str, int]) -> None:
+        """rosbag2's stamps: log time = receive time (the node clock's with --use-sim-time,
+        nothing written before the first /clock), publish time = the sender's timestamp."""
+        if self.error is not None:
+            return
+        if self.use_sim_time:
+            log_ns = self.node.get_clock().now().nanoseconds
+            if log_ns == 0:
+                return
+        else:
+            log_ns = int(info["received_timestamp"])
+        try:
+            self.writer.write(topic, data, log_ns, int(info["source_timestamp"]))
+        except OSError as e:
+            self.error = e
+            return
         self.received += 1
 
     def drain(self) -> None:
@@ -257,22 +369,35 @@ def _record(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
-    writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
-    with graph.cli_node("rosbag2_recorder", signal_handlers=False) as node:
+    with graph.cli_node(
+        "rosbag2_recorder", signal_handlers=False, use_sim_time=args.use_sim_time
+    ) as node:
+        try:
+            writer = BagWriter(output)
+        except OSError as e:
+            message = f"[ERROR] [ros2bag]: Could not create the bag '{output}': {e}"
+            raise RuntimeError(message) from None
         recorder = Recorder(node, writer, args)
-        writer.open()
         try:
             _log("INFO", f"Recording to '{output}'")
             _log("INFO", "Listening for topics...")
             next_discovery = 0.0
-            while not stop:
+            while not stop and recorder.error is None:
                 if recorder.discovering and time.monotonic() >= next_discovery:
                     recorder.discover()
                     next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
                 rclpy.spin_once(node, timeout_sec=DISCOVERY_PERIOD_S)
-            recorder.drain()
+            if recorder.error is None:
+                recorder.drain()
         finally:
-            writer.close()
+            try:
+                writer.close()
+            except OSError as e:
+                recorder.error = recorder.error or e
+    if recorder.error is not None:
+        _log("ERROR", f"Writing '{output}' failed: {recorder.error}; recording stopped after "
+                      f"{recorder.received} messages")  # fmt: skip
+        return 1
     _log("INFO", f"Recorded {recorder.received} messages to '{output}'")
     return 0
 
@@ -280,14 +405,15 @@ def _record(args: argparse.Namespace) -> int:
 # --- info ----------------------------------------------------------------------------------
 
 
-def _split_ms(nanoseconds: int) -> tuple[int, str]:
-    """Whole seconds and rosbag2's millisecond string (std::to_string of ms % 1000: unpadded)."""
-    ms = int(nanoseconds) // 1_000_000
-    return ms // 1000, str(ms % 1000)
+def _split_ns(nanoseconds: int) -> tuple[int, str]:
+    """Whole seconds and rosbag2's 9-digit zero-padded nanoseconds of a time or a duration."""
+    seconds, fraction = divmod(int(nanoseconds), 1_000_000_000)
+    return seconds, f"{fraction:09d}"
 
 
 def _format_time_point(nanoseconds: int) -> str:
-    seconds, fraction = _split_ms(nanoseconds)
+    """`Dec 15 2026 10:03:05.688228314 (1797296585.688228314)`, local time, as rosbag2."""
+    seconds, fraction = _split_ns(nanoseconds)
     local = time.localtime(seconds)
     date, clock = time.strftime("%b %e %Y", local), time.strftime("%H:%M:%S", local)
     return f"{date} {clock}.{fraction} ({seconds}.{fraction})"
@@ -309,28 +435,84 @@ def _is_service_event(name: str, type_name: str) -> bool:
     )
 
 
-def read_metadata(bag: Path) -> dict[str, Any]:
-    """The `rosbag2_bagfile_information` mapping of a bag folder's metadata.yaml."""
-    path = bag / "metadata.yaml"
-    if not path.is_file():
-        raise RuntimeError(f"Could not read metadata for {bag}: no file {path}")
-    data = yaml.safe_load(path.read_text())
-    return data["rosbag2_bagfile_information"]
+def folder_size(folder: Path) -> int:
+    """Bytes of every file under `folder` (rcutils_calculate_directory_size, as rosbag2)."""
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
 
 
-def format_info(bag: Path) -> str:
-    """`ros2 bag info` text (with its leading empty line, without the final newline)."""
-    meta = read_metadata(bag)
+def read_metadata(path: Path) -> dict[str, Any]:
+    """The bag's BagMetadata as a mapping, with `bag_size` added, as rosbag2's Info reads it:
+    the folder's metadata.yaml (size: the folder's), or a single MCAP file's own records."""
+    if not path.exists():
+        raise RuntimeError(f"Bag path {path} does not exist.")
+    yaml_path = path / "metadata.yaml"
+    if yaml_path.is_file():
+        try:
+            meta = yaml.safe_load(yaml_path.read_text())["rosbag2_bagfile_information"]
+        except (yaml.YAMLError, KeyError, TypeError) as e:
+            raise RuntimeError(f"Exception on parsing info file: {e}") from None
+        return {**meta, "bag_size": folder_size(path)}
+    if path.is_dir():
+        raise RuntimeError(f"Could not find metadata in bag directory {path}")
+    return mcap_metadata(path)
+
+
+def mcap_metadata(path: Path) -> dict[str, Any]:
+    """BagMetadata of one MCAP file, from its statistics and channels (rosbag2's MCAP plugin):
+    ros_distro from its `rosbag2` metadata record, the file as given as the one file path."""
+    try:
+        with path.open("rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            records = {m.name: m.metadata for m in reader.iter_metadata()}
+    except Exception as e:  # not an MCAP file, or a damaged one: rosbag2 names no plugin
+        raise RuntimeError(f"No plugin detected that could open file {path} ({e})") from None
+    if summary is None or summary.statistics is None:
+        raise RuntimeError(f"No plugin detected that could open file {path} (no summary)")
+    stats = summary.statistics
+    serialized = records.get("rosbag2", {}).get("serialized_metadata")
+    distro = (yaml.safe_load(serialized) or {}).get("ros_distro", "") if serialized else ""
+    topics = []
+    for channel_id, channel in sorted(summary.channels.items()):
+        schema = summary.schemas.get(channel.schema_id)
+        offered = channel.metadata.get("offered_qos_profiles", "")
+        topics.append({
+            "topic_metadata": {
+                "name": channel.topic,
+                "type": schema.name if schema is not None else "",
+                "serialization_format": channel.message_encoding,
+                "offered_qos_profiles": yaml.safe_load(offered) if offered else [],
+                "type_description_hash": channel.metadata.get("topic_type_hash", ""),
+            },
+            "message_count": stats.channel_message_counts.get(channel_id, 0),
+        })  # fmt: skip
+    return {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": stats.message_end_time - stats.message_start_time},
+        "starting_time": {"nanoseconds_since_epoch": stats.message_start_time},
+        "message_count": stats.message_count,
+        "topics_with_message_count": topics,
+        "relative_file_paths": [str(path)],
+        "ros_distro": distro,
+        "bag_size": path.stat().st_size,
+    }
+
+
+def format_info(meta: dict[str, Any], only_topics: bool = False) -> str:
+    """`ros2 bag info` text of a bag's metadata (leading empty line, no final newline), as
+    rosbag2's format_bag_meta_data; `only_topics` leaves the service lines out (-v prints
+    its own)."""
     pad = " " * 19
     files = meta.get("relative_file_paths") or []
-    size = sum((bag / f).stat().st_size for f in files if (bag / f).is_file())
     start = int(meta["starting_time"]["nanoseconds_since_epoch"])
     duration = int(meta["duration"]["nanoseconds"])
-    seconds, fraction = _split_ms(duration)
-    topics, services = [], []
+    seconds, fraction = _split_ns(duration)
+    topics, services, service_messages = [], [], 0
     for entry in meta.get("topics_with_message_count") or []:
         topic = entry["topic_metadata"]
         if _is_service_event(topic["name"], topic["type"]):
+            service_messages += int(entry["message_count"])
             services.append(
                 f"Service: {topic['name'][: -len('/_service_event')]} | "
                 f"Type: {topic['type'][: -len('_Event')]} | "
@@ -346,28 +528,58 @@ def format_info(bag: Path) -> str:
     lines = [
         "",
         "Files:             " + ("\n" + pad).join(files),
-        f"Bag size:          {format_file_size(size)}",
+        f"Bag size:          {format_file_size(int(meta.get('bag_size', 0)))}",
         f"Storage id:        {meta.get('storage_identifier', '')}",
         f"ROS Distro:        {meta.get('ros_distro') or 'unknown'}",
         f"Duration:          {seconds}.{fraction}s",
         f"Start:             {_format_time_point(start)}",
         f"End:               {_format_time_point(start + duration)}",
-        f"Messages:          {meta.get('message_count', 0)}",
+        f"Messages:          {int(meta.get('message_count', 0)) - service_messages}",
         "Topic information: " + ("\n" + pad).join(topics),
-        f"Service:           {len(services)}",
-        "Service information: " + ("\n" + " " * 21).join(services),
     ]
+    if only_topics:
+        return "\n".join(lines) + "\n"
+    lines.append(f"Service:           {len(services)}")
+    lines.append("Service information: " + ("\n" + " " * 21).join(services))
     return "\n".join(lines)
 
 
 def _info(args: argparse.Namespace) -> int:
-    bag = Path(args.bag_path)
-    if args.topic_name:
-        for entry in read_metadata(bag).get("topics_with_message_count") or []:
-            print(entry["topic_metadata"]["name"])
+    if args.topic_name and args.verbose:
+        print("Warning! You have set both the '-t' and '-v' parameters. The '-t' parameter "
+              "will be ignored.")  # fmt: skip
+    meta = read_metadata(Path(args.bag_path))
+    if args.verbose:  # no service events are ever recorded here: rosbag2's empty service list
+        print(format_info(meta, only_topics=True) + "Service:           0\nService information: ")
         return 0
-    print(format_info(bag))
+    if args.topic_name:
+        for entry in meta.get("topics_with_message_count") or []:
+            topic = entry["topic_metadata"]
+            if not _is_service_event(topic["name"], topic["type"]):
+                print(topic["name"])
+        return 0
+    print(format_info(meta))
     return 0
+
+
+def existing_path(value: str) -> str:
+    """ros2bag's argparse check of a bag path."""
+    if os.path.exists(value):
+        return value
+    raise argparse.ArgumentTypeError(f"Bag path '{value}' does not exist!")
+
+
+def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
+    """ros2bag's add_standard_reader_args: the bag and its storage (MCAP, the only one here)."""
+    parser.add_argument("bag_path", type=existing_path, help="Bag to open")
+    parser.add_argument(
+        "-s",
+        "--storage",
+        default="",
+        choices=["mcap"],
+        help="Storage implementation of bag. By default attempts to detect automatically - use "
+        "this argument to override.",
+    )
 
 
 # --- parser --------------------------------------------------------------------------------
@@ -411,12 +623,24 @@ def add_parser(subparsers: Any) -> None:
         default="mcap",
         help="Storage identifier to be used, defaults to 'mcap' (the only one ros2lite has).",
     )
+    p.add_argument(
+        "--use-sim-time",
+        action="store_true",
+        help="Use simulation time for message timestamps by subscribing to the /clock topic. "
+        "Until first /clock message is received, no messages will be written to bag.",
+    )
     p.set_defaults(handler=_record)
 
     p = verbs.add_parser("info", help="Print information about a bag to the screen")
-    p.add_argument("bag_path", help="Bag to open")
-    p.add_argument(
-        "-s", "--storage", default="", help="Storage implementation of bag (read from metadata)"
-    )
+    add_reader_arguments(p)
     p.add_argument("-t", "--topic-name", action="store_true", help="Only display topic names.")
+    p.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="Display request/response information for services",
+    )
     p.set_defaults(handler=_info)
+    from . import play
+
+    play.add_parser(verbs)

@@ -1,24 +1,35 @@
 """The ROS graph as the verbs see it: a short-lived node, topic discovery, types and QoS.
 
 ros2cli answers graph queries from its daemon, which has been listening all along; ros2lite has
-no daemon, so each command's node first spins until discovery has settled (DirectNode's
-`--spin-time`, here 1 s by default, extended while the graph keeps changing).
+no daemon, so each command's node first waits for discovery, bounded. A listing waits at least
+`--spin-time`, then until the graph (topics, services, nodes) has not changed for SETTLE_S, at
+most SETTLE_CAP_S longer. SETTLE_S covers Fast DDS's participant announcement period (3 s):
+a remote participant answers a new one at once, but when that answer is lost (seen here in
+about one start in five under load: the first contact came 0.9-2.7 s late) the next chance is
+its periodic announcement. A listing taken at the first quiet moment missed whole robots (11 of
+20 listings of a 6-robot swarm under load with a 0.4 s window). Waiting for a named topic ends
+as soon as it is there.
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSLivelinessPolicy,
     QoSPresetProfiles,
     QoSProfile,
     QoSReliabilityPolicy,
@@ -29,21 +40,50 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 
 # ros2cli's DirectNode spins 0.5 s; discovery takes 0.2-1.2 s on a loaded 2-core machine here.
 DEFAULT_SPIN_TIME = 1.0
-SETTLE_S = 0.4  # the graph must stay unchanged this long before a listing is trusted
-SETTLE_CAP_S = 3.0  # but discovery gets at most this much longer than the spin time
+SETTLE_S = 3.2  # the graph must stay unchanged this long before it is trusted
+SETTLE_CAP_S = 6.0  # but discovery gets at most this much longer than the spin time
 POLL_S = 0.05
 
 
+def add_direct_arguments(parser: argparse.ArgumentParser) -> None:
+    """ros2cli's DirectNode options: the discovery spin time and simulation time."""
+    parser.add_argument(
+        "--spin-time",
+        type=float,
+        default=DEFAULT_SPIN_TIME,
+        help="Spin time in seconds to wait for discovery (only applies when not using an "
+        "already running daemon)",
+    )
+    parser.add_argument(
+        "-s", "--use-sim-time", action="store_true", help="Enable ROS simulation time"
+    )
+
+
+def add_strategy_arguments(parser: argparse.ArgumentParser) -> None:
+    """ros2cli's NodeStrategy options: DirectNode's and --no-daemon (ros2lite never has one)."""
+    add_direct_arguments(parser)
+    parser.add_argument(
+        "--no-daemon", action="store_true", help="Do not spawn nor use an already running daemon"
+    )
+
+
 @contextmanager
-def cli_node(name: str | None = None, *, signal_handlers: bool = True) -> Iterator[Node]:
+def cli_node(
+    name: str | None = None, *, signal_handlers: bool = True, use_sim_time: bool = False
+) -> Iterator[Node]:
     """rclpy initialized and one node, both torn down on exit.
 
-    The node is hidden (`_ros2cli_<pid>`, like ros2cli's own) unless given a name.
+    The node is hidden (`_ros2cli_<pid>`, like ros2cli's own) unless given a name; with
+    `use_sim_time` its clock follows /clock.
     """
     options = SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO
     rclpy.init(signal_handler_options=options)
     try:
-        node = rclpy.create_node(name or f"_ros2cli_{os.getpid()}", start_parameter_services=False)
+        node = rclpy.create_node(
+            name or f"_ros2cli_{os.getpid()}",
+            start_parameter_services=False,
+            parameter_overrides=[Parameter("use_sim_time", value=bool(use_sim_time))],
+        )
         try:
             yield node
         finally:
@@ -52,24 +92,34 @@ def cli_node(name: str | None = None, *, signal_handlers: bool = True) -> Iterat
         rclpy.try_shutdown()
 
 
-def settled_topics(
-    node: Node, spin_time: float = DEFAULT_SPIN_TIME
-) -> list[tuple[str, list[str]]]:
-    """Topic names and types once discovery has run `spin_time` and then stopped changing."""
+def settle(node: Node, spin_time: float = DEFAULT_SPIN_TIME,
+           done: Callable[[], bool] | None = None) -> None:  # fmt: skip
+    """Spins until the graph is unchanged for SETTLE_S, `spin_time` at least and SETTLE_CAP_S
+    longer at most; or until `done()` (say, the wanted topic has a publisher)."""
     start = time.monotonic()
-    last = node.get_topic_names_and_types()
+    last = None
     changed_at = start
     while rclpy.ok():
         now = time.monotonic()
-        if now - start >= spin_time and (
-            now - changed_at >= SETTLE_S or now - start >= spin_time + SETTLE_CAP_S
-        ):
-            break
+        if done is not None and done():
+            return
+        if now - start >= spin_time + SETTLE_CAP_S:
+            return
+        if now - start >= spin_time and now - changed_at >= SETTLE_S:
+            return
         rclpy.spin_once(node, timeout_sec=POLL_S)
-        current = node.get_topic_names_and_types()
+        current = (node.get_topic_names_and_types(), node.get_service_names_and_types(),
+                   node.get_node_names_and_namespaces())  # fmt: skip
         if current != last:
             last, changed_at = current, time.monotonic()
-    return last
+
+
+def settled_topics(
+    node: Node, spin_time: float = DEFAULT_SPIN_TIME
+) -> list[tuple[str, list[str]]]:
+    """Topic names and types once discovery has settled (see `settle`)."""
+    settle(node, spin_time)
+    return node.get_topic_names_and_types()
 
 
 def visible(
@@ -110,29 +160,28 @@ def topic_type(node: Node, topic: str) -> str | None:
 def wait_for_topic_type(node: Node, topic: str, grace: float = DEFAULT_SPIN_TIME) -> str | None:
     """Waits until `topic` is in the graph and returns its type (None if rclpy shut down).
 
-    Like ros2cli's `get_msg_class(blocking=True)`: warns once, then waits, when the topic has
-    not shown up within the discovery grace time.
+    Like ros2cli's `get_msg_class(blocking=True)`: when the topic is not there after the whole
+    discovery time (`grace` + SETTLE_CAP_S: a quiet graph is no proof here, a fresh
+    participant can take seconds to answer on a loaded machine), warns once, then waits on.
     """
-    deadline = time.monotonic() + grace
-    warned = False
-    while rclpy.ok():
+    deadline = time.monotonic() + grace + SETTLE_CAP_S
+    while rclpy.ok() and time.monotonic() < deadline:
         found = topic_type(node, topic)
         if found is not None:
             return found
-        if not warned and time.monotonic() >= deadline:
-            print(f"WARNING: topic [{topic}] does not appear to be published yet", flush=True)
-            warned = True
-        rclpy.spin_once(node, timeout_sec=POLL_S if not warned else 0.1)
+        rclpy.spin_once(node, timeout_sec=POLL_S)
+    print(f"WARNING: topic [{topic}] does not appear to be published yet", flush=True)
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.1)
+        found = topic_type(node, topic)
+        if found is not None:
+            return found
     return None
 
 
 def wait_for_publishers(node: Node, topic: str, seconds: float) -> None:
-    """Gives discovery up to `seconds` to report a publisher of `topic`, for the QoS choice."""
-    deadline = time.monotonic() + seconds
-    while rclpy.ok() and time.monotonic() < deadline:
-        if node.get_publishers_info_by_topic(topic):
-            return
-        rclpy.spin_once(node, timeout_sec=POLL_S)
+    """Gives discovery time (`settle`) to report a publisher of `topic`, for the QoS choice."""
+    settle(node, seconds, done=lambda: bool(node.get_publishers_info_by_topic(topic)))
 
 
 def message_class(type_name: str) -> Any:
@@ -204,3 +253,74 @@ def adapt_to_publishers(
 def preset(short_key: str) -> QoSProfile:
     """A copy of the rclpy preset named like `sensor_data`."""
     return copy_profile(QoSPresetProfiles.get_from_short_key(short_key))
+
+
+def add_qos_arguments(
+    parser: argparse.ArgumentParser, subscribe_or_publish: str, default_profile: str
+) -> None:
+    """ros2topic's --qos-* options, worded for `subscribe_or_publish`."""
+    verb = subscribe_or_publish
+    parser.add_argument(
+        "--qos-profile",
+        choices=QoSPresetProfiles.short_keys(),
+        help=f"Quality of service preset profile to {verb} with (default: {default_profile})",
+        default=default_profile,
+    )
+    history = preset(default_profile).history.short_key
+    parser.add_argument(
+        "--qos-depth",
+        metavar="N",
+        type=int,
+        help=f"Queue size setting to {verb} with (overrides depth value of --qos-profile option)",
+    )
+    parser.add_argument(
+        "--qos-history",
+        choices=QoSHistoryPolicy.short_keys(),
+        help=f"History of samples setting to {verb} with (overrides history value of "
+        f"--qos-profile option, default: {history})",
+    )
+    parser.add_argument(
+        "--qos-reliability",
+        choices=QoSReliabilityPolicy.short_keys(),
+        help=f"Quality of service reliability setting to {verb} with (overrides reliability "
+        "value of --qos-profile option, default: Compatible profile with running endpoints )",
+    )
+    parser.add_argument(
+        "--qos-durability",
+        choices=QoSDurabilityPolicy.short_keys(),
+        help=f"Quality of service durability setting to {verb} with (overrides durability "
+        "value of --qos-profile option, default: Compatible profile with running endpoints )",
+    )
+    parser.add_argument(
+        "--qos-liveliness",
+        choices=QoSLivelinessPolicy.short_keys(),
+        help=f"Quality of service liveliness setting to {verb} with (overrides liveliness value "
+        "of --qos-profile option",
+    )
+    parser.add_argument(
+        "--qos-liveliness-lease-duration-seconds",
+        type=float,
+        help=f"Quality of service liveliness lease duration setting to {verb} with (overrides "
+        "liveliness lease duration value of --qos-profile option",
+    )
+
+
+def configured_profile(args: argparse.Namespace) -> QoSProfile:
+    """The preset with the --qos-* overrides (ros2topic's profile_configure_short_keys)."""
+    profile = preset(args.qos_profile)
+    if args.qos_history:
+        profile.history = QoSHistoryPolicy.get_from_short_key(args.qos_history)
+    if args.qos_durability:
+        profile.durability = QoSDurabilityPolicy.get_from_short_key(args.qos_durability)
+    if args.qos_reliability:
+        profile.reliability = QoSReliabilityPolicy.get_from_short_key(args.qos_reliability)
+    if args.qos_liveliness:
+        profile.liveliness = QoSLivelinessPolicy.get_from_short_key(args.qos_liveliness)
+    lease = args.qos_liveliness_lease_duration_seconds
+    if lease and lease >= 0:
+        profile.liveliness_lease_duration = Duration(seconds=lease)
+    if args.qos_depth and args.qos_depth >= 0:
+        profile.depth = args.qos_depth
+    elif profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
+        profile.depth = 1
+    return profile

@@ -18,22 +18,22 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.qos import (
-    QoSDurabilityPolicy,
-    QoSHistoryPolicy,
-    QoSLivelinessPolicy,
-    QoSPresetProfiles,
     QoSProfile,
-    QoSReliabilityPolicy,
     qos_profile_sensor_data,
 )
 from rclpy.task import Future
 
 from . import graph
-from .yaml_format import DEFAULT_TRUNCATE_LENGTH, echo_text, select_field, split_field_path
+from .yaml_format import (
+    DEFAULT_TRUNCATE_LENGTH,
+    echo_text,
+    message_to_csv,
+    select_field,
+    split_field_path,
+)
 
 DEFAULT_WINDOW_SIZE = 10000
 
@@ -59,100 +59,18 @@ _positive_int = _bounded(int, 0, True, "value must be a positive integer")
 _positive_float = _bounded(float, 0.0, True, "value must be a positive float")
 
 
-def _add_spin_time(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--spin-time",
-        type=float,
-        default=graph.DEFAULT_SPIN_TIME,
-        help="Spin time to wait for discovery (in seconds; ros2lite also waits for the graph to "
-        "settle)",
-    )
-
-
-def add_qos_arguments(parser: argparse.ArgumentParser, default_profile: str) -> None:
-    """ros2cli's --qos-* options for subscribing."""
-    parser.add_argument(
-        "--qos-profile",
-        choices=QoSPresetProfiles.short_keys(),
-        default=default_profile,
-        help=f"Quality of service preset profile to subscribe with (default: {default_profile})",
-    )
-    history = graph.preset(default_profile).history.short_key
-    parser.add_argument(
-        "--qos-depth",
-        metavar="N",
-        type=int,
-        help="Queue size setting to subscribe with (overrides depth value of --qos-profile "
-        "option)",
-    )
-    parser.add_argument(
-        "--qos-history",
-        choices=QoSHistoryPolicy.short_keys(),
-        help="History of samples setting to subscribe with (overrides history value of "
-        f"--qos-profile option, default: {history})",
-    )
-    parser.add_argument(
-        "--qos-reliability",
-        choices=QoSReliabilityPolicy.short_keys(),
-        help="Quality of service reliability setting to subscribe with (overrides reliability "
-        "value of --qos-profile option, default: Compatible profile with running endpoints )",
-    )
-    parser.add_argument(
-        "--qos-durability",
-        choices=QoSDurabilityPolicy.short_keys(),
-        help="Quality of service durability setting to subscribe with (overrides durability "
-        "value of --qos-profile option, default: Compatible profile with running endpoints )",
-    )
-    parser.add_argument(
-        "--qos-liveliness",
-        choices=QoSLivelinessPolicy.short_keys(),
-        help="Quality of service liveliness setting to subscribe with (overrides liveliness "
-        "value of --qos-profile option",
-    )
-    parser.add_argument(
-        "--qos-liveliness-lease-duration-seconds",
-        type=float,
-        help="Quality of service liveliness lease duration setting to subscribe with (overrides "
-        "liveliness lease duration value of --qos-profile option",
-    )
-
-
 def qos_from_args(node: Node, topic: str, args: argparse.Namespace) -> QoSProfile:
     """The subscription QoS: the preset with the user's overrides, or adapted to publishers."""
-    overrides = (
-        args.qos_reliability,
-        args.qos_durability,
-        args.qos_depth,
-        args.qos_history,
-        args.qos_liveliness,
-        args.qos_liveliness_lease_duration_seconds,
-    )
-    profile = graph.preset(args.qos_profile)
-    if all(o is None for o in overrides):
-        return graph.adapt_to_publishers(node, topic, profile)
-    if args.qos_history:
-        profile.history = QoSHistoryPolicy.get_from_short_key(args.qos_history)
-    if args.qos_durability:
-        profile.durability = QoSDurabilityPolicy.get_from_short_key(args.qos_durability)
-    if args.qos_reliability:
-        profile.reliability = QoSReliabilityPolicy.get_from_short_key(args.qos_reliability)
-    if args.qos_liveliness:
-        profile.liveliness = QoSLivelinessPolicy.get_from_short_key(args.qos_liveliness)
-    lease = args.qos_liveliness_lease_duration_seconds
-    if lease and lease >= 0:
-        profile.liveliness_lease_duration = Duration(nanoseconds=int(lease * 1e9))
-    if args.qos_depth and args.qos_depth >= 0:
-        profile.depth = args.qos_depth
-    elif profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
-        profile.depth = 1
-    return profile
+    if not _overridden(args):
+        return graph.adapt_to_publishers(node, topic, graph.preset(args.qos_profile))
+    return graph.configured_profile(args)
 
 
 # --- list ----------------------------------------------------------------------------------
 
 
 def _list(args: argparse.Namespace) -> int:
-    with graph.cli_node() as node:
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
         topics = graph.visible(graph.settled_topics(node, args.spin_time), args.include_hidden)
         counts = {
             name: (node.count_publishers(name), node.count_subscribers(name)) for name, _ in topics
@@ -189,6 +107,7 @@ class _Echo:
         self.truncate_length = None if args.full_length else args.truncate_length
         self.no_arr, self.no_str, self.flow_style = args.no_arr, args.no_str, args.flow_style
         self.raw = args.raw
+        self.csv = args.csv
         self.once = args.once
         self.include_info = args.include_message_info
         self.filter = compile(args.filter_expr, "<filter>", "eval") if args.filter_expr else None
@@ -206,6 +125,12 @@ class _Echo:
                 print(info)
                 print("---Message data:---")
             sys.stdout.write(f"{value}\n---\n")
+        elif self.csv and hasattr(value, "get_fields_and_field_types"):
+            text = message_to_csv(value, truncate_length=self.truncate_length,
+                                  no_arr=self.no_arr, no_str=self.no_str)  # fmt: skip
+            if self.include_info:
+                text = f"{','.join(str(x) for x in info.values())},{text}"
+            sys.stdout.write(text + "\n")
         else:
             if self.include_info:
                 sys.stdout.write(yaml.dump(info) + "---\n")
@@ -242,9 +167,58 @@ def _discovered_class(type_name: str) -> Any:
         raise RuntimeError(f"The message type '{type_name}' is invalid") from None
 
 
+class _Subscription:
+    """echo's subscription, made again with the publishers' reliability and durability if
+    they show up only after it was made (with no publisher seen, the preset was a guess: a
+    transient-local publisher found later would never be heard by a volatile subscription)."""
+
+    def __init__(self, node: Node, topic: str, cls: Any, echo: _Echo, args: argparse.Namespace,
+                 qos: QoSProfile) -> None:  # fmt: skip
+        self.node, self.topic, self.cls, self.echo, self.args = node, topic, cls, echo, args
+        self.qos = qos
+        self.adapting = not node.get_publishers_info_by_topic(topic) and not _overridden(args)
+        self.handle = self._create()
+        if self.adapting:
+            self.timer = node.create_timer(0.1, self._check_publishers)
+
+    def _create(self) -> Any:
+        events = None
+        if not self.args.no_lost_messages:
+            events = SubscriptionEventCallbacks(message_lost=_on_message_lost)
+        try:
+            return self.node.create_subscription(
+                self.cls, self.topic, self.echo.on_message, self.qos, event_callbacks=events,
+                raw=self.args.raw,
+            )  # fmt: skip
+        except UnsupportedEventTypeError:
+            return self.node.create_subscription(
+                self.cls, self.topic, self.echo.on_message, self.qos, raw=self.args.raw
+            )
+
+    def _check_publishers(self) -> None:
+        if not self.node.get_publishers_info_by_topic(self.topic):
+            return
+        self.node.destroy_timer(self.timer)
+        adapted = graph.adapt_to_publishers(self.node, self.topic, self.qos)
+        if (adapted.reliability, adapted.durability) != (self.qos.reliability,
+                                                         self.qos.durability):  # fmt: skip
+            self.node.destroy_subscription(self.handle)
+            self.qos = adapted
+            self.handle = self._create()
+
+
+def _overridden(args: argparse.Namespace) -> bool:
+    """Whether a --qos-* option other than the preset was given (then no adapting)."""
+    return any(
+        o is not None
+        for o in (args.qos_reliability, args.qos_durability, args.qos_depth, args.qos_history,
+                  args.qos_liveliness, args.qos_liveliness_lease_duration_seconds)
+    )  # fmt: skip
+
+
 def _echo(args: argparse.Namespace) -> int:
     echo = _Echo(args)
-    with graph.cli_node() as node:
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
         topic = graph.full_topic_name(node, args.topic_name)
         if args.message_type is None:
             type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
@@ -258,21 +232,14 @@ def _echo(args: argparse.Namespace) -> int:
                 raise RuntimeError("The passed message type is invalid") from None
             graph.wait_for_publishers(node, topic, args.spin_time)
         qos = qos_from_args(node, topic, args)
-        events = None
-        if not args.no_lost_messages:
-            events = SubscriptionEventCallbacks(message_lost=_on_message_lost)
-        try:
-            node.create_subscription(
-                cls, topic, echo.on_message, qos, event_callbacks=events, raw=args.raw
-            )
-        except UnsupportedEventTypeError:
-            node.create_subscription(cls, topic, echo.on_message, qos, raw=args.raw)
+        subscription = _Subscription(node, topic, cls, echo, args, qos)
         if args.timeout is not None:
             node.create_timer(args.timeout, echo.timed_out)
         if echo.future is not None:
             rclpy.spin_until_future_complete(node, echo.future)
         else:
             rclpy.spin(node)
+        del subscription
     return 0
 
 
@@ -336,7 +303,7 @@ def format_hz(rate: float, min_delta: int, max_delta: int, std_dev: float, windo
 
 
 def _hz(args: argparse.Namespace) -> int:
-    with graph.cli_node() as node:
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
         topic = graph.full_topic_name(node, args.topic_name)
         type_name = graph.wait_for_topic_type(node, topic, args.spin_time)
         if type_name is None:
@@ -365,7 +332,7 @@ def add_parser(subparsers: Any) -> None:
     verbs.required = True
 
     p = verbs.add_parser("list", help="Output a list of available topics")
-    _add_spin_time(p)
+    graph.add_strategy_arguments(p)
     p.add_argument(
         "-t", "--show-types", action="store_true", help="Additionally show the topic type"
     )
@@ -390,12 +357,20 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(handler=_list)
 
     p = verbs.add_parser("echo", help="Output messages from a topic")
-    _add_spin_time(p)
+    graph.add_strategy_arguments(p)
     p.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
     p.add_argument(
         "message_type", nargs="?", help="Type of the ROS message (e.g. 'std_msgs/msg/String')"
     )
-    add_qos_arguments(p, "sensor_data")
+    graph.add_qos_arguments(p, "subscribe", "sensor_data")
+    p.add_argument(
+        "--csv",
+        action="store_true",
+        help="Output all recursive fields separated by commas (e.g. for plotting). If "
+        "--include-message-info is also passed, the following fields are prepended: "
+        "source_timestamp, received_timestamp, publication_sequence_number, "
+        "reception_sequence_number.",
+    )
     p.add_argument(
         "--field",
         type=str,
@@ -452,7 +427,7 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(handler=_echo)
 
     p = verbs.add_parser("hz", help="Print the average receiving rate to screen")
-    _add_spin_time(p)
+    graph.add_direct_arguments(p)
     p.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
     p.add_argument(
         "--window",
@@ -479,3 +454,4 @@ def add_parser(subparsers: Any) -> None:
         "during simulation",
     )
     p.set_defaults(handler=_hz)
+    __import__(__package__ + ".publish", fromlist=["add_verbs"]).add_verbs(verbs)

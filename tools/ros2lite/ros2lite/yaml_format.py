@@ -1,4 +1,4 @@
-"""ROS messages as YAML, byte for byte what `ros2 topic echo` prints.
+"""ROS messages as YAML (and CSV), byte for byte what `ros2 topic echo` prints.
 
 ros2cli formats with `rosidl_runtime_py.convert.message_to_yaml`, which is not on PyPI. This
 module applies the same rules, so that tools reading echo output see no difference:
@@ -14,6 +14,9 @@ module applies the same rules, so that tools reading echo output see no differen
   without their field type, so lists nested in lists are kept, as in rosidl_runtime_py);
 - truncate_length cuts strings and bytes longer than it to that many characters plus `...`,
   and lists longer than it to that many items plus one item `...`.
+
+`message_to_csv` is rosidl_runtime_py's for `echo --csv`: every field's value, recursively,
+joined by commas (str() of each value; a cut list ends in `...`, a cut string in `...`).
 """
 
 from __future__ import annotations
@@ -137,6 +140,41 @@ def message_to_yaml(
     data = message_to_fields(msg, truncate_length=truncate_length, no_arr=no_arr, no_str=no_str)
     return yaml.dump(
         data, Dumper=_Dumper, allow_unicode=True, width=sys.maxsize, default_flow_style=flow_style
+    )
+
+
+def _csv_value(value: Any, slot: Any, truncate_length: int | None, no_arr: bool,
+               no_str: bool) -> str:  # fmt: skip
+    if isinstance(value, (list, tuple, array.array, numpy.ndarray)):
+        if no_arr and slot is not None:
+            return _array_placeholder(value, slot)
+        parts = []
+        for i, item in enumerate(value):
+            if truncate_length is not None and i >= truncate_length:
+                parts.append("...")
+                break
+            parts.append(_csv_value(item, None, truncate_length, no_arr, no_str))
+        return ",".join(parts)
+    if isinstance(value, (bool, bytes, float, int, str, numpy.number)):
+        if no_str and isinstance(value, str):
+            value = f"<string length: <{len(value)}>>"
+        elif (
+            isinstance(value, (bytes, str))
+            and truncate_length is not None
+            and (len(value) > truncate_length)
+        ):
+            value = value[:truncate_length] + (b"..." if isinstance(value, bytes) else "...")
+        return str(value)
+    return message_to_csv(value, truncate_length=truncate_length, no_arr=no_arr, no_str=no_str)
+
+
+def message_to_csv(
+    msg: Any, *, truncate_length: int | None = None, no_arr: bool = False, no_str: bool = False
+) -> str:
+    """A message as one line of comma-separated values (rosidl's message_to_csv)."""
+    return ",".join(
+        _csv_value(getattr(msg, name), slot, truncate_length, no_arr, no_str)
+        for name, slot in zip(msg.get_fields_and_field_types(), msg.SLOT_TYPES, strict=True)
     )
 
 

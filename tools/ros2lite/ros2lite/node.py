@@ -1,0 +1,241 @@
+"""`ros2 node list | info`, and the node lookups that `param` shares, as ros2node has them.
+
+ros2cli asks its daemon, which has watched the graph all along; ros2lite has none, so a listing
+spins until the graph has settled (`settled`), and a lookup of one node returns as soon as that
+node shows up, giving up after a bounded wait.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple, TypeVar
+
+import rclpy
+from rclpy.node import HIDDEN_NODE_PREFIX, Node
+
+from . import graph
+
+INFO_NONUNIQUE_WARNING_TEMPLATE = (
+    'There are {num_nodes} nodes in the graph with the exact name "{node_name}". '
+    "You are seeing information about only one of them."
+)
+
+T = TypeVar("T")
+TARGET_SETTLE_S = 0.5  # a node or topic asked for must look the same this long once there
+
+
+class NodeName(NamedTuple):
+    """ros2node's NodeName: its repr shows up in one of ros2param's messages."""
+
+    name: str
+    namespace: str
+    full_name: str
+
+
+class TopicInfo(NamedTuple):
+    name: str
+    types: list[str]
+
+
+# --- shared with the other verbs -----------------------------------------------------------
+
+
+def settled(
+    node: Node,
+    snapshot: Callable[[], T],
+    spin_time: float,
+    ready: Callable[[T], bool] | None = None,
+) -> T:
+    """`snapshot()` once discovery has settled, bounded by `spin_time` + graph.SETTLE_CAP_S.
+
+    A listing (no `ready`) waits `spin_time` at least, then until the snapshot has not changed
+    for graph.SETTLE_S, as `topic list` does. A lookup returns once `ready(snapshot)` has held,
+    with the snapshot unchanged, for TARGET_SETTLE_S: the endpoints of a node come with it.
+    """
+    start = time.monotonic()
+    last = snapshot()
+    changed_at = start
+    while rclpy.ok():
+        now = time.monotonic()
+        if now - start >= spin_time + graph.SETTLE_CAP_S:
+            break
+        if ready is None:
+            if now - start >= spin_time and now - changed_at >= graph.SETTLE_S:
+                break
+        elif ready(last) and now - changed_at >= TARGET_SETTLE_S:
+            break
+        rclpy.spin_once(node, timeout_sec=graph.POLL_S)
+        current = snapshot()
+        if current != last:
+            last, changed_at = current, time.monotonic()
+    return last
+
+
+def absolute_node_name(node_name: str | None) -> str | None:
+    """`talker` as `/talker` (ros2node's get_absolute_node_name)."""
+    if not node_name:
+        return None
+    return node_name if node_name.startswith("/") else "/" + node_name
+
+
+def parse_node_name(node_name: str) -> NodeName:
+    """A full name split into base name and namespace."""
+    full_name = absolute_node_name(node_name) or "/"
+    namespace, name = full_name.rsplit("/", 1)
+    return NodeName(name, namespace or "/", full_name)
+
+
+def node_names(node: Node, include_hidden: bool = False) -> list[NodeName]:
+    """The nodes in the graph now, hidden ones (`_name`) only if asked for."""
+    return [
+        NodeName(name, namespace, namespace + ("" if namespace.endswith("/") else "/") + name)
+        for name, namespace in node.get_node_names_and_namespaces()
+        if include_hidden or (name and not name.startswith(HIDDEN_NODE_PREFIX))
+    ]
+
+
+def wait_for_node(node: Node, full_name: str, include_hidden: bool, timeout: float) -> bool:
+    """True as soon as `full_name` is in the graph; False after `timeout` seconds without it."""
+    deadline = time.monotonic() + timeout
+    while rclpy.ok():
+        if full_name in {n.full_name for n in node_names(node, include_hidden)}:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        rclpy.spin_once(node, timeout_sec=graph.POLL_S)
+    return False
+
+
+def _sorted_names(node: Node, include_hidden: bool) -> list[NodeName]:
+    return sorted(node_names(node, include_hidden))
+
+
+# --- list ----------------------------------------------------------------------------------
+
+
+def _list(args: argparse.Namespace) -> int:
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+        names = settled(node, lambda: _sorted_names(node, args.all), args.spin_time)
+    if args.count_nodes:
+        print(len(names))
+    elif names:
+        full_names = sorted(n.full_name for n in names)
+        if len(set(full_names)) < len(full_names):
+            print(
+                "WARNING: Be aware that there are nodes in the graph that share an exact "
+                "name, which can have unintended side effects.",
+                file=sys.stderr,
+            )
+        print(*full_names, sep="\n")
+    return 0
+
+
+# --- info ----------------------------------------------------------------------------------
+
+
+def _is_hidden_name(name: str) -> bool:
+    return any(part.startswith(HIDDEN_NODE_PREFIX) for part in name.split("/"))
+
+
+def _filtered(
+    names_and_types: list[tuple[str, list[str]]], include_hidden: bool
+) -> list[TopicInfo]:
+    return [
+        TopicInfo(name, types)
+        for name, types in names_and_types
+        if include_hidden or not _is_hidden_name(name)
+    ]
+
+
+def _endpoints(node: Node, remote: NodeName, include_hidden: bool) -> list[list[TopicInfo]]:
+    """Subscribers, publishers, service servers and clients, action servers and clients."""
+    from rclpy.action import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+
+    name, namespace = remote.name, remote.namespace
+    queries = [
+        node.get_subscriber_names_and_types_by_node,
+        node.get_publisher_names_and_types_by_node,
+        node.get_service_names_and_types_by_node,
+        node.get_client_names_and_types_by_node,
+        lambda n, ns: get_action_server_names_and_types_by_node(node, n, ns),
+        lambda n, ns: get_action_client_names_and_types_by_node(node, n, ns),
+    ]
+    return [_filtered(query(name, namespace), include_hidden) for query in queries]
+
+
+def _print_names_and_types(names_and_types: list[TopicInfo]) -> None:
+    print(*[2 * "  " + s.name + ": " + ", ".join(s.types) for s in names_and_types], sep="\n")
+
+
+def _info(args: argparse.Namespace) -> int:
+    remote = parse_node_name(args.node_name)
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+
+        def snapshot() -> tuple[int, list[list[TopicInfo]]]:
+            full_names = [n.full_name for n in node_names(node, args.include_hidden)]
+            count = full_names.count(args.node_name)
+            if not count:
+                return 0, []
+            try:
+                return count, _endpoints(node, remote, args.include_hidden)
+            except RuntimeError:  # NodeNameNonExistentError: it left again, or not seen yet
+                return 0, []
+
+        count, endpoints = settled(node, snapshot, args.spin_time, ready=lambda s: s[0] > 0)
+    if count > 1:
+        print(
+            INFO_NONUNIQUE_WARNING_TEMPLATE.format(num_nodes=count, node_name=args.node_name),
+            file=sys.stderr,
+        )
+    if count == 0:
+        raise RuntimeError(f"Unable to find node '{args.node_name}'")
+    print(args.node_name)
+    titles = [
+        "Subscribers",
+        "Publishers",
+        "Service Servers",
+        "Service Clients",
+        "Action Servers",
+        "Action Clients",
+    ]
+    for title, names_and_types in zip(titles, endpoints, strict=True):
+        print(f"  {title}:")
+        _print_names_and_types(names_and_types)
+    return 0
+
+
+# --- parser --------------------------------------------------------------------------------
+
+
+def add_parser(subparsers: Any) -> None:
+    """`ros2 node` and its verbs."""
+    command = subparsers.add_parser("node", help="Various node related sub-commands")
+    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
+    verbs.required = True
+
+    p = verbs.add_parser("info", help="Output information about a node")
+    graph.add_strategy_arguments(p)
+    p.add_argument("node_name", help="Node name to request information")
+    p.add_argument(
+        "--include-hidden",
+        action="store_true",
+        help="Display hidden topics, services, and actions as well",
+    )
+    p.set_defaults(handler=_info)
+
+    p = verbs.add_parser("list", help="Output a list of available nodes")
+    graph.add_strategy_arguments(p)
+    p.add_argument("-a", "--all", action="store_true", help="Display all nodes even hidden ones")
+    p.add_argument(
+        "-c",
+        "--count-nodes",
+        action="store_true",
+        help="Only display the number of nodes discovered",
+    )
+    p.set_defaults(handler=_list)

@@ -1,0 +1,272 @@
+"""`ros2 param list | get | set`, through the rcl_interfaces services of the target node.
+
+As ros2param: the node is looked up in the graph first (`Node not found`), then its parameter
+services get 5 s to show up, then one request each; set guesses the value's type from YAML with
+rclpy's get_parameter_value, the function ros2param uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType
+from rclpy.node import Node
+from rclpy.parameter import get_parameter_value
+from rclpy.parameter_client import AsyncParameterClient
+
+from . import graph
+from .node import (
+    NodeName,
+    absolute_node_name,
+    node_names,
+    settled,
+    wait_for_node,
+)
+
+SERVICE_TIMEOUT_S = 5.0
+
+_TYPE_STRINGS = {
+    ParameterType.PARAMETER_BOOL: "boolean",
+    ParameterType.PARAMETER_INTEGER: "integer",
+    ParameterType.PARAMETER_DOUBLE: "double",
+    ParameterType.PARAMETER_STRING: "string",
+    ParameterType.PARAMETER_BYTE_ARRAY: "byte array",
+    ParameterType.PARAMETER_BOOL_ARRAY: "boolean array",
+    ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
+    ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+    ParameterType.PARAMETER_STRING_ARRAY: "string array",
+    ParameterType.PARAMETER_NOT_SET: "not set",
+}
+
+
+def _client(node: Node, node_name: str) -> AsyncParameterClient:
+    """A parameter client whose services are up, with ros2param's error when they are not."""
+    client = AsyncParameterClient(node, node_name)
+    if not client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S):
+        raise RuntimeError(
+            f"Wait for service timed out waiting for parameter services for node {node_name}"
+        )
+    return client
+
+
+def _call(node: Node, node_name: str, future: Any) -> Any:
+    rclpy.spin_until_future_complete(node, future)
+    response = future.result()
+    if response is None:
+        raise RuntimeError(
+            f"Exception while calling service of node {node_name}: {future.exception()}"
+        )
+    return response
+
+
+def _require_node(node: Node, args: argparse.Namespace) -> None:
+    """Waits for the node asked for to be in the graph: ros2cli's spin and --timeout, plus the
+    time discovery from scratch may take (ros2cli's daemon has seen the node already)."""
+    full_name = absolute_node_name(args.node_name) or ""
+    timeout = args.spin_time + graph.SETTLE_CAP_S + args.timeout
+    if not wait_for_node(node, full_name, args.include_hidden_nodes, timeout):
+        raise RuntimeError("Node not found")
+
+
+# --- list ----------------------------------------------------------------------------------
+
+
+def _list(args: argparse.Namespace) -> int:
+    full_name = absolute_node_name(args.node_name)
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+        names = settled(
+            node,
+            lambda: sorted(node_names(node, args.include_hidden_nodes)),
+            args.spin_time,
+            ready=lambda found: full_name is None or full_name in {n.full_name for n in found},
+        )
+        if full_name:
+            names = [n for n in names if n.full_name == full_name]
+            if not names:
+                raise RuntimeError("Node not found")
+        regex = re.compile(args.filter[0]) if args.filter is not None else None
+
+        futures: dict[NodeName, Any] = {}
+        for name in names:
+            client = AsyncParameterClient(node, name.full_name)
+            if not client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S):
+                futures[name] = None
+                continue
+            future = client.list_parameters(prefixes=args.param_prefixes)
+            rclpy.spin_until_future_complete(node, future)
+            futures[name] = future
+
+        for name in sorted(futures):
+            future = futures[name]
+            if future is None:
+                print(  # ros2param prints the NodeName tuple here
+                    f"Wait for service timed out waiting for parameter services for node {name}"
+                )
+                continue
+            if future.result() is None:
+                print(
+                    f"Exception while calling service of node '{name.full_name}': "
+                    f"{future.exception()}",
+                    file=sys.stderr,
+                )
+                continue
+            sorted_names = sorted(future.result().result.names)
+            if regex is not None:
+                sorted_names = [n for n in sorted_names if regex.match(n)]
+            if not args.node_name and sorted_names:
+                print(f"{name.full_name}:")
+            types: dict[str, str] = {}
+            if args.param_type:
+                client = _client(node, name.full_name)
+                response = _call(node, name.full_name, client.describe_parameters(sorted_names))
+                types = {d.name: _TYPE_STRINGS[d.type] for d in response.descriptors}
+            for parameter in sorted_names:
+                if args.param_type:
+                    print(f"  {parameter} (type: {types[parameter]})")
+                else:
+                    print(f"  {parameter}")
+    return 0
+
+
+# --- get -----------------------------------------------------------------------------------
+
+
+def _label_and_value(pvalue: Any) -> tuple[str, Any]:
+    """ros2param get's label for the value's type, and the value as it prints it."""
+    kinds = {
+        ParameterType.PARAMETER_BOOL: ("Boolean value is:", lambda v: v.bool_value),
+        ParameterType.PARAMETER_INTEGER: ("Integer value is:", lambda v: v.integer_value),
+        ParameterType.PARAMETER_DOUBLE: ("Double value is:", lambda v: v.double_value),
+        ParameterType.PARAMETER_STRING: ("String value is:", lambda v: v.string_value),
+        ParameterType.PARAMETER_BYTE_ARRAY: ("Byte values are:", lambda v: v.byte_array_value),
+        ParameterType.PARAMETER_BOOL_ARRAY: (
+            "Boolean values are:",
+            lambda v: v.bool_array_value,
+        ),
+        ParameterType.PARAMETER_INTEGER_ARRAY: (
+            "Integer values are:",
+            lambda v: v.integer_array_value.tolist(),
+        ),
+        ParameterType.PARAMETER_DOUBLE_ARRAY: (
+            "Double values are:",
+            lambda v: v.double_array_value.tolist(),
+        ),
+        ParameterType.PARAMETER_STRING_ARRAY: (
+            "String values are:",
+            lambda v: v.string_array_value,
+        ),
+        ParameterType.PARAMETER_NOT_SET: ("Parameter not set.", lambda v: None),
+    }
+    if pvalue.type not in kinds:
+        raise RuntimeError(f"Unknown parameter type '{pvalue.type}'")
+    label, value = kinds[pvalue.type]
+    return label, value(pvalue)
+
+
+def _get(args: argparse.Namespace) -> int:
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+        _require_node(node, args)
+        client = _client(node, args.node_name)  # as given: ros2param's messages show it so
+        response = _call(node, args.node_name, client.get_parameters([args.parameter_name]))
+    if not response.values:
+        raise RuntimeError("Parameter not set")
+    label, value = _label_and_value(response.values[0])
+    if args.hide_type:
+        print(value)
+    elif value is not None:
+        print(label, value)
+    else:
+        print(label)
+    return 0
+
+
+# --- set -----------------------------------------------------------------------------------
+
+
+def _set(args: argparse.Namespace) -> int:
+    parameter = ParameterMsg(name=args.parameter_name, value=get_parameter_value(args.value))
+    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+        _require_node(node, args)
+        client = _client(node, args.node_name)  # as given: ros2param's messages show it so
+        response = _call(node, args.node_name, client.set_parameters([parameter]))
+    if len(response.results) != 1:
+        raise RuntimeError(f"Expected one result, got {len(response.results)}")
+    result = response.results[0]
+    if result.successful:
+        print("Set parameter successful" + (f": {result.reason}" if result.reason else ""))
+    else:
+        print(
+            "Setting parameter failed" + (f": {result.reason}" if result.reason else ""),
+            file=sys.stderr,
+        )
+    return 0
+
+
+# --- parser --------------------------------------------------------------------------------
+
+
+def _add_node_arguments(p: argparse.ArgumentParser) -> None:
+    graph.add_strategy_arguments(p)
+    p.add_argument("node_name", help="Name of the ROS node")
+    p.add_argument(
+        "--include-hidden-nodes", action="store_true", help="Consider hidden nodes as well"
+    )
+
+
+def _add_timeout(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--timeout",
+        metavar="N",
+        type=int,
+        default=1,
+        help="Wait for N seconds until node becomes available (default %(default)s sec)",
+    )
+
+
+def add_parser(subparsers: Any) -> None:
+    """`ros2 param` and its verbs."""
+    command = subparsers.add_parser("param", help="Various param related sub-commands")
+    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
+    verbs.required = True
+
+    p = verbs.add_parser("get", help="Get parameter")
+    _add_node_arguments(p)
+    p.add_argument("parameter_name", help="Name of the parameter")
+    p.add_argument("--hide-type", action="store_true", help="Hide the type information")
+    _add_timeout(p)
+    p.set_defaults(handler=_get)
+
+    p = verbs.add_parser("list", help="Output a list of available parameters")
+    graph.add_strategy_arguments(p)
+    p.add_argument("node_name", nargs="?", help="Name of the ROS node")
+    p.add_argument(
+        "--filter",
+        nargs=1,
+        help="Only parameters matching the regex expression will be showed. Supports `re` "
+        "regex syntax.",
+    )
+    p.add_argument(
+        "--include-hidden-nodes", action="store_true", help="Consider hidden nodes as well"
+    )
+    p.add_argument(
+        "--param-prefixes",
+        nargs="+",
+        default=[],
+        help="Only list parameters with the provided prefixes",
+    )
+    p.add_argument(
+        "--param-type", action="store_true", help="Print parameter types with parameter names"
+    )
+    p.set_defaults(handler=_list)
+
+    p = verbs.add_parser("set", help="Set parameter")
+    _add_node_arguments(p)
+    p.add_argument("parameter_name", help="Name of the parameter")
+    p.add_argument("value", help="Value of the parameter")
+    _add_timeout(p)
+    p.set_defaults(handler=_set)

@@ -1,0 +1,612 @@
+"""`ros2 bag play`: republishes a bag's recorded CDR bytes with rosbag2 Jazzy's options and timing.
+
+The bag (a folder with metadata.yaml, or one .mcap file) is read with the `mcap` library and
+nothing is decoded: each message goes out as the raw bytes it was recorded with
+(`Publisher.publish(bytes)`). Topics, types and the recorded publishers' QoS come from
+metadata.yaml when the folder has one (as rosbag2's reader does), otherwise from the MCAP
+channels' `offered_qos_profiles` metadata. Each topic is offered rosbag2's QoS
+(`adapt_offer_to_recorded_offers`): the recorded offer, keep-last 10, when every recorded
+publisher offered the same compatibility policies, rclcpp's default profile when they differ or
+nothing was recorded, and `--qos-profile-overrides-path` wins over both.
+
+Timing follows rosbag2's player clock: it starts at the bag's starting time (plus
+`--start-offset`) when playback starts, runs at `--rate` on the monotonic clock, and each message
+is published when the clock reaches its recorded log time, each one scheduled from the same
+origin so that no sleep error accumulates. `--clock` publishes that clock on /clock on a wall
+timer; `--loop` jumps it back to the start after the last message.
+
+One deliberate difference: rosbag2 starts publishing at once, so a subscriber that only creates
+its subscription once it sees the player's topics (`ros2 topic echo`, `ros2 bag record`, both
+polling the graph) loses the first volatile messages. Before the first message this player
+waits until every topic has a matched subscription and every subscription the graph shows on
+its topics is matched, or else until discovery has run MATCH_WAIT_S (ros2lite's discovery
+time, as in `graph`) and the graph (nodes, subscriptions) has stayed unchanged for
+graph.SETTLE_S; at most PENDING_MATCH_CAP_S in all. A player nobody listens to thus starts after
+about MATCH_WAIT_S; on a loaded machine a fresh subscriber can take longer than that to appear,
+and `--delay` (rosbag2's own answer) gives it more time. For the same reason it waits, at most
+ACK_WAIT_S, for reliable subscribers to acknowledge the last messages before the publishers are
+destroyed at the end (rosbag2 only with --wait-for-all-acked).
+
+SIGINT and SIGTERM stop playback ("Stopping playback.", as rosbag2) and the verb returns 0,
+which is what ros2bag's play verb does too: it swallows the KeyboardInterrupt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+import time
+from collections.abc import Callable, Generator
+from contextlib import closing
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import yaml
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Schema
+from rclpy.duration import Duration, Infinite
+from rclpy.expand_topic_name import expand_topic_name
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import (
+    InvalidQoSProfileException,
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSLivelinessPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+
+from . import bag, graph
+
+NODE_NAME = "rosbag2_player"
+DEFAULT_DEPTH = 10  # rmw_qos_profile_default's depth: rosbag2's default_history()
+MATCH_WAIT_S = graph.DEFAULT_SPIN_TIME
+PENDING_MATCH_CAP_S = 3.0
+ACK_WAIT_S = 1.0
+TICK_S = 0.05  # longest sleep between checks for a stop request
+CLOCK_TOPIC = "/clock"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+INT64_MAX = (1 << 63) - 1
+# Fast DDS's and Connext's "infinite" of Foxy-era bags, which rosbag2 reads as infinite (qos.cpp)
+_FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
+
+
+def _log(level: str, text: str, logger: str = NODE_NAME) -> None:
+    """A line to stderr in rclcpp's console format, as rosbag2's player logs."""
+    print(f"[{level}] [{time.time():.9f}] [{logger}]: {text}", file=sys.stderr, flush=True)
+
+
+# --- argument types (ros2bag's validators, with their error texts) ----------------------------
+
+
+def check_positive_float(value: str) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value} is not the valid type (float)") from None
+    if number <= 0.0:
+        raise argparse.ArgumentTypeError(f"{value} is not in the valid range (> 0.0)")
+    return number
+
+
+def check_not_negative_float(value: str) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value} is not the valid type (float)") from None
+    if number < 0.0:
+        raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
+    return number
+
+
+def positive_float(arg: str) -> float:
+    """play.py's own validator: a ValueError, so argparse says `invalid positive_float value`."""
+    value = float(arg)
+    if value <= 0:
+        raise ValueError(f"Value {value} is less than or equal to zero.")
+    return value
+
+
+# --- QoS -----------------------------------------------------------------------------------
+
+
+def _policy(enum: Any, value: Any) -> Any:
+    """A policy from metadata: a name (version 9) or the rmw enum's integer (older bags)."""
+    if isinstance(value, int):
+        return enum(value)
+    return enum(enum.get_from_short_key(str(value)))
+
+
+def _recorded_duration(value: Any) -> Duration:
+    if not value:
+        return Duration()
+    sec, nsec = int(value.get("sec", 0)), int(value.get("nsec", 0))
+    if (sec, nsec) in _FOXY_INFINITE:
+        return Infinite
+    return Duration(nanoseconds=min(sec * 1_000_000_000 + nsec, INT64_MAX))
+
+
+def recorded_offer(entry: dict[str, Any]) -> QoSProfile:
+    """One offered_qos_profiles entry as a profile; history is irrelevant to playback."""
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_LAST,
+        depth=DEFAULT_DEPTH,
+        reliability=_policy(QoSReliabilityPolicy, entry.get("reliability", "reliable")),
+        durability=_policy(QoSDurabilityPolicy, entry.get("durability", "volatile")),
+        deadline=_recorded_duration(entry.get("deadline")),
+        lifespan=_recorded_duration(entry.get("lifespan")),
+        liveliness=_policy(QoSLivelinessPolicy, entry.get("liveliness", "system_default")),
+        liveliness_lease_duration=_recorded_duration(entry.get("liveliness_lease_duration")),
+        avoid_ros_namespace_conventions=bool(entry.get("avoid_ros_namespace_conventions", False)),
+    )
+
+
+def parse_offers(value: Any) -> list[QoSProfile]:
+    """offered_qos_profiles as metadata.yaml (a list) or an MCAP channel (a YAML string) has it."""
+    if isinstance(value, str):
+        value = yaml.safe_load(value) if value.strip() else []
+    return [recorded_offer(entry) for entry in value or []]
+
+
+def _same_compatibility(a: QoSProfile, b: QoSProfile) -> bool:
+    """rosbag2's all_profiles_effectively_same: history and lifespan do not count."""
+    return (
+        a.reliability == b.reliability
+        and a.durability == b.durability
+        and a.deadline == b.deadline
+        and a.liveliness == b.liveliness
+        and a.liveliness_lease_duration == b.liveliness_lease_duration
+    )
+
+
+def offer_for_topic(
+    topic: str, offers: list[QoSProfile], overrides: dict[str, QoSProfile]
+) -> QoSProfile:
+    """rosbag2's publisher_qos_for_topic: the override, else the adapted recorded offer."""
+    if topic in overrides:
+        _log("INFO", f"Overriding QoS profile for topic {topic}")
+        return overrides[topic]
+    if not offers:
+        return QoSProfile(depth=DEFAULT_DEPTH)
+    if all(_same_compatibility(offers[0], o) for o in offers[1:]):
+        return offers[0]  # recorded_offer already has rosbag2's default history
+    _log(
+        "WARN",
+        f"Not all original publishers on topic {topic} offered the same QoS profiles. Rosbag2 "
+        "cannot yet choose an adapted profile to offer for this mixed case. Falling back to the "
+        "rosbag2_storage default publisher offer.",
+        logger="rosbag2_storage",
+    )
+    return QoSProfile(depth=DEFAULT_DEPTH)
+
+
+def _override_duration(value: Any) -> Duration:
+    """ros2bag's dict_to_duration, with its errors."""
+    if not value:
+        return Duration()
+    try:
+        duration = Duration(seconds=value["sec"], nanoseconds=value["nsec"])
+    except KeyError:
+        raise ValueError(
+            "Time overrides must include both seconds (sec) and nanoseconds (nsec)."
+        ) from None
+    if duration < Duration(seconds=0):
+        raise ValueError("Time duration may not be a negative value.")
+    return duration
+
+
+_OVERRIDE_POLICIES = {
+    "history": QoSHistoryPolicy,
+    "reliability": QoSReliabilityPolicy,
+    "durability": QoSDurabilityPolicy,
+    "liveliness": QoSLivelinessPolicy,
+}
+
+
+def qos_overrides(data: Any) -> dict[str, QoSProfile]:
+    """ros2bag's convert_yaml_to_qos_profile: `topic: {policy: value}` as profiles."""
+    profiles = {}
+    for topic, entry in (data or {}).items():
+        kwargs: dict[str, Any] = {}
+        for key, value in (entry or {}).items():
+            if key in ("deadline", "lifespan", "liveliness_lease_duration"):
+                kwargs[key] = _override_duration(value)
+            elif key in _OVERRIDE_POLICIES:
+                try:
+                    kwargs[key] = _OVERRIDE_POLICIES[key].get_from_short_key(str(value))
+                except KeyError:
+                    raise ValueError(f"Invalid value `{value}` for QoS policy `{key}`.") from None
+            elif key in ("depth", "avoid_ros_namespace_conventions"):
+                if value < 0:
+                    raise ValueError(f"`{key}` may not be a negative value.")
+                kwargs[key] = value
+            else:
+                raise ValueError(f"Unexpected key `{key}` for QoS profile.")
+        profiles[topic] = QoSProfile(**kwargs)
+    return profiles
+
+
+# --- the bag -------------------------------------------------------------------------------
+
+
+@dataclass
+class BagTopic:
+    name: str
+    type: str
+    offers: list[QoSProfile] = field(default_factory=list)
+
+
+@dataclass
+class Bag:
+    """What playback needs: the files in order, the topics and the starting time."""
+
+    files: list[Path]
+    topics: dict[str, BagTopic]
+    starting_time: int | None  # nanoseconds; None: the first message's log time
+
+
+def _is_mcap(path: Path) -> bool:
+    with path.open("rb") as handle:
+        return handle.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
+def _open_folder(folder: Path) -> Bag:
+    meta = yaml.safe_load((folder / "metadata.yaml").read_text())
+    info = (meta or {}).get("rosbag2_bagfile_information")
+    if not isinstance(info, dict):
+        raise RuntimeError(f"{folder / 'metadata.yaml'} is not a rosbag2 metadata file")
+    storage = info.get("storage_identifier", "")
+    if storage != "mcap":
+        raise RuntimeError(f"Storage '{storage}' is not available: ros2lite plays mcap bags")
+    if info.get("compression_format"):
+        raise RuntimeError(
+            f"Compressed bags ({info['compression_format']}) are not supported by ros2lite"
+        )
+    base = folder if int(info.get("version", 9)) >= 4 else folder.parent
+    files = [base / name for name in info.get("relative_file_paths") or []]
+    for path in files:
+        if not path.is_file():
+            raise RuntimeError(f"Bag file '{path}' listed in metadata.yaml does not exist")
+    topics = {}
+    for entry in info.get("topics_with_message_count") or []:
+        meta_topic = entry["topic_metadata"]
+        topics[meta_topic["name"]] = BagTopic(
+            meta_topic["name"],
+            meta_topic["type"],
+            parse_offers(meta_topic.get("offered_qos_profiles")),
+        )
+    if not topics:
+        _log("WARN", "No topics were listed in metadata.", logger="rosbag2_cpp")
+    start = (info.get("starting_time") or {}).get("nanoseconds_since_epoch")
+    return Bag(files, topics, None if start is None else int(start))
+
+
+def _bag_topic(schema: Schema | None, channel: Channel) -> BagTopic:
+    return BagTopic(
+        channel.topic,
+        schema.name if schema else "",
+        parse_offers(channel.metadata.get("offered_qos_profiles", "")),
+    )
+
+
+def _open_file(path: Path) -> Bag:
+    """Topics from the MCAP summary; a file without one (not closed) is read through once."""
+    with path.open("rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        if summary is not None:
+            topics = {
+                c.topic: _bag_topic(summary.schemas.get(c.schema_id), c)
+                for c in summary.channels.values()
+            }
+            stats = summary.statistics
+            start = stats.message_start_time if stats and stats.message_count else None
+            return Bag([path], topics, start)
+        topics, first = {}, None
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                topics.setdefault(channel.topic, _bag_topic(schema, channel))
+                first = message.log_time if first is None else min(first, message.log_time)
+        except McapError:  # cut short: play what is there
+            pass
+        return Bag([path], topics, first)
+
+
+def open_bag(bag_path: str) -> Bag:
+    """A bag folder (metadata.yaml) or a single .mcap file, as rosbag2's reader opens them."""
+    path = Path(bag_path)
+    if path.is_dir() and (path / "metadata.yaml").is_file():
+        return _open_folder(path)
+    if path.is_file() and _is_mcap(path):
+        return _open_file(path)
+    why = "a folder without metadata.yaml" if path.is_dir() else "not an MCAP file"
+    raise RuntimeError(
+        f"[ERROR] [ros2bag]: No storage could be initialized from the inputs: '{path}' is {why}"
+    )
+
+
+def _messages(
+    bag: Bag, topics: set[str], start: int | None
+) -> Generator[tuple[str, int, bytes], None, None]:
+    """(topic, log time, CDR bytes) in log-time order, file after file as rosbag2 reads them."""
+    if not topics:
+        return
+    for path in bag.files:
+        with path.open("rb") as handle:
+            reader = make_reader(handle)
+            try:
+                for _, channel, message in reader.iter_messages(
+                    topics=sorted(topics), start_time=start, log_time_order=True
+                ):
+                    yield channel.topic, message.log_time, message.data
+            except McapError as e:
+                _log("ERROR", f"Failed to play: {path}: {e}")
+
+
+# --- playback ------------------------------------------------------------------------------
+
+
+def allow_topic(name: str, args: argparse.Namespace, wanted: list[str]) -> bool:
+    """rosbag2's allow_topic: exclusions first, then --topics or a full --regex match."""
+    if args.clock and name == CLOCK_TOPIC:
+        return False
+    if args.exclude_regex and re.fullmatch(args.exclude_regex, name):
+        return False
+    if not wanted and not args.regex:
+        return True
+    if name in wanted:
+        return True
+    return bool(args.regex) and re.fullmatch(args.regex, name) is not None
+
+
+def _expand(node: Node, topic: str) -> str:
+    try:
+        return expand_topic_name(topic, node.get_name(), node.get_namespace())
+    except ValueError:
+        return topic
+
+
+class Player:
+    """Publishers for the selected topics, the player clock and the stop flag."""
+
+    def __init__(
+        self,
+        node: Node,
+        bag: Bag,
+        args: argparse.Namespace,
+        overrides: dict[str, QoSProfile],
+    ) -> None:
+        self.node, self.bag, self.args = node, bag, args
+        self.rate: float = args.rate
+        self.stopped = False
+        self.publishers: dict[str, Publisher] = {}
+        self.clock_publisher: Publisher | None = None
+        self.clock_period = 1.0 / args.clock if args.clock else 0.0
+        self.next_clock = 0.0
+        wanted = [_expand(node, t) for t in args.topics]
+        _log("INFO", f"Set rate to {self.rate:g}")
+        if args.clock:
+            from rosgraph_msgs.msg import Clock
+
+            self.clock_msg = Clock()
+            clock_qos = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.BEST_EFFORT)
+            self.clock_publisher = node.create_publisher(Clock, CLOCK_TOPIC, clock_qos)
+        for topic in bag.topics.values():
+            if not allow_topic(topic.name, args, wanted):
+                continue
+            qos = offer_for_topic(topic.name, topic.offers, overrides)
+            try:
+                cls = graph.message_class(topic.type)
+                self.publishers[topic.name] = node.create_publisher(cls, topic.name, qos)
+            except Exception as e:  # rosbag2 warns and plays the other topics
+                _log("WARN", f"Ignoring a topic '{topic.name}', reason: {e}.")
+
+    # clock
+
+    def _publish_clock(self, now_ns: int) -> None:
+        """/clock at its wall-clock period, showing the player time `now_ns`."""
+        if self.clock_publisher is None or time.monotonic() < self.next_clock:
+            return
+        self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = divmod(now_ns, 1_000_000_000)
+        self.clock_publisher.publish(self.clock_msg)
+        self.next_clock = max(self.next_clock + self.clock_period, time.monotonic())
+
+    def _wait(self, seconds: float, player_time: Callable[[], int]) -> None:
+        """Sleeps `seconds` in short steps, publishing /clock, until done or stopped."""
+        end = time.monotonic() + seconds
+        while not self.stopped and (left := end - time.monotonic()) > 0:
+            self._publish_clock(player_time())
+            step = min(left, TICK_S)
+            if self.clock_publisher is not None:
+                step = min(step, max(self.next_clock - time.monotonic(), 0.0))
+            time.sleep(step)
+
+    # phases
+
+    def wait_for_subscribers(self, start_ns: int) -> None:
+        """Until every topic has subscriptions, all matched, or discovery has settled."""
+        began = changed_at = time.monotonic()
+        last: Any = None
+        while not self.stopped:
+            counts = [
+                (pub.get_subscription_count(), self.node.count_subscribers(topic))
+                for topic, pub in self.publishers.items()
+            ]
+            if all(matched > 0 and matched >= known for matched, known in counts):
+                return
+            now = time.monotonic()
+            state = (counts, sorted(self.node.get_node_names_and_namespaces()))
+            if state != last:
+                last, changed_at = state, now
+            pending = any(matched < known for matched, known in counts)
+            settled = now - began >= MATCH_WAIT_S and now - changed_at >= graph.SETTLE_S
+            if (settled and not pending) or now - began >= PENDING_MATCH_CAP_S:
+                return
+            self._wait(0.02, lambda: start_ns)
+
+    def play_once(self, start_ns: int) -> int:
+        """One pass through the bag, from the player clock's origin `start_ns`; the number of
+        messages published."""
+        origin, published = time.monotonic_ns(), 0
+
+        def player_time() -> int:
+            return start_ns + int((time.monotonic_ns() - origin) * self.rate)
+
+        for topic, log_time, data in _messages(self.bag, set(self.publishers), start_ns):
+            due_ns = origin + (log_time - start_ns) / self.rate
+            if (wait_s := (due_ns - time.monotonic_ns()) / 1e9) > 0:
+                self._wait(wait_s, player_time)
+            if self.stopped:
+                break
+            self._publish_clock(player_time())
+            self.publishers[topic].publish(data)
+            published += 1
+        return published
+
+    def wait_for_acks(self) -> None:
+        deadline = time.monotonic() + ACK_WAIT_S
+        for pub in self.publishers.values():
+            if pub.qos_profile.reliability != QoSReliabilityPolicy.RELIABLE:
+                continue
+            left = deadline - time.monotonic()
+            if left <= 0 or self.stopped:
+                return
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+    def run(self) -> None:
+        start_ns = self.bag.starting_time
+        if start_ns is None:  # metadata without it: the first message's time
+            with closing(_messages(self.bag, set(self.publishers), None)) as messages:
+                start_ns = next((t for _, t, _ in messages), 0)
+        start_ns += int(self.args.start_offset * 1e9)
+        self.wait_for_subscribers(start_ns)
+        _log("INFO", "Playback until timestamp: -1")
+        while not self.stopped:
+            if self.args.delay > 0:
+                _log("INFO", f"Sleep {int(self.args.delay * 1e9)} ns")
+                self._wait(self.args.delay, lambda: start_ns)
+            if self.play_once(start_ns) == 0 and self.args.loop:
+                self._wait(TICK_S, lambda: start_ns)  # nothing to play: no busy loop
+            if not self.args.loop:
+                break
+        if self.stopped:
+            _log("INFO", "Stopping playback.")
+        else:
+            self.wait_for_acks()
+
+
+def _play(args: argparse.Namespace) -> int:
+    overrides: dict[str, QoSProfile] = {}
+    if args.qos_profile_overrides_path:
+        with args.qos_profile_overrides_path as handle:
+            data = yaml.safe_load(handle)
+        try:
+            overrides = qos_overrides(data)
+        except (InvalidQoSProfileException, ValueError) as e:
+            raise RuntimeError(f"[ERROR] [ros2bag]: {e}") from None
+    bag = open_bag(args.bag_path)
+    player: Player | None = None
+
+    def request_stop(signum: int, frame: FrameType | None) -> None:
+        if player is not None:
+            player.stopped = True
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    with graph.cli_node(NODE_NAME, signal_handlers=False) as node:
+        player = Player(node, bag, args, overrides)
+        player.run()
+    return 0
+
+
+# --- parser --------------------------------------------------------------------------------
+
+
+def add_parser(verbs: Any) -> None:
+    """`ros2 bag play`, with ros2bag's option names, help texts and defaults."""
+    p = verbs.add_parser("play", help="Play back ROS data from a bag")
+    bag.add_reader_arguments(p)
+    p.add_argument(
+        "--read-ahead-queue-size",
+        type=int,
+        default=1000,
+        help="size of message queue rosbag tries to hold in memory to help deterministic "
+        "playback. Larger size will result in larger memory needs but might prevent delay of "
+        "message playback.",
+    )
+    p.add_argument(
+        "-r",
+        "--rate",
+        type=check_positive_float,
+        default=1.0,
+        help="rate at which to play back messages. Valid range > 0.0.",
+    )
+    p.add_argument(
+        "--topics",
+        type=str,
+        default=[],
+        metavar="topic",
+        nargs="+",
+        help="Space-delimited list of topics to play.",
+    )
+    p.add_argument(
+        "-e",
+        "--regex",
+        default="",
+        help="Play only topics and services matches with regular expression.",
+    )
+    p.add_argument(
+        "-x",
+        "--exclude-regex",
+        default="",
+        help="regular expressions to exclude topics and services from replay.",
+    )
+    p.add_argument(
+        "--qos-profile-overrides-path",
+        type=argparse.FileType("r"),
+        help="Path to a yaml file defining overrides of the QoS profile for specific topics.",
+    )
+    p.add_argument(
+        "-l",
+        "--loop",
+        action="store_true",
+        help="enables loop playback when playing a bagfile: it starts back at the beginning on "
+        "reaching the end and plays indefinitely.",
+    )
+    p.add_argument(
+        "--clock",
+        type=positive_float,
+        nargs="?",
+        const=40,
+        default=0,
+        help="Publish to /clock at a specific frequency in Hz, to act as a ROS Time Source. "
+        "Value must be positive. Defaults to not publishing.If specified, /clock topic in the "
+        "bag file is excluded to publish.",
+    )
+    p.add_argument(
+        "-d",
+        "--delay",
+        type=positive_float,
+        default=0.0,
+        help="Sleep duration before play (each loop), in seconds. Negative durations invalid.",
+    )
+    p.add_argument(
+        "--disable-keyboard-controls",
+        action="store_true",
+        help="disables keyboard controls for playback",
+    )
+    p.add_argument(
+        "--start-offset",
+        type=check_not_negative_float,
+        default=0.0,
+        help="Start the playback player this many seconds into the bag file.",
+    )
+    p.set_defaults(handler=_play)
