@@ -138,8 +138,16 @@ def qos_fields(profile: QoSProfile) -> dict[str, Any]:
     }
 
 
+class _NoAliases(yaml.SafeDumper):
+    """A shared value is written out again, not as a `&id001` anchor (rosbag2 writes none)."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def _dump(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, width=sys.maxsize)
+    return yaml.dump(data, Dumper=_NoAliases, sort_keys=False, default_flow_style=False,
+                     width=sys.maxsize)  # fmt: skip
 
 
 def record_qos(offers: list[QoSProfile]) -> QoSProfile:
