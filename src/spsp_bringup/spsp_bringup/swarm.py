@@ -10,9 +10,11 @@ Each process starts with `ros2 run`, as a launch file would: the sim node, then
 `policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot
 (with `--processes P`: P `policy_container` processes, each hosting a group of robots; in
 real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`), and, with
---record, `ros2 bag record -a`. Episode results are printed as they come (from
-/swarm/episode). Ctrl-C (or the sim node finishing its episodes) stops every process with
-SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every child exited cleanly.
+--record, `ros2 bag record -a`. A container's node is `policy_container_<first>_<last>` (of
+its robots' ids), where its `weights` can be set while the swarm runs. Episode results are
+printed as they come (from /swarm/episode). Ctrl-C (or the sim node finishing its episodes)
+stops every process with SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every
+child exited cleanly.
 """
 
 from __future__ import annotations
@@ -88,8 +90,15 @@ def plan_policies(
         )) for i in range(robots)]  # fmt: skip
     return [Child(f"robots_{g[0]}-{g[-1]}", ros2_run(
         "spsp_policy", "policy_container", "-p", f"robot_ids:=[{', '.join(map(str, g))}]",
-        "-p", f"weights:={weights}", *extra,
+        "-p", f"weights:={weights}", *extra, "-r", f"policy_container:__node:={container(g)}",
     )) for g in robot_groups(robots, processes)]  # fmt: skip
+
+
+def container(group: list[int]) -> str:
+    """The node name of the container of `group`: its own, so that `ros2 param set
+    /policy_container_0_49 weights ...` reaches one process (a node-targeted remap: the hosted
+    robots' nodes keep theirs)."""
+    return f"policy_container_{group[0]}_{group[-1]}"
 
 
 def plan_bridge(args: argparse.Namespace) -> list[Child]:

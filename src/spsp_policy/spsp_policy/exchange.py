@@ -28,6 +28,8 @@ A `deferred` exchange computes nothing itself: a round whose vectors are in beco
 (`spsp_policy.deployment.BatchedBrains`), then hands back the result with `resolve`. That is how
 one process runs many robots (`spsp_policy.nodes.policy_container`); the robots' vectors and
 commands are the same as when each computes its own.
+
+`use` gives the exchange another robot brain (a new policy file) between two ticks.
 """
 
 from __future__ import annotations
@@ -177,12 +179,7 @@ class Exchange:
         and, if computed already (with other robots' in one pass), its encoder output."""
         if not self.wants(tick):
             return []
-        events: list[Event] = []
-        while self.pending is not None:  # finished here and now, deferred or not
-            if self.request is not None:
-                events += self._resolve_now()
-            else:
-                events += self._advance(deadline_passed=True, now=True)
+        events = self.finish()
         self.last_tick = tick
         if perception is None:
             return events  # not (or no longer) among the live robots
@@ -191,6 +188,32 @@ class Exchange:
         self.pending = PendingTick(tick, 0, message, perception, self.clock())
         factors = {k: v for k, v in encoded.items() if k != "message"}
         return [*events, self._vector(tick, 0, message, factors), *self._advance()]
+
+    def finish(self) -> list[Event]:
+        """Complete the tick in progress now, deferred or not, without the vectors still
+        missing: newer states (or a new policy, `use`) are its deadline."""
+        events: list[Event] = []
+        while self.pending is not None:
+            if self.request is not None:
+                events += self._resolve_now()
+            else:
+                events += self._advance(deadline_passed=True, now=True)
+        return events
+
+    def use(self, brain: RobotBrain) -> None:
+        """Compute with `brain` (a new policy: `ros2 param set ... weights`) from the next tick
+        on. Only between ticks (`finish` first), so that no tick mixes two networks' rounds.
+        The neighbours' vectors already stored stay (they are the neighbours' whichever network
+        made them), unless the new network exchanges vectors of another size: they would not
+        stack with its own, so they are dropped."""
+        if self.pending is not None:
+            raise RuntimeError("use() while a tick is in progress: finish() it first")
+        self.brain, self.size = brain, brain.net.config.hidden
+        self.inbox = {k: v for k, v in self.inbox.items() if v.shape[-1] == self.size}
+        self.stored = {}
+        for tick, round_, _ in self.inbox:
+            self.stored[(tick, round_)] = self.stored.get((tick, round_), 0) + 1
+        self.latest = {k: (t, v) for k, (t, v) in self.latest.items() if v.shape[-1] == self.size}
 
     def receive(self, tick: int, round_: int, sender: int, values: Sequence[float]) -> list[Event]:
         """A neighbour's vector of (`tick`, `round_`); the rounds it completes."""

@@ -16,6 +16,13 @@ N x (N - 1).
 
 One process per robot stays the way to run real robots (each has its own computer); for
 simulation, `ros2 run spsp_bringup swarm --processes P` splits the robots over P containers.
+
+The robots share one network, so `weights` is live on the container node (the launcher names
+each `policy_container_<first>_<last>`): `ros2 param set /policy_container_0_49 weights
+new.safetensors` swaps the network of all its robots at the same tick start, with the checks of
+`policy_node.LiveWeights`. Set on a hosted robot's node, it is refused with a reason that names
+the container; after a swap the container sets its robots' `weights` to the new file, so
+`ros2 param get /robot_7/policy weights` says what robot 7 runs.
 """
 
 from __future__ import annotations
@@ -30,8 +37,11 @@ from spsp_policy.exchange import Vector
 from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.nodes.policy_node import (
     POLICY_PARAMETERS,
+    LiveWeights,
     PolicyNode,
+    PolicySwap,
     declare_policy_parameters,
+    fixed,
     learner_role,
     live_learners,
     run_policy_process,
@@ -49,7 +59,8 @@ class PolicyContainer(Node):
 
     def __init__(self) -> None:
         super().__init__("policy_container")
-        self.declare_parameter("robot_ids", Parameter.Type.INTEGER_ARRAY)
+        self.declare_parameter("robot_ids", Parameter.Type.INTEGER_ARRAY,
+                               fixed("the robots it hosts"))  # fmt: skip
         try:
             ids = self.get_parameter("robot_ids").value
         except Exception:  # rclpy raises when an array parameter was declared but not given
@@ -66,6 +77,7 @@ class PolicyContainer(Node):
             float(params.observation_radius), float(params.interaction_radius),
         )  # fmt: skip
         self.parameters = [Parameter(n, value=getattr(params, n)) for n in POLICY_PARAMETERS]
+        self.swapping = False  # setting the hosted robots' `weights` after a swap
         timeout = float(params.neighbour_timeout_s)
         self.entities_seen, self.entities_episode = False, 0
         self.landmarks: list[Landmark] = []
@@ -74,8 +86,11 @@ class PolicyContainer(Node):
         self.robots = {i: PolicyNode(host=self, robot_id=i) for i in ids}
         self.hosted = list(self.robots.values())  # `ros_node` spins and destroys them too
         self.remote_subs: dict[int, object] = {}
-        self.declare_parameter("stats_path", "")  # CPU by part, written at exit (benchmarks)
+        # CPU by part, written at exit (benchmarks)
+        self.declare_parameter("stats_path", "", fixed("where to write CPU use at exit"))
         self.stats_path = str(self.get_parameter("stats_path").value)
+        self.weights = LiveWeights(self, params.weights, self.net, record, params.role,
+                                   self.tick_in_progress)  # fmt: skip
         self.cpu = CpuAccount()
         if self.stats_path:
             self.account()
@@ -90,12 +105,16 @@ class PolicyContainer(Node):
         for kind, name in (("states", "on_states"), ("vectors", "on_remote_vector"),
                            ("timer", "on_timer"), ("entities", "on_entities")):  # fmt: skip
             setattr(self, name, cpu.wrap(kind, getattr(self, name)))
-        for kind, name in (("observation", "perceive"), ("forward", "encode"),
-                           ("forward", "interact")):  # fmt: skip
-            setattr(self.batch, name, cpu.wrap(kind, getattr(self.batch, name)))
+        self.account_batch()
         for robot in self.robots.values():
             for name in ("publish_vector", "publish_command"):
                 setattr(robot, name, cpu.wrap("publish", getattr(robot, name)))
+
+    def account_batch(self) -> None:
+        """Count the batch's parts (again for each new policy's batch)."""
+        for kind, name in (("observation", "perceive"), ("forward", "encode"),
+                           ("forward", "interact")):  # fmt: skip
+            setattr(self.batch, name, self.cpu.wrap(kind, getattr(self.batch, name)))
 
     def write_stats(self) -> None:
         if self.stats_path:
@@ -131,6 +150,9 @@ class PolicyContainer(Node):
         if msg.episode != self.entities_episode:
             self.held_states = msg
             return
+        swap = self.weights.take()
+        if swap is not None:
+            self.swap_policy(msg.tick, swap)
         state, slot_ids = assemble_state(reports, self.landmarks, self.batch_role)
         perceptions = self.batch.perceive(state, slot_ids)
         perceived = {r.robot_id: perceptions[r.robot_id] for r in acting
@@ -141,6 +163,33 @@ class PolicyContainer(Node):
             robot.dispatch(robot.exchange.start_perceived(msg.tick, perceived.get(rid),
                                                           encoded.get(rid)))  # fmt: skip
         self.flush()
+
+    def tick_in_progress(self) -> int | None:
+        return max((t for r in self.robots.values() if (t := r.tick_in_progress()) is not None),
+                   default=None)  # fmt: skip
+
+    def swap_policy(self, tick: int, swap: PolicySwap) -> None:
+        """Every hosted robot runs the new network from `tick` on, all at once: the ticks
+        still in progress end first with the old one, then a new batch replaces the old."""
+        for robot in self.robots.values():
+            robot.dispatch(robot.exchange.finish())
+        self.flush()
+        old = self.batch
+        self.net = swap.net
+        self.batch = BatchedBrains(swap.net, list(self.robots), self.batch_role,
+                                   old.observation_radius, old.interaction_radius)  # fmt: skip
+        if self.stats_path:
+            self.account_batch()
+        for rid, robot in self.robots.items():
+            robot.brain = self.batch.brains[rid]
+            robot.exchange.use(robot.brain)
+        self.swapping = True  # their `weights` says what they run (refused to anyone else)
+        try:
+            for robot in self.robots.values():
+                robot.set_parameters([Parameter("weights", value=swap.path)])
+        finally:
+            self.swapping = False
+        self.get_logger().info(f"tick {tick}: robots {sorted(self.robots)} {swap.line}")
 
     def on_remote_vector(self, msg: SemanticVector) -> None:
         """A vector of another process's robot: checked and converted once, for all."""

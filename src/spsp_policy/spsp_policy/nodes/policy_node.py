@@ -18,6 +18,13 @@ semantic topic, so that a lockstep run starts with the whole swarm connected.
 The same class serves as one of many robots in a `policy_container` process (`host`): then its
 node keeps its own name, parameters and publishers, and the container does the rest for all
 its robots at once (states, entities, neighbours' vectors, the timer, the forward passes).
+
+`weights` is live (`LiveWeights`): `ros2 param set /robot_3/policy weights new.safetensors`
+loads and checks the file at once, refuses it with the reason if it cannot replace the running
+policy, and otherwise swaps it in at the next tick's start. The other parameters are read-only
+(the node reads them once): setting one is refused rather than accepted and ignored. A hosted
+robot's `weights` is refused too: its container's network is every hosted robot's, so it is set
+on the container.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import torch
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -58,6 +66,19 @@ POLICY_PARAMETERS = ("weights", "role", "observation_radius", "interaction_radiu
                      "neighbour_timeout_s", "previous_vectors")  # fmt: skip
 
 
+def fixed(description: str) -> ParameterDescriptor:
+    """A read-only parameter: the node reads it once, so a new value would be a silent lie."""
+    return ParameterDescriptor(
+        description=f"{description} (read-only: restart the node to change it)", read_only=True
+    )
+
+
+WEIGHTS = ParameterDescriptor(
+    description="the policy .safetensors file; set at run time, it replaces the running policy "
+    "from the next tick if it is a readable policy file of the same task"
+)
+
+
 @dataclass
 class PolicyParameters:
     """The policy parameters every robot's node has (a container's too)."""
@@ -72,12 +93,12 @@ class PolicyParameters:
 
 def declare_policy_parameters(node: Node) -> PolicyParameters:
     """Declare POLICY_PARAMETERS on `node` and read them."""
-    node.declare_parameter("weights", "")
-    node.declare_parameter("role", "")
-    node.declare_parameter("observation_radius", C.OBSERVATION_RADIUS)
-    node.declare_parameter("interaction_radius", C.INTERACTION_RADIUS)
-    node.declare_parameter("neighbour_timeout_s", 0.25)
-    node.declare_parameter("previous_vectors", False)
+    node.declare_parameter("weights", "", WEIGHTS)
+    node.declare_parameter("role", "", fixed("sheep or wolf; empty: the policy file's task's"))
+    node.declare_parameter("observation_radius", C.OBSERVATION_RADIUS, fixed("D_O"))
+    node.declare_parameter("interaction_radius", C.INTERACTION_RADIUS, fixed("D_I"))
+    node.declare_parameter("neighbour_timeout_s", 0.25, fixed("a round's wait for vectors"))
+    node.declare_parameter("previous_vectors", False, fixed("at that deadline: older vectors"))
     params = PolicyParameters(*(node.get_parameter(n).value for n in POLICY_PARAMETERS))
     if not params.weights:
         raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
@@ -93,6 +114,108 @@ def learner_role(record: dict, role: str) -> int:
     return ROLES[role]
 
 
+def task_of(record: dict) -> str | None:
+    return record.get("task", {}).get("name")
+
+
+@dataclass
+class PolicySwap:
+    """A policy file loaded and checked, to replace the running policy at the next tick."""
+
+    path: str
+    net: SwarmPolicy
+    record: dict
+    line: str = ""  # what the swap changes, for the log
+
+
+class LiveWeights:
+    """A node's live `weights` parameter (a policy node's, a container's).
+
+    A file set at run time is loaded and checked inside the parameter call, with the start-up
+    checks (readable, a valid policy file) and one more: the task of the running policy, so
+    the robots' role and the swarm they fit stay the same. A file that fails is refused with
+    the reason as the call's result, and the running policy goes on untouched. One that
+    passes waits (`take`) for the node's next tick start: a tick's rounds never mix two
+    networks. The call blocks the node while the file loads (10-20 ms for the shipped files)."""
+
+    def __init__(self, node: Node, path: str, net: SwarmPolicy, record: dict, role: str,
+                 in_progress: Callable[[], int | None]) -> None:  # fmt: skip
+        """`in_progress()`: the tick whose rounds the node is in, if any (for the log)."""
+        self.node, self.role, self.in_progress = node, role, in_progress
+        self.path, self.net, self.task = path, net, task_of(record)
+        self.learner_role = learner_role(record, role)
+        self.checked: PolicySwap | None = None  # passed the checks, not yet set by rclpy
+        self.pending: PolicySwap | None = None  # set: swapped in at the next tick start
+        node.add_on_set_parameters_callback(self.check)
+        node.add_post_set_parameters_callback(self.accept)
+
+    def running(self) -> str:
+        return f"{self.net.config.method} from {self.path}"
+
+    def load(self, path: str) -> PolicySwap:
+        """`path`'s policy if it can replace the running one; PolicyFileError says why not."""
+        if not path:
+            raise PolicyFileError("weights is empty: give a .safetensors policy")
+        net, record = load_policy(path)
+        task = task_of(record)
+        if task != self.task or learner_role(record, self.role) != self.learner_role:
+            raise PolicyFileError(
+                f"{path} was trained on the {task} task; this node runs a {self.task} policy "
+                f"for {ROLE_NAMES[self.learner_role]} robots"
+            )
+        return PolicySwap(path, net, record)
+
+    def check(self, params: list[Parameter]) -> SetParametersResult:
+        """rclpy's validation: the file of a new `weights` is loaded and checked here."""
+        for param in params:
+            if param.name != "weights":
+                continue
+            self.checked = None
+            try:
+                self.checked = self.load(str(param.value))
+            except Exception as err:  # a robot refuses a file it cannot run, whatever the cause
+                reason = str(err) if isinstance(err, PolicyFileError) else (
+                    f"{param.value}: cannot be loaded ({type(err).__name__}: {err})")  # fmt: skip
+                self.node.get_logger().warning(
+                    f"weights {param.value} refused: {reason}; {self.running()} runs on"
+                )
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def accept(self, params: list[Parameter]) -> None:
+        """rclpy set the parameter: the checked policy waits for the next tick start (a newer
+        one set before then replaces it)."""
+        swap = self.checked
+        if swap is None or not any(p.name == "weights" and p.value == swap.path for p in params):
+            return
+        self.pending, self.checked = swap, None
+        tick = self.in_progress()
+        self.node.get_logger().info(
+            f"weights {swap.path} accepted ({swap.net.config.method}): it runs from the next "
+            f"tick, in place of {self.running()}"
+            + (f" (which finishes tick {tick} first)" if tick is not None else "")
+        )
+
+    def take(self) -> PolicySwap | None:
+        """The accepted policy to swap in now (at a tick start), or None; from now on it is the
+        running one."""
+        swap, self.pending = self.pending, None
+        if swap is None:
+            return None
+        old, new = self.net, swap.net
+        swap.line = f"now running {new.config.method} from {swap.path} (was {self.running()})"
+        if (old.config.hidden, old.interaction_rounds) != (new.config.hidden,
+                                                            new.interaction_rounds):  # fmt: skip
+            swap.line += (
+                f"; it exchanges {new.config.hidden} values in {new.interaction_rounds} rounds, "
+                f"the old one {old.config.hidden} in {old.interaction_rounds}: robots still on "
+                "the old policy and this one cannot use each other's vectors until every "
+                "robot is set"
+            )
+        self.path, self.net = swap.path, new
+        return swap
+
+
 class PolicyNode(Node):
     def __init__(self, host: PolicyHost | None = None, robot_id: int | None = None) -> None:
         """Alone (`host` None): robot `robot_id` parameter's own process. Hosted: robot
@@ -102,20 +225,24 @@ class PolicyNode(Node):
         super().__init__("policy", namespace=topics.robot_namespace(robot_id)
                          if host is not None else None, parameter_overrides=overrides)  # fmt: skip
         self.host = host
-        self.declare_parameter("robot_id", 0)
+        self.declare_parameter("robot_id", 0, fixed("the robot this node drives"))
         self.robot_id = int(self.get_parameter("robot_id").value)
         if self.robot_id < 0:
             raise ValueError(f"robot_id must be >= 0, got {self.robot_id}")
         params = declare_policy_parameters(self)
         self.timeout = float(params.neighbour_timeout_s)
+        self.weights: LiveWeights | None = None  # hosted: the container's is the live one
         if host is None:
             net, record = load_policy(params.weights)
             self.brain = RobotBrain(
                 net, self.robot_id, learner_role(record, params.role),
                 float(params.observation_radius), float(params.interaction_radius),
             )  # fmt: skip
+            self.weights = LiveWeights(self, params.weights, net, record, params.role,
+                                       self.tick_in_progress)  # fmt: skip
         else:
             net, self.brain = host.net, host.batch.brains[self.robot_id]
+            self.add_on_set_parameters_callback(self.refuse_hosted_weights)
         # the inbox, rounds and deadlines (ROS-free); this node converts and wires it
         self.exchange = Exchange(self.brain, self.timeout, time.monotonic,
                                  deferred=host is not None,
@@ -123,7 +250,8 @@ class PolicyNode(Node):
 
         self.semantic_pub = self.create_publisher(SemanticVector, topics.SEMANTIC, qos.SEMANTIC)
         self.command_pub = self.create_publisher(ForceCommand, topics.COMMAND, qos.COMMAND)
-        self.declare_parameter("stats_path", "")  # CPU by part, written at exit (benchmarks)
+        # CPU by part, written at exit (benchmarks)
+        self.declare_parameter("stats_path", "", fixed("where to write CPU use at exit"))
         self.stats_path = str(self.get_parameter("stats_path").value)
         self.cpu = CpuAccount()
         if self.stats_path and host is None:
@@ -162,6 +290,10 @@ class PolicyNode(Node):
                            ("publish", "publish_vector"),
                            ("publish", "publish_command")):  # fmt: skip
             setattr(self, name, cpu.wrap(kind, getattr(self, name)))
+        self.account_brain(cpu)
+
+    def account_brain(self, cpu: CpuAccount) -> None:
+        """Count the parts of the brain's work (again for each new policy's brain)."""
         for kind, name in (("observation", "perceive"), ("forward", "encode"),
                            ("forward", "interact"), ("forward", "act")):  # fmt: skip
             setattr(self.brain, name, cpu.wrap(kind, getattr(self.brain, name)))
@@ -201,7 +333,39 @@ class PolicyNode(Node):
             self.held_states = msg
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
+        swap = self.weights.take() if self.weights is not None else None
+        if swap is not None:
+            self.swap_policy(msg.tick, swap)
         self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
+
+    def swap_policy(self, tick: int, swap: PolicySwap) -> None:
+        """Run the new policy from `tick` on. A tick still in progress (real time: newer
+        states came first) ends first, with the old network, as it would have anyway."""
+        self.dispatch(self.exchange.finish())
+        old = self.brain
+        self.brain = RobotBrain(swap.net, self.robot_id, old.learner_role,
+                                old.observation_radius, old.interaction_radius)  # fmt: skip
+        if self.stats_path:
+            self.account_brain(self.cpu)
+        self.exchange.use(self.brain)
+        self.get_logger().info(f"tick {tick}: {swap.line}")
+
+    def tick_in_progress(self) -> int | None:
+        pending = self.exchange.pending
+        return pending.tick if pending is not None else None
+
+    def refuse_hosted_weights(self, params: list[Parameter]) -> SetParametersResult:
+        """A hosted robot shares its container's network: its `weights` is set there (the
+        container then sets every hosted robot's, to say what they run)."""
+        if self.host.swapping or all(p.name != "weights" for p in params):
+            return SetParametersResult(successful=True)
+        name = self.host.get_fully_qualified_name()
+        reason = (
+            f"robot {self.robot_id} shares one network with robots {sorted(self.host.robots)} "
+            f"in {name}: set weights there (ros2 param set {name} weights FILE)"
+        )
+        self.get_logger().warning(f"weights refused: {reason}")
+        return SetParametersResult(successful=False, reason=reason)
 
     def observe(self, msg: RobotStateArray, reports: list, learners: list[int],
                 live: list[int] | None = None) -> bool:  # fmt: skip
@@ -382,9 +546,12 @@ class PolicyHost(Protocol):
     entities_seen: bool
     parameters: list[Parameter]  # the policy parameters its robots' nodes are given
     cpu: CpuAccount
+    robots: dict[int, PolicyNode]
+    swapping: bool  # setting its robots' `weights` after a swap: let it through
 
     def deliver(self, sender: PolicyNode, vector: Vector) -> None: ...
     def hears_neighbours(self, node: PolicyNode) -> bool: ...
+    def get_fully_qualified_name(self) -> str: ...
 
 
 def run_policy_process(program: str, make_node: Callable[[], Node],
