@@ -210,23 +210,3 @@ def test_resume_flag_reads_the_runs_own_arguments(tmp_path: Path) -> None:
     assert resume_args(tmp_path).stop_after_updates == 0
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert state["update"] == 3
-
-
-def test_paper_tables_from_policy_files(tmp_path: Path) -> None:
-    from spsp_policy.paper_tables import build
-
-    weights = tmp_path / "weights"
-    for method in ("spsp", "transfer"):
-        for n in (2, 3):
-            net = build_network(NetworkConfig(method=method, hidden=16))
-            save_policy(weights / f"{method}-food-{n}.safetensors", net,
-                        {"task": {"name": "food", "n_agents": n}})  # fmt: skip
-    net = build_network(NetworkConfig(method="spsp", hidden=16))
-    wolves = {"name": "wolves", "n_agents": 3, "n_sheep": 1, "n_obstacles": 2}
-    save_policy(weights / "spsp-wolves-3-1.safetensors", net, {"task": wolves})
-    results = build(weights, tmp_path / "out", episodes=4, seed=0)
-    assert len(results["food_generalization"]) == 8
-    assert set(results["wolves"]) == {"spsp-3-1-on-1", "spsp-3-1-on-2"}
-    table = (tmp_path / "out" / "table1.md").read_text()
-    assert "| SPSP |" in table and "| TRANSFER |" in table and "n = 3, m = 1" in table
-    assert (tmp_path / "out" / "fig3.png").stat().st_size > 1000

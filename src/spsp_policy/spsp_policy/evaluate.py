@@ -1,11 +1,21 @@
 """Evaluate a policy file on a task: S%, MER, MEL (food) or Score (wolves), with 95% intervals.
 
-Episodes run in a batched simulator with fixed seeds: environment e of the batch is seeded from
-`--seed` and plays `episodes / num_envs` episodes, so results do not depend on which episodes
-happen to finish first.
+Two backends play the episodes:
+
+- `mpe` (the default): the batched MPE-style simulator the policies train in, seeded from
+  `--seed`; environment e of the batch plays `episodes / num_envs` episodes, so results do not
+  depend on which episodes happen to finish first.
+- `pymunk`: the rigid-contact world of the ROS sim node (`PymunkSwarmWorld`), to measure the
+  sim-to-sim gap. It replays the very initial states of the `mpe` evaluation with the same seed
+  (a cheap MPE pass records them), so episode i starts alike in both backends and a difference
+  is the physics, not the layouts. `num_envs` worlds step together and share one forward pass;
+  `--workers` splits the episodes over processes. Each episode samples its actions from its own
+  seeded stream, so the result depends on neither the batching nor the workers.
 
     python -m spsp_policy.evaluate --policy weights/spsp-food-3.safetensors --task food --n 3 \\
         --episodes 500 --json results/spsp-food-3.json
+    python -m spsp_policy.evaluate --policy weights/spsp-food-3.safetensors --task food --n 3 \\
+        --episodes 500 --backend pymunk --workers 2
 """
 
 from __future__ import annotations
@@ -13,10 +23,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
+import multiprocessing
+import time
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from spsp_policy.networks import SwarmPolicy
@@ -24,8 +37,14 @@ from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_policy.ppo import sample_actions
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.metrics import EpisodeRecord, summarize
+from spsp_sim.observations import Observation
+from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.runtime import configure_simulation_process
+from spsp_sim.state import SwarmState
 from spsp_sim.tasks import Task, make_task
+
+BACKENDS = ("mpe", "pymunk")
+"""mpe: the batched training simulator (soft contacts); pymunk: the ROS sim node's world"""
 
 
 @dataclass(frozen=True)
@@ -40,14 +59,38 @@ class EvalSpec:
     seed: int = 12345
     num_envs: int = 50
     greedy: bool = False  # argmax actions instead of sampling from the policy
+    backend: str = "mpe"  # one of BACKENDS
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(
+                f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}"
+            )
 
     def make_task(self, num_actions: int) -> Task:
         noop = num_actions == 5
         return make_task(self.task, self.n_agents, self.n_sheep, self.n_obstacles, noop)
 
 
-def run_episodes(net: SwarmPolicy, spec: EvalSpec) -> list[EpisodeRecord]:
-    """Play spec.episodes episodes; each environment of the batch contributes an equal quota."""
+def run_episodes(net: SwarmPolicy, spec: EvalSpec, workers: int = 1) -> list[EpisodeRecord]:
+    """Play spec.episodes episodes in spec.backend; `workers` processes (pymunk only)."""
+    if spec.backend == "pymunk":
+        return run_pymunk_episodes(net, spec, mpe_episode_starts(net, spec), workers)
+    return _run_mpe(net, spec, keep_starts=False)[0]
+
+
+def mpe_episode_starts(net: SwarmPolicy, spec: EvalSpec) -> list[SwarmState]:
+    """The initial state (a batch of one) of each episode of the mpe evaluation of `spec`, in
+    the order of its records: where the pymunk backend starts its episodes."""
+    return _run_mpe(net, spec, keep_starts=True)[1]
+
+
+def _run_mpe(
+    net: SwarmPolicy, spec: EvalSpec, keep_starts: bool
+) -> tuple[list[EpisodeRecord], list[SwarmState]]:
+    """Each environment of the batch contributes an equal quota of episodes. Which layout an
+    auto-reset draws depends on which environments finish together, so the starts can only be
+    recorded on the way, not drawn up front."""
     num_envs = min(spec.num_envs, spec.episodes)
     if spec.episodes % num_envs:
         raise ValueError(f"episodes ({spec.episodes}) must be a multiple of num_envs ({num_envs})")
@@ -57,6 +100,10 @@ def run_episodes(net: SwarmPolicy, spec: EvalSpec) -> list[EpisodeRecord]:
     obs = env.reset()
     done_count = torch.zeros(num_envs, dtype=torch.long)
     records: list[list[EpisodeRecord]] = [[] for _ in range(num_envs)]
+    starts: list[list[SwarmState]] = [[] for _ in range(num_envs)]
+    if keep_starts:
+        for e in range(num_envs):
+            starts[e].append(env.state.index(slice(e, e + 1)).clone())
     with torch.no_grad():
         while (done_count < quota).any():
             logits = net(obs).logits
@@ -74,21 +121,118 @@ def run_episodes(net: SwarmPolicy, spec: EvalSpec) -> list[EpisodeRecord]:
                         )
                     )
                     done_count[e] += 1
-    return [r for env_records in records for r in env_records]
+                    if keep_starts and done_count[e] < quota:  # env.state is after the reset
+                        starts[e].append(env.state.index(slice(e, e + 1)).clone())
+    flat = [r for env_records in records for r in env_records]
+    return flat, [s for env_starts in starts for s in env_starts]
 
 
-def evaluate(policy: Path | str, spec: EvalSpec) -> dict[str, Any]:
+def run_pymunk_episodes(
+    net: SwarmPolicy, spec: EvalSpec, starts: list[SwarmState], workers: int = 1
+) -> list[EpisodeRecord]:
+    """Play one episode from each of `starts` in PymunkSwarmWorld; records in their order.
+
+    Worker k plays a contiguous share of the episodes; every episode has its own action stream
+    (from spec.seed and its index), so the records do not depend on `workers`.
+    """
+    global _FORKED
+    indexed = list(enumerate(starts))
+    workers = max(1, min(workers, len(indexed)))
+    if workers == 1:
+        played = _play_pymunk(net, spec, indexed)
+    else:
+        share = -(-len(indexed) // workers)
+        # fork: the children inherit the network and the starts (pickled, 500 starts cost a
+        # quarter of playing them); only the shares' bounds and the records cross the pipes
+        _FORKED = (net, spec, indexed)
+        try:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                bounds = [(k, k + share) for k in range(0, len(indexed), share)]
+                parts = pool.map(_play_share, bounds)
+        finally:
+            _FORKED = None
+        played = [item for part in parts for item in part]
+    return [record for _, record in sorted(played, key=lambda item: item[0])]
+
+
+_FORKED: tuple[SwarmPolicy, EvalSpec, list[tuple[int, SwarmState]]] | None = None
+
+
+def _play_share(bounds: tuple[int, int]) -> list[tuple[int, EpisodeRecord]]:
+    """A worker's share of the episodes, [first, last), of the evaluation it was forked for."""
+    assert _FORKED is not None, "a pymunk worker runs only in a process forked for it"
+    net, spec, indexed = _FORKED
+    return _play_pymunk(net, spec, indexed[bounds[0] : bounds[1]])
+
+
+def _episode_sampler(seed: int, index: int) -> torch.Generator:
+    """An independent action stream for episode `index` of an evaluation seeded with `seed`."""
+    state = np.random.SeedSequence([seed, index]).generate_state(1, np.uint64)[0]
+    return torch.Generator().manual_seed(int(state))
+
+
+def _stack(observations: list[Observation]) -> Observation:
+    """Observations of single worlds (batches of one) as one batch, for one forward pass."""
+    first = observations[0]
+    return type(first)(
+        **{f.name: torch.cat([getattr(o, f.name) for o in observations]) for f in fields(first)}
+    )
+
+
+def _play_pymunk(
+    net: SwarmPolicy, spec: EvalSpec, starts: list[tuple[int, SwarmState]]
+) -> list[tuple[int, EpisodeRecord]]:
+    """spec.num_envs worlds in flight: each plays an episode, then takes the next start."""
+    torch.set_num_threads(1)  # a worker process: one thread, as every simulation process
+    task = spec.make_task(net.config.num_actions)
+    pending = iter(starts)
+    worlds = [PymunkSwarmWorld(task) for _ in range(min(spec.num_envs, len(starts)))]
+    live: list[tuple[PymunkSwarmWorld, int, torch.Generator]] = []
+
+    def begin(world: PymunkSwarmWorld) -> None:
+        item = next(pending, None)
+        if item is not None:
+            world.reset(item[1])
+            live.append((world, item[0], _episode_sampler(spec.seed, item[0])))
+
+    for world in worlds:
+        begin(world)
+    played: list[tuple[int, EpisodeRecord]] = []
+    with torch.no_grad():
+        while live:
+            logits = net(_stack([world.observe() for world, _, _ in live])).logits
+            stepping, live = live, []
+            for (world, index, sampler), own in zip(stepping, logits, strict=True):
+                actions = own.argmax(-1) if spec.greedy else sample_actions(own[None], sampler)
+                world.step(actions.reshape(-1))
+                if not world.done:
+                    live.append((world, index, sampler))
+                    continue
+                record = EpisodeRecord(
+                    reward=world.episode_reward,
+                    length=int(world.state.step[0]),
+                    success=world.success,
+                    captures=world.episode_captures,
+                )
+                played.append((index, record))
+                begin(world)
+    return played
+
+
+def evaluate(policy: Path | str, spec: EvalSpec, workers: int = 1) -> dict[str, Any]:
+    """The metrics of a policy file on `spec`, as the JSON that results/ holds."""
     net, record = load_policy(policy)
     trained = record.get("task", {})
     if trained.get("name") != spec.task:
         raise PolicyFileError(
             f"{policy}: trained on task {trained.get('name')!r}, evaluated on {spec.task!r}"
         )
-    episodes = run_episodes(net, spec)
+    episodes = run_episodes(net, spec, workers)
     metrics = summarize(episodes)
     return {
         "policy": str(policy),
         "method": net.config.method,
+        "backend": spec.backend,
         "trained_on": trained,
         "spec": spec.__dict__,
         "metrics": _json_safe(metrics),
@@ -118,6 +262,8 @@ def format_metrics(result: dict[str, Any]) -> str:
     head = f"{result['method']} on {spec['task']} n={spec['n_agents']}"
     if spec["task"] == "wolves":
         head += f" m={spec['n_sheep']} l={spec['n_obstacles']}"
+    head += f" ({spec.get('backend', 'mpe')})"
+    if spec["task"] == "wolves":
         return f"{head}, {m['S%']['count']} episodes: {show('Score', 3)}, {show('S%', 1)}"
     shown = ", ".join([show("S%", 1), show("MER", 2), show("MEL", 2)])
     return f"{head}, {m['S%']['count']} episodes: {shown}"
@@ -134,18 +280,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--num-envs", type=int, default=50)
     parser.add_argument("--greedy", action="store_true", help="argmax actions, no sampling")
+    parser.add_argument(
+        "--backend", choices=BACKENDS, default="mpe",
+        help="mpe: the training physics; pymunk: the ROS sim node's world (same episodes)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--workers", type=int, default=1, help="pymunk backend: processes (same result)"
+    )
     parser.add_argument("--json", type=Path, help="write the result here")
     args = parser.parse_args(argv)
     configure_simulation_process(1)
     spec = EvalSpec(
         task=args.task, n_agents=args.n, n_sheep=args.m, n_obstacles=args.l,
         episodes=args.episodes, seed=args.seed, num_envs=args.num_envs, greedy=args.greedy,
+        backend=args.backend,
     )  # fmt: skip
+    started = time.perf_counter()
     try:
-        result = evaluate(args.policy, spec)
+        result = evaluate(args.policy, spec, args.workers)
     except PolicyFileError as err:
         raise SystemExit(f"error: {err}") from None
-    print(format_metrics(result))
+    wall = time.perf_counter() - started
+    print(f"{format_metrics(result)} [{wall:.1f} s, {spec.episodes / wall:.1f} episodes/s]")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

@@ -1,16 +1,22 @@
-"""The paper's Table 1, the wolves generalization columns and Fig. 3, from shipped weights.
+"""The paper's Table 1 and Fig. 3 from the shipped weights, beside the paper's printed values.
 
-Policy files are found by name in `--weights`:
+Policy files are found by name in `--weights`; a method is `transfer`, `spsp` or any SPSP
+variant of `spsp_policy.networks.METHODS` (e.g. `spsp-skip`), which gets rows of its own:
 
     <method>-food-<n>.safetensors          food collection, trained with n sheep
     <method>-wolves-<n>-<m>.safetensors    wolves predation, trained with n wolves, m sheep
 
-For each: Table 1 evaluates it on the size it was trained on (food: S%/MER/MEL; wolves: Score
-for m - 1, m, m + 1 sheep, the paper's generalization columns); Fig. 3 evaluates every food
-policy on every trained size. Missing files are reported and skipped. Writes `table1.md`,
-`fig3.png` and `results.json` to `--out`.
+Table 1 always has the paper's ten columns, so a missing policy shows as "not trained" instead
+of a column silently disappearing: food n = 3, 6, 12, 18, 24 (S% / MER / MEL on the trained
+size) and wolves n = 3, 6, 9, 12, 15 with m = n / 3 sheep and l = 2 obstacles (Score tested
+with m - 1, m and m + 1 sheep; m - 1 = 0 has no prey, so n = 3 has two, as in the paper). Each
+method gets the paper's row, a row per backend (`--backends`: `mpe`, the training physics;
+`pymunk`, the ROS sim node's world, on the same episodes) and their difference, the sim-to-sim
+gap. Fig. 3 tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6, 9, 12, 18, 24,
+30 (mpe). Writes table1.md, fig3.md, fig3.png and results.json to `--out`.
 
     python -m spsp_policy.paper_tables --weights weights --out results --episodes 500
+    python -m spsp_policy.paper_tables --out /tmp/tables --episodes 50 --backends mpe  # quick
 """
 
 from __future__ import annotations
@@ -18,131 +24,398 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spsp_policy.evaluate import EvalSpec, evaluate
+import numpy as np
+
+from spsp_policy.evaluate import BACKENDS, EvalSpec, evaluate, format_metrics
+from spsp_policy.networks import METHODS
 from spsp_sim.runtime import configure_simulation_process
 
-METHODS = ("transfer", "spsp")
-FOOD_SIZES = (3, 6, 12, 18, 24)
-_FOOD = re.compile(r"^(?P<method>\w+)-food-(?P<n>\d+)$")
-_WOLVES = re.compile(r"^(?P<method>\w+)-wolves-(?P<n>\d+)-(?P<m>\d+)$")
+PAPER_METHODS = ("transfer", "spsp")  # the paper's rows; shipped variants follow them
+FOOD_SIZES = (3, 6, 12, 18, 24)  # Table 1's food columns, and Fig. 3's trained sizes
+WOLVES_SIZES = (3, 6, 9, 12, 15)  # Table 1's wolves columns, with m = n / 3 sheep
+FIG3_TESTED = (3, 6, 9, 12, 18, 24, 30)
+OBSTACLES = 2  # l in every wolves column of the paper
+NOT_TRAINED = "not trained"
+
+# Table 1 as printed in the paper (../shared/paper/spsp-paper.txt, section 4.2, "Table 1.
+# Simulation test performance of our method and baseline method ..."; its en dashes are minus
+# signs). Food: n -> (S%, MER, MEL). Wolves: n -> Score tested with m - 1, m, m + 1 sheep,
+# m = n / 3 (n = 3: m = 1 and 2 only).
+PAPER_TABLE1: dict[str, dict[str, dict[int, tuple[float, ...]]]] = {
+    "food": {
+        "transfer": {
+            3: (97.6, -3.92, 14.01),
+            6: (99.4, -2.01, 12.69),
+            12: (98.6, -1.24, 13.65),
+            18: (98.2, -0.92, 16.08),
+            24: (97.2, -0.87, 18.99),
+        },
+        "spsp": {
+            3: (99.2, -3.80, 13.62),
+            6: (100.0, -1.91, 12.02),
+            12: (100.0, -1.11, 12.51),
+            18: (100.0, -0.72, 13.34),
+            24: (99.4, -0.64, 15.58),
+        },
+    },
+    "wolves": {
+        "transfer": {
+            3: (-0.067, -0.092),
+            6: (-0.599, -0.520, -0.479),
+            9: (-0.887, -0.752, -0.692),
+            12: (-1.082, -0.967, -0.872),
+            15: (-1.282, -1.158, -1.083),
+        },
+        "spsp": {
+            3: (0.129, -0.010),
+            6: (-0.287, -0.166, 0.018),
+            9: (-0.464, -0.359, -0.252),
+            12: (-0.523, -0.466, -0.397),
+            15: (-0.775, -0.710, -0.641),
+        },
+    },
+}
+
+_POLICY_NAME = re.compile(r"^(?P<method>.+)-(?:food-\d+|wolves-\d+-\d+)$")
 
 
-def find_policies(weights: Path) -> tuple[dict[tuple[str, int], Path], dict[tuple, Path]]:
-    food, wolves = {}, {}
+@dataclass(frozen=True)
+class Column:
+    """One of Table 1's ten columns: the size a policy is trained on, and what it is tested on."""
+
+    task: str  # "food" or "wolves"
+    n: int
+
+    @property
+    def m(self) -> int:
+        """Sheep the wolves are trained with (the paper: n / 3); 0 for food."""
+        return self.n // 3 if self.task == "wolves" else 0
+
+    def stem(self, method: str) -> str:
+        """The policy file's name without its suffix."""
+        if self.task == "food":
+            return f"{method}-food-{self.n}"
+        return f"{method}-wolves-{self.n}-{self.m}"
+
+    @property
+    def tested_sheep(self) -> tuple[int, ...]:
+        """Wolves: the sheep counts of the generalization columns; food: none."""
+        if self.task == "food":
+            return ()
+        return tuple(k for k in (self.m - 1, self.m, self.m + 1) if k >= 1)
+
+    @property
+    def header(self) -> str:
+        if self.task == "food":
+            return f"n = {self.n}"
+        return f"n = {self.n}, l = {OBSTACLES} (m = {self.m})"
+
+    @property
+    def subheader(self) -> str:
+        """What a cell holds, as the paper's second header row says it."""
+        if self.task == "food":
+            return "S%/MER/MEL"
+        return "/".join(f"m = {k}" for k in self.tested_sheep)
+
+
+TABLE1_COLUMNS = tuple(Column("food", n) for n in FOOD_SIZES) + tuple(
+    Column("wolves", n) for n in WOLVES_SIZES
+)
+
+
+def find_methods(weights: Path) -> tuple[list[str], list[str]]:
+    """The methods to show (the paper's, then the variants with a file in `weights`) and the
+    policy files that fit no method (reported, not evaluated)."""
+    variants, unknown = set(), []
     for path in sorted(weights.glob("*.safetensors")):
-        if match := _FOOD.match(path.stem):
-            food[(match["method"], int(match["n"]))] = path
-        elif match := _WOLVES.match(path.stem):
-            wolves[(match["method"], int(match["n"]), int(match["m"]))] = path
-    return food, wolves
+        match = _POLICY_NAME.match(path.stem)
+        if match and match["method"] in METHODS:
+            variants.add(match["method"])
+        else:
+            unknown.append(path.name)
+    return list(PAPER_METHODS) + sorted(variants - set(PAPER_METHODS)), unknown
 
 
-def _cell(result: dict[str, Any], keys: tuple[str, ...]) -> str:
-    parts = []
-    for key in keys:
-        mean = result["metrics"][key]["mean"]
-        parts.append("n/a" if mean is None else f"{mean:.1f}" if key == "S%" else f"{mean:.2f}")
-    return "/".join(parts)
+@dataclass
+class Evaluator:
+    """Evaluates each (policy file, spec) once: Fig. 3's diagonal is Table 1's food row."""
+
+    episodes: int
+    seed: int
+    workers: int = 1
+    cache: dict[tuple[Path, EvalSpec], dict[str, Any]] = field(default_factory=dict)
+
+    def __call__(
+        self, path: Path, method: str, task: str, n: int, m: int = 1, backend: str = "mpe"
+    ) -> dict[str, Any]:
+        spec = EvalSpec(
+            task, n, n_sheep=m, n_obstacles=OBSTACLES, episodes=self.episodes, seed=self.seed,
+            backend=backend,
+        )  # fmt: skip
+        if (path, spec) not in self.cache:
+            started = time.perf_counter()
+            result = evaluate(path, spec, self.workers)
+            if result["method"] != method:
+                raise ValueError(f"{path}: holds a {result['method']} policy, not {method}")
+            wall = time.perf_counter() - started
+            print(f"{path.name}: {format_metrics(result)} [{wall:.1f} s]", file=sys.stderr)
+            self.cache[(path, spec)] = result
+        return self.cache[(path, spec)]
 
 
-def build(weights: Path, out: Path, episodes: int, seed: int) -> dict[str, Any]:
-    food, wolves = find_policies(weights)
-    results: dict[str, Any] = {"food": {}, "food_generalization": {}, "wolves": {}}
-    food_sizes = sorted({n for _, n in food})
-    for (method, n), path in food.items():
-        results["food"][f"{method}-{n}"] = evaluate(
-            path, EvalSpec("food", n, episodes=episodes, seed=seed)
-        )
-        for tested in food_sizes:
-            spec = EvalSpec("food", tested, episodes=episodes, seed=seed)
-            key = f"{method}-{n}-on-{tested}"
-            results["food_generalization"][key] = (
-                results["food"][f"{method}-{n}"] if tested == n else evaluate(path, spec)
+def _mean(result: dict[str, Any] | None, key: str) -> float | None:
+    return None if result is None else result["metrics"][key]["mean"]
+
+
+def _number(value: float | None, digits: int, signed: bool = False) -> str:
+    if value is None:
+        return "n/a"
+    value = round(value, digits) + 0.0  # no "-0.00"
+    return f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+
+
+def _gap(result: dict[str, Any], base: dict[str, Any], key: str) -> float | None:
+    a, b = _mean(result, key), _mean(base, key)
+    return None if a is None or b is None else a - b
+
+
+_FOOD_KEYS = (("S%", 1), ("MER", 2), ("MEL", 2))
+
+
+def food_cell(result: dict[str, Any], base: dict[str, Any] | None = None) -> str:
+    """S%/MER/MEL of a result; with `base`, the difference result - base."""
+    if base is None:
+        return "/".join(_number(_mean(result, key), d) for key, d in _FOOD_KEYS)
+    return "/".join(_number(_gap(result, base, key), d, signed=True) for key, d in _FOOD_KEYS)
+
+
+def wolves_cell(
+    results: Sequence[dict[str, Any]], bases: Sequence[dict[str, Any]] | None = None
+) -> str:
+    """Scores of the generalization columns; with `bases`, the differences."""
+    if bases is None:
+        return "/".join(_number(_mean(r, "Score"), 3) for r in results)
+    pairs = zip(results, bases, strict=True)
+    return "/".join(_number(_gap(r, b, "Score"), 3, signed=True) for r, b in pairs)
+
+
+def evaluate_table1(
+    weights: Path, methods: list[str], backends: Sequence[str], run: Evaluator
+) -> dict[str, dict[str, Any]]:
+    """{stem: {backend: result}} (food) or {stem: {"m=<k>": {backend: result}}} (wolves) for
+    every cell of Table 1; None where the policy file is not shipped."""
+    table: dict[str, dict[str, Any]] = {"food": {}, "wolves": {}}
+    for column in TABLE1_COLUMNS:
+        for method in methods:
+            stem, path = column.stem(method), weights / f"{column.stem(method)}.safetensors"
+            if not path.is_file():
+                table[column.task][stem] = None
+            elif column.task == "food":
+                table["food"][stem] = {b: run(path, method, "food", column.n, backend=b)
+                                       for b in backends}  # fmt: skip
+            else:
+                table["wolves"][stem] = {
+                    f"m={k}": {b: run(path, method, "wolves", column.n, k, b) for b in backends}
+                    for k in column.tested_sheep
+                }
+    return table
+
+
+def evaluate_fig3(
+    weights: Path, methods: list[str], run: Evaluator
+) -> dict[str, dict[str, Any] | None]:
+    """{stem: {"n=<tested>": result}} of every food policy of Fig. 3; None where not shipped."""
+    fig3: dict[str, dict[str, Any] | None] = {}
+    for method in methods:
+        for trained in FOOD_SIZES:
+            stem = Column("food", trained).stem(method)
+            path = weights / f"{stem}.safetensors"
+            fig3[stem] = (
+                {f"n={t}": run(path, method, "food", t) for t in FIG3_TESTED}
+                if path.is_file()
+                else None
             )
-    for (method, n, m), path in wolves.items():
-        for tested_m in (m - 1, m, m + 1):
-            if tested_m < 1:
-                continue
-            spec = EvalSpec("wolves", n, n_sheep=tested_m, episodes=episodes, seed=seed)
-            results["wolves"][f"{method}-{n}-{m}-on-{tested_m}"] = evaluate(path, spec)
+    return fig3
 
-    lines = ["# Table 1 (measured)", "", f"{episodes} episodes per cell, seed {seed}.", ""]
-    if food_sizes:
-        lines += ["Sheep food collection, S% / MER / MEL", ""]
-        lines += ["| method | " + " | ".join(f"n = {n}" for n in food_sizes) + " |"]
-        lines += ["|---|" + "---|" * len(food_sizes)]
-        for method in METHODS:
-            row = [
-                _cell(results["food"][f"{method}-{n}"], ("S%", "MER", "MEL"))
-                if f"{method}-{n}" in results["food"] else "missing"
-                for n in food_sizes
-            ]  # fmt: skip
-            lines.append(f"| {method.upper()} | " + " | ".join(row) + " |")
-        lines.append("")
-    wolf_sizes = sorted({(n, m) for _, n, m in wolves})
-    if wolf_sizes:
-        lines += [
-            "Wolves predation, mean score (trained with m sheep; tested with m-1 / m / m+1)",
-            "",
-        ]
-        lines += ["| method | " + " | ".join(f"n = {n}, m = {m}" for n, m in wolf_sizes) + " |"]
-        lines += ["|---|" + "---|" * len(wolf_sizes)]
-        for method in METHODS:
-            row = []
-            for n, m in wolf_sizes:
-                cells = [
-                    _cell(results["wolves"][key], ("Score",))
-                    for tested in (m - 1, m, m + 1)
-                    if (key := f"{method}-{n}-{m}-on-{tested}") in results["wolves"]
+
+def table1_markdown(
+    table: dict[str, dict[str, Any]], methods: list[str], backends: Sequence[str]
+) -> list[str]:
+    """Table 1 as two markdown tables (food, wolves) of five columns each, rows per method:
+    the paper's values, each backend's, and the pymunk - mpe gap when both ran."""
+    gap = "pymunk" in backends and "mpe" in backends
+    lines: list[str] = []
+    for task, title in (
+        ("food", "Sheep food collection: S% / MER / MEL"),
+        ("wolves", f"Wolves predation, l = {OBSTACLES}: mean score, tested with m - 1 / m / "
+                   "m + 1 sheep (m - 1 = 0 has no prey)"),
+    ):  # fmt: skip
+        columns = [c for c in TABLE1_COLUMNS if c.task == task]
+        lines += [f"## {title}", ""]
+        lines.append("| method | source | " + " | ".join(c.header for c in columns) + " |")
+        lines.append("|---|---|" + "---|" * len(columns))
+        lines.append("| | | " + " | ".join(c.subheader for c in columns) + " |")
+        for method in methods:
+            label = method.upper()
+            if method in PAPER_TABLE1[task]:
+                digits = (1, 2, 2) if task == "food" else (3, 3, 3)
+                paper = [
+                    "/".join(
+                        _number(v, d)
+                        for v, d in zip(PAPER_TABLE1[task][method][c.n], digits, strict=False)
+                    )
+                    for c in columns
                 ]
-                row.append(" / ".join(cells) if cells else "missing")
-            lines.append(f"| {method.upper()} | " + " | ".join(row) + " |")
+                lines.append(f"| {label} | paper | " + " | ".join(paper) + " |")
+            rows = [(b, b) for b in backends] + ([("pymunk - mpe", None)] if gap else [])
+            for source, backend in rows:
+                cells = []
+                for column in columns:
+                    cell = table[task][column.stem(method)]
+                    if cell is None:
+                        cells.append(NOT_TRAINED)
+                    elif task == "food":
+                        cells.append(
+                            food_cell(cell[backend]) if backend
+                            else food_cell(cell["pymunk"], cell["mpe"])
+                        )  # fmt: skip
+                    else:
+                        tests = [cell[f"m={k}"] for k in column.tested_sheep]
+                        cells.append(
+                            wolves_cell([t[backend] for t in tests]) if backend
+                            else wolves_cell([t["pymunk"] for t in tests],
+                                             [t["mpe"] for t in tests])
+                        )  # fmt: skip
+                lines.append(f"| {label} | {source} | " + " | ".join(cells) + " |")
         lines.append("")
-    missing = [
-        f"{method}-food-{n}" for method in METHODS for n in food_sizes if (method, n) not in food
-    ]
-    if missing:
-        lines += ["Missing policy files: " + ", ".join(missing), ""]
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "table1.md").write_text("\n".join(lines))
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    if food_sizes:
-        plot_generalization(results["food_generalization"], food_sizes, out / "fig3.png")
-    return results
+    return lines
 
 
-def plot_generalization(results: dict[str, Any], sizes: list[int], path: Path) -> None:
-    """Fig. 3: success rate of each food policy (rows: trained n) on each tested n (columns)."""
+def fig3_grid(fig3: dict[str, dict[str, Any] | None], method: str) -> np.ndarray:
+    """[trained, tested] S% of a method's food policies; NaN rows where not trained."""
+    grid = np.full((len(FOOD_SIZES), len(FIG3_TESTED)), np.nan)
+    for r, trained in enumerate(FOOD_SIZES):
+        row = fig3.get(Column("food", trained).stem(method))
+        for c, tested in enumerate(FIG3_TESTED):
+            value = _mean(row[f"n={tested}"], "S%") if row is not None else None
+            if value is not None:
+                grid[r, c] = value
+    return grid
+
+
+def fig3_markdown(grids: dict[str, np.ndarray]) -> list[str]:
+    """One table per method; the trained size's own column in bold."""
+    lines = ["# Fig. 3 (measured): S% of each food policy, trained n in rows, tested n in columns",
+             ""]  # fmt: skip
+    for method, grid in grids.items():
+        lines += [f"## {method.upper()}", ""]
+        lines.append("| trained \\ tested | " + " | ".join(str(t) for t in FIG3_TESTED) + " |")
+        lines.append("|---|" + "---|" * len(FIG3_TESTED))
+        for r, trained in enumerate(FOOD_SIZES):
+            if np.isnan(grid[r]).all():
+                lines.append(f"| {trained} ({NOT_TRAINED}) |" + " - |" * len(FIG3_TESTED))
+                continue
+            cells = [
+                f"**{v:.1f}**" if tested == trained else f"{v:.1f}"
+                for tested, v in zip(FIG3_TESTED, grid[r], strict=True)
+            ]
+            lines.append(f"| {trained} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def plot_fig3(grids: dict[str, np.ndarray], path: Path) -> list[np.ndarray]:
+    """Fig. 3 as heat maps, one panel per method; constrained layout keeps each panel's axis
+    labels clear of its neighbour. Returns the matrices drawn, one per panel."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
-    fig, axes = plt.subplots(1, len(METHODS), figsize=(4.2 * len(METHODS), 3.8), squeeze=False)
-    for ax, method in zip(axes[0], METHODS, strict=True):
-        grid = np.full((len(sizes), len(sizes)), np.nan)
-        for r, trained in enumerate(sizes):
-            for c, tested in enumerate(sizes):
-                result = results.get(f"{method}-{trained}-on-{tested}")
-                if result is not None and result["metrics"]["S%"]["mean"] is not None:
-                    grid[r, c] = result["metrics"]["S%"]["mean"]
-        image = ax.imshow(grid, vmin=0, vmax=100, cmap="viridis")
-        for r in range(len(sizes)):
-            for c in range(len(sizes)):
-                if np.isfinite(grid[r, c]):
-                    ax.text(c, r, f"{grid[r, c]:.0f}", ha="center", va="center", color="w")
-        ax.set_xticks(range(len(sizes)), [str(s) for s in sizes])
-        ax.set_yticks(range(len(sizes)), [str(s) for s in sizes])
+    fig, axes = plt.subplots(
+        1, len(grids), figsize=(4.8 * len(grids) + 1.0, 3.8), layout="constrained", squeeze=False
+    )
+    image, drawn = None, []
+    for ax, (method, grid) in zip(axes[0], grids.items(), strict=True):
+        image = ax.imshow(np.ma.masked_invalid(grid), vmin=0, vmax=100, cmap="viridis")
+        drawn.append(np.ma.filled(image.get_array(), np.nan))
+        ax.set_facecolor("0.85")  # rows not trained show the background
+        for r in range(grid.shape[0]):
+            if np.isnan(grid[r]).all():
+                ax.text(grid.shape[1] / 2 - 0.5, r, NOT_TRAINED, ha="center", va="center",
+                        color="0.35", fontsize=9)  # fmt: skip
+                continue
+            for c, value in enumerate(grid[r]):
+                ax.text(c, r, f"{value:.0f}", ha="center", va="center", fontsize=9,
+                        color="k" if value > 60 else "w")  # fmt: skip
+        ax.set_xticks(range(len(FIG3_TESTED)), [str(t) for t in FIG3_TESTED])
+        ax.set_yticks(range(len(FOOD_SIZES)), [str(s) for s in FOOD_SIZES])
         ax.set_xlabel("tested n")
         ax.set_ylabel("trained n")
         ax.set_title(f"{method.upper()}: S% (food collection)")
-    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8)
+    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="S%")
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return drawn
+
+
+def build(
+    weights: Path,
+    out: Path,
+    episodes: int = 500,
+    seed: int = 12345,
+    backends: Sequence[str] = BACKENDS,
+    workers: int = 1,
+) -> dict[str, Any]:
+    """Evaluate every shipped policy of Table 1 and Fig. 3; write the four files to `out`."""
+    unknown_backends = [b for b in backends if b not in BACKENDS]
+    if unknown_backends or not backends:
+        raise ValueError(f"backends {list(backends)}: choose from {', '.join(BACKENDS)}")
+    methods, unknown = find_methods(weights)
+    run = Evaluator(episodes, seed, workers)
+    table = evaluate_table1(weights, methods, backends, run)
+    fig3 = evaluate_fig3(weights, methods, run)
+    grids = {method: fig3_grid(fig3, method) for method in methods}
+
+    head = [
+        "# Table 1 (measured)",
+        "",
+        f"{episodes} episodes per cell, seed {seed}, backends {', '.join(backends)} (the same "
+        "episodes in each); means, 95% intervals in results.json. 'paper': the paper's printed "
+        f"values. Policies from `{weights}`.",
+        "",
+    ]
+    if unknown:
+        head += ["Not a policy name of the paper's layout, not evaluated: " + ", ".join(unknown),
+                 ""]  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table1.md").write_text("\n".join(head + table1_markdown(table, methods, backends)))
+    (out / "fig3.md").write_text("\n".join(fig3_markdown(grids)))
+    plot_fig3(grids, out / "fig3.png")
+    results = {
+        "episodes": episodes,
+        "seed": seed,
+        "backends": list(backends),
+        "paper": PAPER_TABLE1,
+        "table1": table,
+        "fig3": fig3,
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+def _backends(text: str) -> tuple[str, ...]:
+    chosen = tuple(dict.fromkeys(b.strip() for b in text.split(",") if b.strip()))
+    if not chosen or any(b not in BACKENDS for b in chosen):
+        raise argparse.ArgumentTypeError(f"{text!r}: a comma list of {', '.join(BACKENDS)}")
+    return chosen
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -151,10 +424,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("results"))
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--seed", type=int, default=12345)
+    parser.add_argument(
+        "--backends", type=_backends, default=BACKENDS,
+        help="comma list: mpe (training physics), pymunk (the ROS sim node's world)",
+    )  # fmt: skip
+    parser.add_argument("--workers", type=int, default=1, help="processes per pymunk evaluation")
     args = parser.parse_args(argv)
     configure_simulation_process(1)
-    build(args.weights, args.out, args.episodes, args.seed)
+    started = time.perf_counter()
+    build(args.weights, args.out, args.episodes, args.seed, args.backends, args.workers)
     print((args.out / "table1.md").read_text())
+    print((args.out / "fig3.md").read_text())
+    print(f"[{time.perf_counter() - started:.0f} s]", file=sys.stderr)
 
 
 if __name__ == "__main__":
