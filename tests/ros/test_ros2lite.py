@@ -7,6 +7,7 @@ known, and bags are read back with the independent mcap library.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -410,12 +411,22 @@ def test_run_unknown_package_fails_clearly(ros_env: dict[str, str]) -> None:
     assert done.stderr.strip() == "Package 'no_such_package' not found"
 
 
+# `trap`: prints each SIGINT as it comes (a Python handler runs at once, even in a sleep: two
+# signals a millisecond apart print twice), then exits 0 half a second after the first
 FAKE_EXECUTABLE = """#!/bin/bash
+TRAP='
+import signal, sys, time
+got = []
+signal.signal(signal.SIGINT, lambda *_: (print("got INT", flush=True), got.append(1)))
+print("trapping", flush=True)
+while not got:
+    time.sleep(0.01)
+time.sleep(0.5)
+'
 case "$1" in
   exit) exit "$2" ;;
   kill) kill -"$2" $$ ;;
-  trap) trap 'echo "got INT"; n=$((n + 1))' INT; echo trapping
-        while [ -z "$n" ]; do sleep 0.05; done; sleep 0.5; exit 0 ;;
+  trap) exec python3 -c "$TRAP" ;;
   *) echo "ran with: $*" ;;
 esac
 """
@@ -451,7 +462,10 @@ def test_run_runs_the_package_executable_as_a_child_as_ros2run_does(
     assert killed.stdout.endswith("[ros2run]: Terminated\n")
 
 
-def test_run_passes_signals_to_its_child_once(ros_env: dict[str, str], tmp_path: Path) -> None:
+def test_run_passes_signals_to_its_child(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """Off a terminal, a SIGINT to `ros2 run`'s pid (ros2run would keep it) or to its group
+    reaches the child. Twice would show as two lines when the child runs between the two
+    deliveries; on a busy machine the kernel merges them, so a double is not always caught."""
     fake_package(tmp_path, "fake_pkg", "hello")
     env = dict(ros_env, AMENT_PREFIX_PATH=f"{tmp_path}{os.pathsep}{ros_env['AMENT_PREFIX_PATH']}")
     for to_group in (False, True):
@@ -468,6 +482,40 @@ def test_run_passes_signals_to_its_child_once(ros_env: dict[str, str], tmp_path:
         out, _ = run.communicate(timeout=STEP_TIMEOUT_S)
         assert run.returncode == 0
         assert out == "got INT\n", (to_group, out)
+
+
+def test_run_on_a_terminal_lets_ctrl_c_reach_the_child_once(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """On a terminal the child shares `ros2 run`'s group (as with ros2run): the terminal's
+    Ctrl-C reaches it directly (not ignored: `ros2 run` ignores it, the child must not inherit
+    that), and `ros2 run` does not pass it on a second time (see above on catching doubles)."""
+    import fcntl
+    import pty
+    import termios
+
+    fake_package(tmp_path, "fake_pkg", "hello")
+    env = dict(ros_env, AMENT_PREFIX_PATH=f"{tmp_path}{os.pathsep}{ros_env['AMENT_PREFIX_PATH']}")
+    master, slave = pty.openpty()
+
+    def controlling_terminal() -> None:  # a new session whose terminal is the pty
+        fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+    run = subprocess.Popen([str(ROS2), "run", "fake_pkg", "hello", "trap"], env=env,
+                           stdin=slave, stdout=slave, stderr=slave, start_new_session=True,
+                           preexec_fn=controlling_terminal)  # fmt: skip
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + STEP_TIMEOUT_S
+    while b"trapping" not in seen and time.monotonic() < deadline:
+        seen += os.read(master, 1024)
+    os.write(master, b"\x03")  # Ctrl-C, as the terminal's line discipline turns it into SIGINT
+    assert run.wait(timeout=STEP_TIMEOUT_S) == 0
+    with contextlib.suppress(OSError):  # the pty reads EIO once every writer has gone
+        while chunk := os.read(master, 1024):
+            seen += chunk
+    os.close(master)
+    assert seen.count(b"got INT") == 1, seen
 
 
 def test_a_real_ros2_on_path_takes_over(ros_env: dict[str, str], tmp_path: Path) -> None:

@@ -7,13 +7,16 @@ colcon puts ament_python console scripts there. As ros2run does, it runs as a ch
 Process exited with failure 1`, `[ros2run]: Terminated`) and the child's return code is
 `ros2 run`'s (-N, for signal N, exits as 256 - N, as Python's `sys.exit(-N)` does).
 
-Signals reach the child exactly once, whoever sends them: the child runs in its own process
-group, `ros2 run` passes on the signals it gets (SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGUSR1,
-SIGUSR2, SIGCONT), and on a terminal the child's group takes the foreground, so Ctrl-C and
-keyboard input go to it directly. If `ros2 run` itself is killed, the child is too
-(PR_SET_PDEATHSIG). ros2run instead shares its group with the child, so a signal sent to its
-process alone (`kill -INT <pid>`) never reaches the node, and a SIGTERM or SIGKILL leaves the
-node running without a parent.
+Signals reach the child exactly once, whoever sends them. Run from a terminal (stdin a tty
+whose foreground is this process group), the child shares the group, as with ros2run: Ctrl-C,
+SIGQUIT and a hang-up reach it (and every other process of the group, say all the nodes a
+script started) from the terminal, so `ros2 run` only waits; a SIGTERM is passed on. Anywhere
+else (a launcher, a test, a service manager) the child gets a process group of its own and
+`ros2 run` passes on every signal it gets (SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGUSR1, SIGUSR2,
+SIGCONT): `kill -INT <pid>` and a killpg of its group each reach the node once. ros2run shares
+its group always and passes nothing on, so there `kill -INT <pid>` never reaches the node.
+If `ros2 run` itself is killed, the child is too (PR_SET_PDEATHSIG; ros2run leaves it running
+without a parent).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import shlex
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -64,33 +68,33 @@ FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signa
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: SIGKILL when `ros2 run` dies (it cannot pass SIGKILL on)."""
-    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+def _child_setup(dispositions: dict[int, Any]) -> Callable[[], None]:
+    """What the child does before exec: take back the signal dispositions `ros2 run` had (an
+    ignored SIGINT would stay ignored across exec), and die with `ros2 run` (PR_SET_PDEATHSIG:
+    SIGKILL cannot be passed on)."""
+
+    def setup() -> None:
+        for sig, disposition in dispositions.items():
+            if disposition in (signal.SIG_IGN, signal.SIG_DFL):
+                signal.signal(sig, disposition)
+            else:  # a Python handler cannot survive exec: the default, as for any new program
+                signal.signal(sig, signal.SIG_DFL)
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+    return setup
 
 
-def _terminal() -> int | None:
-    """The terminal on stdin if this process group has its foreground, else None."""
+def _on_terminal() -> bool:
+    """Whether stdin is a terminal whose foreground is this process group."""
     with contextlib.suppress(OSError):
         fd = sys.stdin.fileno()
-        if os.isatty(fd) and os.tcgetpgrp(fd) == os.getpgrp():
-            return fd
-    return None
-
-
-def _set_foreground(fd: int, group: int) -> None:
-    """Hand the terminal's foreground to `group` (allowed from the background: SIGTTOU off)."""
-    previous = signal.signal(signal.SIGTTOU, signal.SIG_IGN)
-    try:
-        with contextlib.suppress(OSError):
-            os.tcsetpgrp(fd, group)
-    finally:
-        signal.signal(signal.SIGTTOU, previous)
+        return os.isatty(fd) and os.tcgetpgrp(fd) == os.getpgrp()
+    return False
 
 
 def run_child(command: list[str]) -> int:
     """Runs `command` to its end as ros2run does; returns its return code."""
-    terminal = _terminal()
+    shared = _on_terminal()  # the terminal signals the whole group, the child included
     process: subprocess.Popen | None = None
     early: list[int] = []  # signals that came before the child existed
 
@@ -101,20 +105,22 @@ def run_child(command: list[str]) -> int:
         with contextlib.suppress(ProcessLookupError):
             process.send_signal(signum)
 
-    previous = {sig: signal.signal(sig, forward) for sig in FORWARDED}
+    if shared:
+        handlers = {signal.SIGTERM: forward, signal.SIGINT: signal.SIG_IGN,
+                    signal.SIGQUIT: signal.SIG_IGN, signal.SIGHUP: signal.SIG_IGN}  # fmt: skip
+    else:
+        handlers = dict.fromkeys(FORWARDED, forward)
+    previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()}
     try:
         try:
-            process = subprocess.Popen(command, process_group=0, preexec_fn=_die_with_parent)
+            process = subprocess.Popen(command, process_group=None if shared else 0,
+                                       preexec_fn=_child_setup(previous))  # fmt: skip
         except OSError as e:  # a --prefix command that is not there, say
             raise RuntimeError(f"{command[0]}: {e.strerror}") from None
         for signum in early:
             process.send_signal(signum)
-        if terminal is not None:
-            _set_foreground(terminal, process.pid)
         process.wait()
     finally:
-        if terminal is not None:
-            _set_foreground(terminal, os.getpgrp())
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     code = process.returncode
