@@ -21,7 +21,7 @@ from spsp_bringup.swarm import robot_groups
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
-from spsp_policy.presets import REALTIME_EXCHANGE
+from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
 from spsp_ros.convert import Landmark, RobotReport, reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
@@ -321,6 +321,8 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
     assert "all 100 robots ready" in out and "swarm: 1 episodes" in done.stdout, out[-5000:]
     assert f"length={C.MAX_EPISODE_STEPS}" in done.stdout, done.stdout  # untrained: time-up
     assert "silent" not in out and "left out" not in out, out[-5000:]
+    wait = LOCKSTEP_EXCHANGE["neighbour_timeout_s"]  # the launcher's lockstep preset
+    assert out.count(f"a round waits {wait:g} s for a vector") == 100, out[-5000:]
     senders: dict[int, set[int]] = defaultdict(set)  # tick -> robots whose vector is recorded
     with AnyReader([bag]) as reader:
         wanted = [c for c in reader.connections if c.topic.endswith("/semantic")]

@@ -9,7 +9,8 @@
 Each process starts with `ros2 run`, as a launch file would: the sim node, then
 `policy_node --ros-args -r __ns:=/robot_<i> -p robot_id:=<i> -p weights:=...` for every robot
 (with `--processes P`: P `policy_container` processes, each hosting a group of robots; in
-real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`), and, with
+real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`, in lockstep with
+`LOCKSTEP_EXCHANGE`), and, with
 --record, `ros2 bag record -a`. A container's node is `policy_container_<first>_<last>` (of
 its robots' ids), where its `weights` can be set while the swarm runs. Episode results are
 printed as they come (from /swarm/episode). Ctrl-C (or the sim node finishing its episodes)
@@ -29,7 +30,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from spsp_policy.presets import REALTIME_EXCHANGE
+from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
 from spsp_ros import topics
 
 
@@ -59,7 +60,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
         children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
     # the bridge's robots are real (or fake) ones: always real time
     realtime = args.mode == "realtime" or args.backend == "bridge"
-    exchange = REALTIME_EXCHANGE if realtime else {}
+    exchange = REALTIME_EXCHANGE if realtime else LOCKSTEP_EXCHANGE
     children += plan_policies(args.robots, args.processes or args.robots, args.weights, exchange)
     if args.record:
         children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))

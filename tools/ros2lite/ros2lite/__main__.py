@@ -57,12 +57,23 @@ def main(argv: list[str] | None = None) -> int:
 
     from rclpy.executors import ExternalShutdownException
 
+    # rclpy's handler both shuts the context down and passes SIGINT on to Python's, so a spin
+    # ends with KeyboardInterrupt or ExternalShutdownException, whichever comes first: which
+    # signal it was decides the exit code
+    interrupted = False
+
+    def on_sigint(_signum: int, _frame: object) -> None:
+        nonlocal interrupted
+        interrupted = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
     try:
         return int(args.handler(args))
     except KeyboardInterrupt:
         return int(signal.SIGINT)
     except ExternalShutdownException:
-        return int(signal.SIGTERM)
+        return int(signal.SIGINT if interrupted else signal.SIGTERM)
     except BrokenPipeError:  # `ros2 topic echo /x | head`: the reader left, nothing to report
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -47,6 +47,7 @@ from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.policy_io import PolicyFileError, load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
+from spsp_ros.endpoints import participants
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
@@ -463,15 +464,20 @@ class PolicyNode(Node):
         whose node is not up yet joins later and is not waited for."""
         if self.host is not None:
             return self.host.hears_neighbours(self)
-        up = 0
+        needed: set[bytes] = set()  # the processes of the neighbours that are up
         for j in self.live_learners:
             sub = self.neighbour_subs.get(j)
-            if sub is None or self.count_publishers(sub.topic_name) == 0:
+            writers = self.get_publishers_info_by_topic(sub.topic_name) if sub else []
+            if not writers:
                 continue
-            up += 1
             if sub.get_publisher_count() == 0:
                 return False
-        return self.semantic_pub.get_subscription_count() >= up
+            needed |= participants(writers)
+        listening = participants(
+            self.get_subscriptions_info_by_topic(self.semantic_pub.topic_name)
+        )
+        # each of them listens to this robot (a recorder's subscription must not stand in)
+        return needed <= listening and self.semantic_pub.get_subscription_count() >= len(needed)
 
     def report_ready(self) -> None:
         """The ready report (a tick-0 command) once connected; repeated while this robot is
