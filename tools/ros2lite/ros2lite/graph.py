@@ -19,7 +19,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.duration import Duration
@@ -43,6 +43,8 @@ DEFAULT_SPIN_TIME = 1.0
 SETTLE_S = 3.2  # the graph must stay unchanged this long before it is trusted
 SETTLE_CAP_S = 6.0  # but discovery gets at most this much longer than the spin time
 POLL_S = 0.05
+TARGET_SETTLE_S = 0.5  # a node or topic asked for must look the same this long once there
+T = TypeVar("T")
 
 
 def add_direct_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,26 +94,51 @@ def cli_node(
         rclpy.try_shutdown()
 
 
-def settle(node: Node, spin_time: float = DEFAULT_SPIN_TIME,
-           done: Callable[[], bool] | None = None) -> None:  # fmt: skip
-    """Spins until the graph is unchanged for SETTLE_S, `spin_time` at least and SETTLE_CAP_S
-    longer at most; or until `done()` (say, the wanted topic has a publisher)."""
+def whole_graph(node: Node) -> Callable[[], tuple]:
+    """A snapshot of the graph: its topics, services and nodes."""
+    return lambda: (node.get_topic_names_and_types(), node.get_service_names_and_types(),
+                    node.get_node_names_and_namespaces())  # fmt: skip
+
+
+def settled(
+    node: Node,
+    snapshot: Callable[[], T],
+    spin_time: float,
+    ready: Callable[[T], bool] | None = None,
+    ready_quiet_s: float = TARGET_SETTLE_S,
+) -> T:
+    """`snapshot()` once discovery has settled, bounded by `spin_time` + SETTLE_CAP_S.
+
+    A listing (no `ready`) waits `spin_time` at least, then until the snapshot has not changed
+    for SETTLE_S, as `topic list` does. A lookup returns once `ready(snapshot)` has held,
+    with the snapshot unchanged, for `ready_quiet_s` (TARGET_SETTLE_S: the endpoints of a node
+    come with it; 0: at once).
+    """
     start = time.monotonic()
-    last = None
+    last = snapshot()
     changed_at = start
     while rclpy.ok():
         now = time.monotonic()
-        if done is not None and done():
-            return
         if now - start >= spin_time + SETTLE_CAP_S:
-            return
-        if now - start >= spin_time and now - changed_at >= SETTLE_S:
-            return
+            break
+        if ready is None:
+            if now - start >= spin_time and now - changed_at >= SETTLE_S:
+                break
+        elif ready(last) and now - changed_at >= ready_quiet_s:
+            break
         rclpy.spin_once(node, timeout_sec=POLL_S)
-        current = (node.get_topic_names_and_types(), node.get_service_names_and_types(),
-                   node.get_node_names_and_namespaces())  # fmt: skip
+        current = snapshot()
         if current != last:
             last, changed_at = current, time.monotonic()
+    return last
+
+
+def settle(node: Node, spin_time: float = DEFAULT_SPIN_TIME,
+           done: Callable[[], bool] | None = None) -> None:  # fmt: skip
+    """Spins until the whole graph is unchanged for SETTLE_S, `spin_time` at least and
+    SETTLE_CAP_S longer at most; or until `done()` (say, the wanted topic has a publisher)."""
+    ready = None if done is None else (lambda _: done())
+    settled(node, whole_graph(node), spin_time, ready, ready_quiet_s=0.0)
 
 
 def settled_topics(

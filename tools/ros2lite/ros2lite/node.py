@@ -1,8 +1,8 @@
 """`ros2 node list | info`, and the node lookups that `param` shares, as ros2node has them.
 
 ros2cli asks its daemon, which has watched the graph all along; ros2lite has none, so a listing
-spins until the graph has settled (`settled`), and a lookup of one node returns as soon as that
-node shows up, giving up after a bounded wait.
+spins until the graph has settled (`graph.settled`), and a lookup of one node returns as soon
+as that node shows up, giving up after a bounded wait.
 """
 
 from __future__ import annotations
@@ -10,8 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable
-from typing import Any, NamedTuple, TypeVar
+from typing import Any, NamedTuple
 
 import rclpy
 from rclpy.node import HIDDEN_NODE_PREFIX, Node
@@ -22,9 +21,6 @@ INFO_NONUNIQUE_WARNING_TEMPLATE = (
     'There are {num_nodes} nodes in the graph with the exact name "{node_name}". '
     "You are seeing information about only one of them."
 )
-
-T = TypeVar("T")
-TARGET_SETTLE_S = 0.5  # a node or topic asked for must look the same this long once there
 
 
 class NodeName(NamedTuple):
@@ -41,37 +37,6 @@ class TopicInfo(NamedTuple):
 
 
 # --- shared with the other verbs -----------------------------------------------------------
-
-
-def settled(
-    node: Node,
-    snapshot: Callable[[], T],
-    spin_time: float,
-    ready: Callable[[T], bool] | None = None,
-) -> T:
-    """`snapshot()` once discovery has settled, bounded by `spin_time` + graph.SETTLE_CAP_S.
-
-    A listing (no `ready`) waits `spin_time` at least, then until the snapshot has not changed
-    for graph.SETTLE_S, as `topic list` does. A lookup returns once `ready(snapshot)` has held,
-    with the snapshot unchanged, for TARGET_SETTLE_S: the endpoints of a node come with it.
-    """
-    start = time.monotonic()
-    last = snapshot()
-    changed_at = start
-    while rclpy.ok():
-        now = time.monotonic()
-        if now - start >= spin_time + graph.SETTLE_CAP_S:
-            break
-        if ready is None:
-            if now - start >= spin_time and now - changed_at >= graph.SETTLE_S:
-                break
-        elif ready(last) and now - changed_at >= TARGET_SETTLE_S:
-            break
-        rclpy.spin_once(node, timeout_sec=graph.POLL_S)
-        current = snapshot()
-        if current != last:
-            last, changed_at = current, time.monotonic()
-    return last
 
 
 def absolute_node_name(node_name: str | None) -> str | None:
@@ -118,7 +83,7 @@ def _sorted_names(node: Node, include_hidden: bool) -> list[NodeName]:
 
 def _list(args: argparse.Namespace) -> int:
     with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        names = settled(node, lambda: _sorted_names(node, args.all), args.spin_time)
+        names = graph.settled(node, lambda: _sorted_names(node, args.all), args.spin_time)
     if args.count_nodes:
         print(len(names))
     elif names:
@@ -187,7 +152,7 @@ def _info(args: argparse.Namespace) -> int:
             except RuntimeError:  # NodeNameNonExistentError: it left again, or not seen yet
                 return 0, []
 
-        count, endpoints = settled(node, snapshot, args.spin_time, ready=lambda s: s[0] > 0)
+        count, endpoints = graph.settled(node, snapshot, args.spin_time, ready=lambda s: s[0] > 0)
     if count > 1:
         print(
             INFO_NONUNIQUE_WARNING_TEMPLATE.format(num_nodes=count, node_name=args.node_name),

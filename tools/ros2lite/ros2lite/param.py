@@ -24,7 +24,6 @@ from .node import (
     NodeName,
     absolute_node_name,
     node_names,
-    settled,
     wait_for_node,
 )
 
@@ -79,7 +78,7 @@ def _require_node(node: Node, args: argparse.Namespace) -> None:
 def _list(args: argparse.Namespace) -> int:
     full_name = absolute_node_name(args.node_name)
     with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        names = settled(
+        names = graph.settled(
             node,
             lambda: sorted(node_names(node, args.include_hidden_nodes)),
             args.spin_time,

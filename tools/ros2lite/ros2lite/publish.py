@@ -29,7 +29,6 @@ from rclpy.node import Node
 from rosidl_parser.definition import AbstractNestedType, NamespacedType
 
 from . import graph
-from .node import settled
 
 DEFAULT_WAIT_TIME = 0.1
 
@@ -236,7 +235,9 @@ def _info(args: argparse.Namespace) -> int:
         return types, publishers, subscriptions
 
     with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        types, _, _ = settled(node, snapshot, args.spin_time, ready=lambda s: s[0] is not None)
+        types, _, _ = graph.settled(
+            node, snapshot, args.spin_time, ready=lambda s: s[0] is not None
+        )
         if types is None:
             raise RuntimeError(f"Unknown topic '{topic}'")
         end = "\n\n" if args.verbose else "\n"
