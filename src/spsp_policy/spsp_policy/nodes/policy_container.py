@@ -42,6 +42,7 @@ from spsp_policy.nodes.policy_node import (
     PolicySwap,
     declare_policy_parameters,
     fixed,
+    heard_both_ways,
     learner_role,
     live_learners,
     run_policy_process,
@@ -50,7 +51,6 @@ from spsp_policy.nodes.policy_node import (
 from spsp_policy.policy_io import load_policy
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
-from spsp_ros.endpoints import participants
 from spsp_sim.reports import assemble_state
 
 
@@ -226,19 +226,9 @@ class PolicyContainer(Node):
     def hears_neighbours(self, node: PolicyNode) -> bool:
         """Every live learner of another process whose node is up is heard by this process,
         and each such process listens to `node` (hosted neighbours hear each other here)."""
-        needed: set[bytes] = set()  # the other processes with live learners that are up
-        for j in node.live_learners:
-            sub = self.remote_subs.get(j)
-            writers = self.get_publishers_info_by_topic(sub.topic_name) if sub else []
-            if j in self.robots or not writers:
-                continue
-            if sub.get_publisher_count() == 0:
-                return False
-            needed |= participants(writers)
-        topic = node.semantic_pub.topic_name
-        listening = participants(self.get_subscriptions_info_by_topic(topic))
-        # each of them listens to `node` (a recorder's subscription must not stand in)
-        return needed <= listening and node.semantic_pub.get_subscription_count() >= len(needed)
+        subs = [self.remote_subs[j] for j in node.live_learners
+                if j not in self.robots and j in self.remote_subs]  # fmt: skip
+        return heard_both_ways(self, subs, node.semantic_pub)
 
     def flush(self) -> None:
         """Hand the queued vectors to the hosted robots and compute every round that is

@@ -38,6 +38,8 @@ import torch
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import BatchedBrains, RobotBrain
@@ -104,6 +106,22 @@ def declare_policy_parameters(node: Node) -> PolicyParameters:
     if not params.weights:
         raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")
     return params
+
+
+def heard_both_ways(node: Node, subs: list[Subscription], pub: Publisher) -> bool:
+    """Whether every neighbour process that is up (a publisher on one of `subs`) is heard
+    (matched) and listens to `pub`: compared as DDS participants, so that another listener
+    (a recorder, an echo) cannot stand in for a neighbour's subscription."""
+    needed: set[bytes] = set()
+    for sub in subs:
+        writers = node.get_publishers_info_by_topic(sub.topic_name)
+        if not writers:
+            continue
+        if sub.get_publisher_count() == 0:
+            return False
+        needed |= participants(writers)
+    listening = participants(node.get_subscriptions_info_by_topic(pub.topic_name))
+    return needed <= listening and pub.get_subscription_count() >= len(needed)
 
 
 def learner_role(record: dict, role: str) -> int:
@@ -464,20 +482,8 @@ class PolicyNode(Node):
         whose node is not up yet joins later and is not waited for."""
         if self.host is not None:
             return self.host.hears_neighbours(self)
-        needed: set[bytes] = set()  # the processes of the neighbours that are up
-        for j in self.live_learners:
-            sub = self.neighbour_subs.get(j)
-            writers = self.get_publishers_info_by_topic(sub.topic_name) if sub else []
-            if not writers:
-                continue
-            if sub.get_publisher_count() == 0:
-                return False
-            needed |= participants(writers)
-        listening = participants(
-            self.get_subscriptions_info_by_topic(self.semantic_pub.topic_name)
-        )
-        # each of them listens to this robot (a recorder's subscription must not stand in)
-        return needed <= listening and self.semantic_pub.get_subscription_count() >= len(needed)
+        subs = [self.neighbour_subs[j] for j in self.live_learners if j in self.neighbour_subs]
+        return heard_both_ways(self, subs, self.semantic_pub)
 
     def report_ready(self) -> None:
         """The ready report (a tick-0 command) once connected; repeated while this robot is
