@@ -3,6 +3,7 @@
     python training/campaign.py list              # every run, its budget and where it stands
     python training/campaign.py run --lanes 2     # train what is left, two runs at a time
     python training/campaign.py run --only ablate # only the runs whose name contains "ablate"
+    python training/campaign.py ship              # weights/ and results/ from the finished runs
 
 Each run is `python -m spsp_policy.ppo` in training/runs/<name>, on one process with one
 thread (two lanes use a 2-core machine well; see docs/training.md), two shards (so a run can
@@ -10,7 +11,8 @@ also continue on 2 ranks alone), stopped at its budget of updates. A run that st
 another one's policy (the curriculum by model reload) waits until that one has its budget and
 then reads the snapshot taken there, which no later update overwrites. Stopping this script
 (Ctrl-C, SIGTERM, the end of a session) stops the runs after their update in flight, with a
-checkpoint; `run` again continues them exactly.
+checkpoint; `run` again continues them exactly. `ship` copies each finished run's snapshot at
+its budget into weights/ and evaluates it into results/ (500 episodes, as every shipped policy).
 """
 
 from __future__ import annotations
@@ -19,14 +21,16 @@ import argparse
 import importlib.util
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+SAME = "="  # ship_as: under the run's own name
 RUNS = Path("training/runs")  # relative to ROOT, as the runs' records name it
 COMMON = (
     "--total-env-steps", "20000000", "--seed", "1", "--shards", "2", "--threads", "1",
@@ -41,6 +45,7 @@ class Run:
     updates: int  # the budget, 4096 env steps each; a multiple of 10
     after: str | None = None  # start from this run's policy at its budget
     init: str | None = None  # or from this policy file
+    ship_as: str = ""  # the weights/ name its policy at the budget ships under; "" if none
 
     @property
     def dir(self) -> Path:
@@ -91,9 +96,11 @@ SECOND_SEED = ("spsp", "spsp-skip")  # the one variant ahead beyond the interval
 def plan() -> dict[str, Run]:
     runs: list[Run] = []
     for variant in ABLATIONS:
-        n3 = Run(f"ablate-{variant}-food-3", food(variant, 3), ABLATION_UPDATES[3])
+        ship = variant == VARIANT  # its ablation runs are its shipped n = 3 and n = 6
+        n3 = Run(f"ablate-{variant}-food-3", food(variant, 3), ABLATION_UPDATES[3],
+                 ship_as=f"{variant}-food-3" if ship else "")  # fmt: skip
         runs += [n3, Run(f"ablate-{variant}-food-6", food(variant, 6), ABLATION_UPDATES[6],
-                         after=n3.name)]  # fmt: skip
+                         after=n3.name, ship_as=f"{variant}-food-6" if ship else "")]  # fmt: skip
     for variant in SECOND_SEED:  # the same runs with seed 2: is spsp-skip's lead real?
         n3 = Run(f"ablate-{variant}-food-3-seed2", (*food(variant, 3), "--seed", "2"),
                  ABLATION_UPDATES[3])  # fmt: skip
@@ -102,17 +109,44 @@ def plan() -> dict[str, Run]:
     # the curriculum by model reload, equal budgets per stage for both methods
     for method in ("spsp", "transfer"):
         runs.append(Run(f"{method}-food-18", food(method, 18), 500,
-                        init=f"weights/{method}-food-12.safetensors"))  # fmt: skip
+                        init=f"weights/{method}-food-12.safetensors", ship_as=SAME))  # fmt: skip
         runs.append(Run(f"{method}-wolves-9-3", wolves(method, 9, 3), 370,
-                        init=f"weights/{method}-wolves-6-2.safetensors"))  # fmt: skip
+                        init=f"weights/{method}-wolves-6-2.safetensors",
+                        ship_as=SAME))  # fmt: skip
     for method in ("spsp", "transfer"):
-        runs.append(Run(f"{method}-food-24", food(method, 24), 500, after=f"{method}-food-18"))
+        runs.append(Run(f"{method}-food-24", food(method, 24), 500, after=f"{method}-food-18",
+                        ship_as=SAME))  # fmt: skip
         runs.append(Run(f"{method}-wolves-12-4", wolves(method, 12, 4), 370,
-                        after=f"{method}-wolves-9-3"))  # fmt: skip
+                        after=f"{method}-wolves-9-3", ship_as=SAME))  # fmt: skip
     for method in ("spsp", "transfer"):
         runs.append(Run(f"{method}-wolves-15-5", wolves(method, 15, 5), 370,
-                        after=f"{method}-wolves-12-4"))  # fmt: skip
-    return {r.name: r for r in runs}
+                        after=f"{method}-wolves-12-4", ship_as=SAME))  # fmt: skip
+    runs += variant_curriculum(VARIANT)
+    return {r.name: replace(r, ship_as=r.name) if r.ship_as == SAME else r for r in runs}
+
+
+# The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets
+# the curriculum too, with the stage budgets above: food from its ablation runs (n = 3 and 6,
+# which are its shipped n = 3 and 6 policies) on to 12 -> 18 -> 24; wolves from scratch with
+# the wolves (3, 1) curriculum of the shipped policies (weak collision penalty and slow prey
+# for the first 1.5M env steps), then (6, 2) -> ... -> (15, 5).
+VARIANT = "spsp-skip"
+WOLVES_FROM_SCRATCH = ("--collision-penalty-start", "0", "--prey-accel-start", "0",
+                       "--curriculum-env-steps", "1500000")  # fmt: skip
+
+
+def variant_curriculum(variant: str) -> list[Run]:
+    runs, before = [], f"ablate-{variant}-food-6"
+    for n in (12, 18, 24):
+        runs.append(Run(f"{variant}-food-{n}", food(variant, n), 500, after=before,
+                        ship_as=SAME))  # fmt: skip
+        before = runs[-1].name
+    runs.append(Run(f"{variant}-wolves-3-1", (*wolves(variant, 3, 1), *WOLVES_FROM_SCRATCH),
+                    640, ship_as=SAME))  # fmt: skip
+    for n, m in ((6, 2), (9, 3), (12, 4), (15, 5)):
+        runs.append(Run(f"{variant}-wolves-{n}-{m}", wolves(variant, n, m), 370,
+                        after=runs[-1].name, ship_as=SAME))  # fmt: skip
+    return runs
 
 
 def ready(run: Run, runs: dict[str, Run]) -> bool:
@@ -124,7 +158,10 @@ def show(runs: dict[str, Run]) -> None:
         done = run.done_updates()
         state = "done" if done >= run.updates else ("ready" if ready(run, runs) else "waits")
         source = run.after or run.init or "scratch"
-        print(f"{run.name:28} {done:4}/{run.updates:<4} updates  {state:5}  from {source}")
+        shipped = f"  -> weights/{run.ship_as}" if run.ship_as else ""
+        print(
+            f"{run.name:30} {done:4}/{run.updates:<4} updates  {state:5}  from {source}{shipped}"
+        )
 
 
 def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
@@ -170,9 +207,40 @@ def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
         time.sleep(5)
 
 
+def ship(chosen: dict[str, Run]) -> None:
+    """weights/<name> and results/<name>.json for each finished run that ships; one whose
+    weights already are that snapshot and which has its results file is left as it is."""
+    from spsp_policy.evaluate import EvalSpec, evaluate, format_metrics  # torch: only here
+    from spsp_sim.runtime import configure_simulation_process
+
+    configure_simulation_process(1)  # one thread, as `python -m spsp_policy.evaluate`
+    os.chdir(ROOT)  # results name the policy as weights/<name>.safetensors
+    for run in chosen.values():
+        if not run.ship_as or run.done_updates() < run.updates:
+            continue
+        snapshot, weights = run.snapshot(run.updates), Path("weights", run.ship_as)
+        results = Path("results") / f"{run.ship_as}.json"
+        files = [
+            (snapshot.with_suffix(s), weights.with_suffix(s)) for s in (".safetensors", ".json")
+        ]
+        if results.is_file() and all(d.is_file() and d.read_bytes() == s.read_bytes()
+                                     for s, d in files):  # fmt: skip
+            print(f"[campaign] {run.ship_as}: shipped already")
+            continue
+        for source, dest in files:
+            shutil.copyfile(source, dest)
+        task = json.loads(weights.with_suffix(".json").read_text())["task"]
+        counts = {k: task[k] for k in ("n_agents", "n_sheep", "n_obstacles") if k in task}
+        spec = EvalSpec(task=task["name"], **counts)  # food records no prey or obstacles
+        result = evaluate(weights.with_suffix(".safetensors"), spec)
+        results.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"[campaign] {run.ship_as}: {snapshot} -> {weights}.safetensors; "
+              f"{format_metrics(result)}", flush=True)  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("verb", choices=["list", "run"])
+    parser.add_argument("verb", choices=["list", "run", "ship"])
     parser.add_argument("--lanes", type=int, default=2, help="runs at a time (one per core)")
     parser.add_argument("--only", default="", help="only the runs whose name contains this")
     args = parser.parse_args()
@@ -186,6 +254,9 @@ def main() -> None:
             f"campaign: {sys.executable} cannot import spsp_policy: run `make setup` and "
             "`source env.sh` first"
         )
+    if args.verb == "ship":
+        ship(chosen)
+        return
     sys.exit(train(chosen, runs, args.lanes))
 
 
