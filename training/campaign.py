@@ -153,8 +153,8 @@ def ready(run: Run, runs: dict[str, Run]) -> bool:
     return run.after is None or runs[run.after].done_updates() >= runs[run.after].updates
 
 
-def show(runs: dict[str, Run]) -> None:
-    for run in runs.values():
+def show(chosen: dict[str, Run], runs: dict[str, Run]) -> None:
+    for run in chosen.values():
         done = run.done_updates()
         state = "done" if done >= run.updates else ("ready" if ready(run, runs) else "waits")
         source = run.after or run.init or "scratch"
@@ -247,7 +247,7 @@ def main() -> None:
     runs = plan()
     chosen = {k: r for k, r in runs.items() if args.only in k}
     if args.verb == "list":
-        show(chosen)
+        show(chosen, runs)
         return
     if importlib.util.find_spec("spsp_policy") is None:  # else every run fails at its start
         sys.exit(
