@@ -47,5 +47,6 @@ def ros_env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"  # a hung child killed by SIGABRT prints its threads' stacks
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env

@@ -78,13 +78,18 @@ class Process:
                 self._changed.wait(min(left, 0.2))
 
     def finish(self, timeout: float = STEP_TIMEOUT_S) -> tuple[int, str, str]:
-        """Waits for the exit (kills it after `timeout`); returns (exit code, the stdout not
-        taken by wait_for_line, stderr)."""
+        """Waits for the exit (aborts it after `timeout`, so that a Python child's stderr holds
+        its stacks, then kills it); returns (exit code, the stdout not taken by
+        wait_for_line, stderr)."""
         try:
             self.popen.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
+        except subprocess.TimeoutExpired:  # hung: SIGABRT first, for faulthandler's stacks
+            self.popen.send_signal(signal.SIGABRT)
+            try:
+                self.popen.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
         for reader in self._readers:
             reader.join(timeout=5)
         return (self.popen.returncode, "".join(self.lines["out"][self.taken :]),

@@ -193,7 +193,8 @@ def test_record_play_record_gives_the_same_messages_and_qos(
     rec.wait_for("err", lambda line: f"Subscribed to topic '{latched}'" in line)
     assert rec.stop()[0] == 0
     for peer in peers:  # gone before the replay, so that only the player publishes
-        assert peer.stop()[0] == 0
+        code, _, stderr = peer.stop()
+        assert code == 0, (peer.popen.args, stderr)
     recorded, recorded_offers = read_bag(mcap_file(first))
     assert {t: len(m) for t, m in recorded.items()} == {vectors: 30, text: 20, latched: 1}
 
