@@ -139,3 +139,73 @@ def test_fig3_png_has_the_matrix_of_trained_and_tested_sizes(tmp_path: Path) -> 
     assert np.isnan(np.delete(drawn[1], 2, axis=0)).all()
     image = matplotlib.image.imread(tmp_path / "fig3.png")
     assert image.shape[1] > 2 * image.shape[0]  # two panels side by side
+
+
+def test_a_rerun_reuses_only_evaluations_whose_inputs_are_unchanged(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    weights, out = tmp_path / "weights", tmp_path / "out"
+    weights.mkdir()
+    policy = weights / "transfer-food-3.safetensors"
+    policy.write_bytes(SMALL.read_bytes())
+    (weights / "transfer-food-3.json").write_bytes(SMALL.with_suffix(".json").read_bytes())
+    runs: list[tuple[str, int]] = []
+
+    def counting(path: Path, spec: ev.EvalSpec, workers: int = 1) -> dict:
+        runs.append((Path(path).name, spec.n_agents))
+        return ev.evaluate(path, spec, workers)
+
+    monkeypatch.setattr(pt, "evaluate", counting)
+    monkeypatch.setattr(pt, "FIG3_TESTED", (3, 6))  # quicker; the same code paths
+
+    def build(**kwargs: object) -> dict:
+        runs.clear()
+        return pt.build(weights, out, episodes=2, seed=3, backends=("mpe",), **kwargs)
+
+    first = build()
+    assert len(runs) == len(pt.FIG3_TESTED)  # Table 1's cell is Fig. 3's diagonal
+    tables = (out / "table1.md").read_text(), (out / "fig3.md").read_text()
+    assert build() == first and runs == []  # nothing changed: nothing evaluated, same files
+    assert ((out / "table1.md").read_text(), (out / "fig3.md").read_text()) == tables
+    assert "0 evaluations run, 2 reused" in capsys.readouterr().err
+    assert build(fresh=True) == first and len(runs) == len(pt.FIG3_TESTED)
+
+    # another policy under the same name, a changed core source, another spec, an unreadable
+    # results.json: each evaluates again
+    net = build_network(NetworkConfig.for_method("transfer", hidden=16))
+    save_policy(policy, net, {"task": {"name": "food", "n_agents": 3}})
+    assert (
+        build()["table1"]["food"]["transfer-food-3"] != first["table1"]["food"]["transfer-food-3"]
+    )
+    assert len(runs) == len(pt.FIG3_TESTED)
+    monkeypatch.setattr(pt, "code_fingerprint", lambda: "another evaluation code")
+    build()
+    assert len(runs) == len(pt.FIG3_TESTED)
+    build()
+    assert runs == []
+    runs.clear()
+    pt.build(weights, out, episodes=3, seed=3, backends=("mpe",))
+    assert len(runs) == len(pt.FIG3_TESTED)
+    (out / "results.json").write_text('{"table1": {"food": ')
+    build()
+    assert len(runs) == len(pt.FIG3_TESTED)
+    assert "results.json: not reused, evaluating everything" in capsys.readouterr().err
+
+
+def test_the_code_fingerprint_covers_evaluation_code_not_reporting(tmp_path: Path) -> None:
+    core = tmp_path / "spsp_policy"
+    (core / "nodes").mkdir(parents=True)
+    for name in ("evaluate.py", "_fused.c", "paper_tables.py", "nodes/policy_node.py"):
+        (core / name).write_text("x = 1\n")
+    (core / "README.md").write_text("words\n")
+    before = pt.source_digest([core])
+    for name in ("paper_tables.py", "nodes/policy_node.py", "README.md"):
+        (core / name).write_text("x = 2\n")
+    assert pt.source_digest([core]) == before
+    for name in ("evaluate.py", "_fused.c"):
+        (core / name).write_text("x = 3\n")
+        assert pt.source_digest([core]) != before
+        before = pt.source_digest([core])
+    (core / "evaluate.py").rename(core / "evaluation.py")
+    assert pt.source_digest([core]) != before
+    assert len(pt.code_fingerprint()) == 64

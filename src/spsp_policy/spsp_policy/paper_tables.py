@@ -15,6 +15,10 @@ method gets the paper's row, a row per backend (`--backends`: `mpe`, the trainin
 gap. Fig. 3 tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6, 9, 12, 18, 24,
 30 (mpe). Writes table1.md, fig3.md, fig3.png and results.json to `--out`.
 
+An evaluation already in `--out`'s results.json is reused when its policy file (by sha256), its
+spec and the learning core's source (the simulators, networks and sampling it ran) are all the
+same, so a rerun after shipping one policy evaluates only that one; `--fresh` evaluates all.
+
     python -m spsp_policy.paper_tables --weights weights --out results --episodes 500
     python -m spsp_policy.paper_tables --out /tmp/tables --episodes 50 --backends mpe  # quick
 """
@@ -22,17 +26,20 @@ gap. Fig. 3 tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6,
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import spsp_policy
+import spsp_sim
 from spsp_policy.evaluate import BACKENDS, EvalSpec, evaluate, format_metrics
 from spsp_policy.networks import METHODS
 from spsp_sim.runtime import configure_simulation_process
@@ -143,14 +150,76 @@ def find_methods(weights: Path) -> tuple[list[str], list[str]]:
     return list(PAPER_METHODS) + sorted(variants - set(PAPER_METHODS)), unknown
 
 
+# The source an evaluation runs: both core packages but their ROS nodes and this module's
+# reporting neighbours (changing a table's layout must not re-run its evaluations).
+_NOT_EVALUATION_CODE = {"nodes", "paper_tables.py", "progress.py"}
+
+
+def source_digest(roots: Sequence[Path]) -> str:
+    """sha256 of the .py and .c files under `roots` (names and contents), but for
+    `_NOT_EVALUATION_CODE`."""
+    digest = hashlib.sha256()
+    for root in roots:
+        for path in sorted(root.rglob("*")):
+            relative = path.relative_to(root)
+            if path.suffix not in (".py", ".c") or _NOT_EVALUATION_CODE & set(relative.parts):
+                continue
+            digest.update(f"{root.name}/{relative.as_posix()}\0".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def code_fingerprint() -> str:
+    """The digest of the learning core's source (simulators, networks, sampling)."""
+    return source_digest([Path(p.__file__).parent for p in (spsp_sim, spsp_policy)])
+
+
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _reuse_key(policy_sha256: str, spec: dict[str, Any], code_sha256: str) -> str:
+    return json.dumps([policy_sha256, spec, code_sha256], sort_keys=True)
+
+
+def previous_results(path: Path) -> dict[str, dict[str, Any]]:
+    """The evaluations of an earlier results.json that can be reused, by their reuse key; none
+    (with a warning, the file left as it is until it is rewritten) if it cannot be read."""
+    try:
+        earlier = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as error:
+        print(f"{path}: not reused, evaluating everything ({error})", file=sys.stderr)
+        return {}
+    found: dict[str, dict[str, Any]] = {}
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            if {"policy_sha256", "code_sha256", "spec", "metrics"} <= node.keys():
+                found[_reuse_key(node["policy_sha256"], node["spec"], node["code_sha256"])] = node
+                return
+            for value in node.values():
+                walk(value)
+
+    walk(earlier.get("table1") if isinstance(earlier, dict) else None)
+    walk(earlier.get("fig3") if isinstance(earlier, dict) else None)
+    return found
+
+
 @dataclass
 class Evaluator:
-    """Evaluates each (policy file, spec) once: Fig. 3's diagonal is Table 1's food row."""
+    """Evaluates each (policy file, spec) once: Fig. 3's diagonal is Table 1's food row; an
+    identical evaluation in `previous` (same file contents, spec and core source) is reused."""
 
     episodes: int
     seed: int
     workers: int = 1
+    previous: dict[str, dict[str, Any]] = field(default_factory=dict)
     cache: dict[tuple[Path, EvalSpec], dict[str, Any]] = field(default_factory=dict)
+    code_sha256: str = field(default_factory=lambda: code_fingerprint())
+    evaluated: int = 0
+    reused: int = 0
 
     def __call__(
         self, path: Path, method: str, task: str, n: int, m: int = 1, backend: str = "mpe"
@@ -159,15 +228,24 @@ class Evaluator:
             task, n, n_sheep=m, n_obstacles=OBSTACLES, episodes=self.episodes, seed=self.seed,
             backend=backend,
         )  # fmt: skip
-        if (path, spec) not in self.cache:
+        if (path, spec) in self.cache:
+            return self.cache[(path, spec)]
+        policy_sha256 = _file_sha256(path)
+        earlier = self.previous.get(_reuse_key(policy_sha256, asdict(spec), self.code_sha256))
+        if earlier is not None and earlier.get("method") == method:
+            result = dict(earlier, policy=str(path))
+            self.reused += 1
+        else:
             started = time.perf_counter()
             result = evaluate(path, spec, self.workers)
             if result["method"] != method:
                 raise ValueError(f"{path}: holds a {result['method']} policy, not {method}")
             wall = time.perf_counter() - started
             print(f"{path.name}: {format_metrics(result)} [{wall:.1f} s]", file=sys.stderr)
-            self.cache[(path, spec)] = result
-        return self.cache[(path, spec)]
+            result.update(policy_sha256=policy_sha256, code_sha256=self.code_sha256)
+            self.evaluated += 1
+        self.cache[(path, spec)] = result
+        return result
 
 
 def _mean(result: dict[str, Any] | None, key: str) -> float | None:
@@ -373,13 +451,17 @@ def build(
     seed: int = 12345,
     backends: Sequence[str] = BACKENDS,
     workers: int = 1,
+    fresh: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate every shipped policy of Table 1 and Fig. 3; write the four files to `out`."""
+    """Evaluate every shipped policy of Table 1 and Fig. 3; write the four files to `out`.
+    Evaluations in `out`'s results.json are reused where nothing they depend on changed, unless
+    `fresh`."""
     unknown_backends = [b for b in backends if b not in BACKENDS]
     if unknown_backends or not backends:
         raise ValueError(f"backends {list(backends)}: choose from {', '.join(BACKENDS)}")
     methods, unknown = find_methods(weights)
-    run = Evaluator(episodes, seed, workers)
+    previous = {} if fresh else previous_results(out / "results.json")
+    run = Evaluator(episodes, seed, workers, previous)
     table = evaluate_table1(weights, methods, backends, run)
     fig3 = evaluate_fig3(weights, methods, run)
     grids = {method: fig3_grid(fig3, method) for method in methods}
@@ -408,6 +490,8 @@ def build(
         "fig3": fig3,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    print(f"{run.evaluated} evaluations run, {run.reused} reused from the previous results.json",
+          file=sys.stderr)  # fmt: skip
     return results
 
 
@@ -429,10 +513,15 @@ def main(argv: list[str] | None = None) -> None:
         help="comma list: mpe (training physics), pymunk (the ROS sim node's world)",
     )  # fmt: skip
     parser.add_argument("--workers", type=int, default=1, help="processes per pymunk evaluation")
+    parser.add_argument(
+        "--fresh", action="store_true", help="evaluate everything, reusing no earlier result"
+    )
     args = parser.parse_args(argv)
     configure_simulation_process(1)
     started = time.perf_counter()
-    build(args.weights, args.out, args.episodes, args.seed, args.backends, args.workers)
+    build(
+        args.weights, args.out, args.episodes, args.seed, args.backends, args.workers, args.fresh
+    )
     print((args.out / "table1.md").read_text())
     print((args.out / "fig3.md").read_text())
     print(f"[{time.perf_counter() - started:.0f} s]", file=sys.stderr)
