@@ -7,10 +7,8 @@ Every benchmark script owns one section of the page, between two marker comments
     <!-- /bench:sim_throughput -->
 
 Run with `--markdown PATH` (what `make bench` passes), a script tees what it prints and, once
-it has finished without an error, replaces its own section with the new output. The section is
-replaced, never appended to, so the page shows the latest run only; text outside the markers
-and the other scripts' sections stay byte for byte. A page without the section gets it at the
-end (a page that does not exist yet is created).
+it has finished without an error, replaces its own section with the new output
+(`spsp_policy.pages`: the latest run only; the text outside the markers stays byte for byte).
 
 The machine line says what the figures depend on: the CPU model and core count, torch's version
 and thread count, and the other load: the 1-minute load average when the run started, and the
@@ -33,48 +31,34 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from spsp_policy import pages
+
 ROOT = Path(__file__).resolve().parents[1]
 _NAME = re.compile(r"[a-z0-9_]+")
 
 
+def _key(name: str) -> str:
+    if not _NAME.fullmatch(name):
+        raise ValueError(f"bad section name {name!r}: use a-z, 0-9 and _")
+    return f"bench:{name}"
+
+
 def begin_marker(name: str) -> str:
-    return f"<!-- bench:{name} -->"
+    return pages.begin_marker(_key(name))
 
 
 def end_marker(name: str) -> str:
-    return f"<!-- /bench:{name} -->"
+    return pages.end_marker(_key(name))
 
 
 def replace_section(page: str, name: str, body: str) -> str:
-    """`page` with the section `name` holding `body`: replaced where it is, else appended."""
-    if not _NAME.fullmatch(name):
-        raise ValueError(f"bad section name {name!r}: use a-z, 0-9 and _")
-    begin, end = begin_marker(name), end_marker(name)
-    body = body.strip("\n")
-    block = f"{begin}\n\n{body}\n\n{end}"  # blank lines: a table ends before the marker
-    count = page.count(begin)
-    if count == 0:
-        if end in page:
-            raise ValueError(f"{end} without {begin}")
-        trailing = len(page) - len(page.rstrip("\n"))
-        gap = "\n" * max(0, 2 - trailing) if page else ""  # one blank line before the block
-        return f"{page}{gap}{block}\n"
-    if count > 1:
-        raise ValueError(f"{begin} appears {count} times")
-    start = page.index(begin)
-    stop = page.find(end, start)
-    if stop < 0:
-        raise ValueError(f"{begin} without {end}")
-    return page[:start] + block + page[stop + len(end) :]
+    """`page` with the benchmark `name`'s section holding `body`: replaced, else appended."""
+    return pages.replace_section(page, _key(name), body)
 
 
 def write_section(path: Path, name: str, body: str) -> None:
-    """Rewrite the section `name` of the page at `path` (atomically: a reader never sees half)."""
-    page = path.read_text() if path.exists() else ""
-    text = replace_section(page, name, body)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Rewrite the benchmark `name`'s section of the page at `path`, atomically."""
+    pages.write_section(path, _key(name), body)
 
 
 def add_markdown_option(parser: argparse.ArgumentParser) -> None:

@@ -209,3 +209,70 @@ def test_the_code_fingerprint_covers_evaluation_code_not_reporting(tmp_path: Pat
     (core / "evaluate.py").rename(core / "evaluation.py")
     assert pt.source_digest([core]) != before
     assert len(pt.code_fingerprint()) == 64
+
+
+def _result(**means: float) -> dict:
+    """An evaluation's result with these means (S: S%)."""
+    metrics = {("S%" if k == "S" else k): {"mean": v, "ci95": 0.5, "count": 500}
+               for k, v in means.items()}  # fmt: skip
+    return {"metrics": metrics}
+
+
+def test_targets_are_judged_by_the_issues_rules() -> None:
+    methods = ["transfer", "spsp", "spsp-skip"]
+    table = {"food": {}, "wolves": {}}
+    for column in pt.TABLE1_COLUMNS:
+        for method in methods:
+            table[column.task][column.stem(method)] = None
+    table["food"]["transfer-food-12"] = {"mpe": _result(S=99.5, MEL=13.0)}  # paper: 13.65
+    table["food"]["spsp-food-12"] = {"mpe": _result(S=98.9, MEL=12.5)}  # paper: 12.51
+    table["food"]["spsp-skip-food-12"] = {"mpe": _result(S=99.0, MEL=20.0)}
+    for method, scores in (("transfer", (0.3, 0.6)), ("spsp", (0.4, 0.5))):
+        for column, score in zip(pt.TABLE1_COLUMNS[5:7], scores, strict=True):
+            table["wolves"][column.stem(method)] = {
+                f"m={k}": {"mpe": _result(Score=score if k == column.m else 9.0)}
+                for k in column.tested_sheep
+            }
+    fig3 = dict.fromkeys(table["food"])
+    fig3["transfer-food-6"] = {f"n={t}": _result(S=99.5 if t == 9 else 95.0)
+                               for t in pt.FIG3_TESTED}  # fmt: skip
+    fig3["spsp-food-6"] = {f"n={t}": _result(S=90.0) for t in pt.FIG3_TESTED}
+    fig3["spsp-skip-food-6"] = {f"n={t}": _result(S=95.0 if t == 12 else 1.0)
+                                for t in pt.FIG3_TESTED}  # fmt: skip
+    food, wolves, cells = _tables("\n".join(pt.targets_markdown(table, fig3, methods, "mpe")))
+
+    def row(table: list[list[str]], *key: str) -> list[str]:
+        return next(r for r in table if tuple(r[: len(key)]) == key)
+
+    assert row(food, "TRANSFER", "12")[-2:] == ["met", "met"]
+    assert row(food, "SPSP", "12")[-2:] == ["**missed**", "met"]  # 98.9 < 99; 12.5 <= 12.51
+    assert row(food, "SPSP-SKIP", "12")[-2:] == ["met", "**missed**"]  # the paper's SPSP MEL
+    assert row(food, "SPSP", "18")[-2:] == [pt.NOT_TRAINED] * 2
+    assert row(wolves, "SPSP", "3, 1")[-1] == "met"  # 0.4 > 0.3, on the trained prey count
+    assert row(wolves, "SPSP", "6, 2")[-1] == "**missed**"  # 0.5 < 0.6 (m +- 1 would win)
+    assert row(cells, "6", "6")[2:] == ["spsp", "90.0 ± 0.5", "95.0 ± 0.5", "**missed**"]
+    assert row(cells, "6", "12")[2:] == ["spsp-skip", "95.0 ± 0.5", "95.0 ± 0.5", "met"]
+    assert row(cells, "6", "3")[-1] == "**missed**"
+    assert not any(r[:2] == ["6", "9"] for r in cells)  # TRANSFER at 99.5: no target there
+    summary = pt.targets_markdown(table, fig3, methods, "mpe")[2]
+    # counted: TRANSFER 12 (2 met), SPSP 12 (1 of 2), wolves (1 of 2), Fig. 3 n = 6 row
+    # (6 cells: 6 -> 3, 6, 12, 18, 24, 30; only 6 -> 12 met); SPSP-SKIP's own rows are not
+    assert summary.startswith("5 of 12 targets met")
+
+
+def test_the_page_gets_the_tables_in_its_own_section(tmp_path: Path) -> None:
+    weights = tmp_path / "weights"
+    weights.mkdir()
+    for suffix in (".safetensors", ".json"):
+        (weights / f"transfer-food-3{suffix}").symlink_to(SMALL.with_suffix(suffix))
+    page = tmp_path / "RESULTS.md"
+    page.write_text("# Results\n\nHand-written words.\n")
+    for _ in range(2):
+        pt.build(weights, tmp_path / "results", episodes=2, backends=("mpe",), page=page)
+    text = page.read_text()
+    assert text.startswith("# Results\n\nHand-written words.\n\n<!-- paper_tables -->")
+    assert text.count("<!-- paper_tables -->") == 1 and text.endswith("<!-- /paper_tables -->\n")
+    for heading in ("### Table 1 (measured)", "#### Sheep food collection", "### Fig. 3",
+                    "### Targets (issue 12)", "![Fig. 3](results/fig3.png)"):  # fmt: skip
+        assert heading in text
+    assert (tmp_path / "results" / "targets.md").read_text().startswith("# Targets (issue 12)")

@@ -13,7 +13,9 @@ with m - 1, m and m + 1 sheep; m - 1 = 0 has no prey, so n = 3 has two, as in th
 method gets the paper's row, a row per backend (`--backends`: `mpe`, the training physics;
 `pymunk`, the ROS sim node's world, on the same episodes) and their difference, the sim-to-sim
 gap. Fig. 3 tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6, 9, 12, 18, 24,
-30 (mpe). Writes table1.md, fig3.md, fig3.png and results.json to `--out`.
+30 (mpe). Writes table1.md, fig3.md, fig3.png, targets.md (issue 12's targets, each met or
+missed) and results.json to `--out`; `--page RESULTS.md` also puts them in that page's
+generated section.
 
 An evaluation already in `--out`'s results.json is reused when its policy file (by sha256), its
 spec and the learning core's source (the simulators, networks and sampling it ran) are all the
@@ -28,11 +30,14 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import re
+import shlex
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +45,7 @@ import numpy as np
 
 import spsp_policy
 import spsp_sim
+from spsp_policy import pages
 from spsp_policy.evaluate import BACKENDS, EvalSpec, evaluate, format_metrics
 from spsp_policy.networks import METHODS
 from spsp_sim.runtime import configure_simulation_process
@@ -152,7 +158,7 @@ def find_methods(weights: Path) -> tuple[list[str], list[str]]:
 
 # The source an evaluation runs: both core packages but their ROS nodes and this module's
 # reporting neighbours (changing a table's layout must not re-run its evaluations).
-_NOT_EVALUATION_CODE = {"nodes", "paper_tables.py", "progress.py"}
+_NOT_EVALUATION_CODE = {"nodes", "paper_tables.py", "progress.py", "pages.py"}
 
 
 def source_digest(roots: Sequence[Path]) -> str:
@@ -444,6 +450,118 @@ def plot_fig3(grids: dict[str, np.ndarray], path: Path) -> list[np.ndarray]:
     return drawn
 
 
+TARGET_FOOD_SIZES = (12, 18, 24)  # issue 12: S% >= 99 and MEL at or below the paper's here
+TARGET_S_PERCENT = 99.0
+
+
+def _with_ci(result: dict[str, Any] | None, key: str, digits: int) -> str:
+    metric = None if result is None else result["metrics"][key]
+    if metric is None or metric["mean"] is None:
+        return "n/a"
+    ci = f" ± {metric['ci95']:.{digits}f}" if metric["ci95"] is not None else ""
+    return f"{metric['mean']:.{digits}f}{ci}"
+
+
+def _verdict(met: bool | None) -> str:
+    return NOT_TRAINED if met is None else ("met" if met else "**missed**")
+
+
+def targets_markdown(
+    table: dict[str, dict[str, Any]],
+    fig3: dict[str, dict[str, Any] | None],
+    methods: list[str],
+    backend: str,
+) -> list[str]:
+    """Issue 12's targets, each met or missed by the means of `backend`'s evaluations (95%
+    intervals shown): food S% and MEL at the large sizes, SPSP (or a variant) against TRANSFER
+    in wolves Score, food S% and Fig. 3's generalization cells where TRANSFER is below 99."""
+    spsp_family = [m for m in methods if m != "transfer"]
+    verdicts: list[bool] = []
+
+    def food(method: str, n: int) -> dict[str, Any] | None:
+        cell = table["food"].get(Column("food", n).stem(method))
+        return None if cell is None else cell[backend]
+
+    def mean(result: dict[str, Any] | None, key: str) -> float | None:
+        return _mean(result, key)
+
+    def judge(met: bool | None, method: str = "spsp") -> str:
+        """The verdict; counted in the summary for the paper's methods (a variant's own rows in
+        the first two tables are shown beside them, not counted)."""
+        if met is not None and method in PAPER_METHODS:
+            verdicts.append(met)
+        return _verdict(met)
+
+    lines = ["## Food collection: S% >= 99 and MEL at or below the paper's", ""]
+    lines.append("| method | n | S% | MEL | paper MEL | S% >= 99 | MEL <= paper |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for method in methods:
+        paper = PAPER_TABLE1["food"].get(method, PAPER_TABLE1["food"]["spsp"])
+        for n in TARGET_FOOD_SIZES:
+            result = food(method, n)
+            s, mel = mean(result, "S%"), mean(result, "MEL")
+            lines.append(
+                f"| {method.upper()} | {n} | {_with_ci(result, 'S%', 1)} | "
+                f"{_with_ci(result, 'MEL', 2)} | {paper[n][2]:.2f} | "
+                f"{judge(None if s is None else s >= TARGET_S_PERCENT, method)} | "
+                f"{judge(None if mel is None else mel <= paper[n][2], method)} |"
+            )
+    lines += ["", "## Wolves: SPSP's Score above TRANSFER's (trained prey count)", ""]
+    lines.append("| method | n, m | Score | TRANSFER | above TRANSFER |")
+    lines.append("|---|---|---|---|---|")
+    for method in spsp_family:
+        for column in (c for c in TABLE1_COLUMNS if c.task == "wolves"):
+            cells = [table["wolves"].get(column.stem(x)) for x in (method, "transfer")]
+            ours, theirs = (None if c is None else c[f"m={column.m}"][backend] for c in cells)
+            a, b = mean(ours, "Score"), mean(theirs, "Score")
+            lines.append(
+                f"| {method.upper()} | {column.n}, {column.m} | {_with_ci(ours, 'Score', 3)} | "
+                f"{_with_ci(theirs, 'Score', 3)} | "
+                f"{judge(None if a is None or b is None else a > b, method)} |"
+            )
+    lines += ["", "## Food: SPSP (or a variant) at or above TRANSFER in S%", ""]
+    lines.append(
+        "Table 1's food columns (trained = tested), then Fig. 3's generalization cells where "
+        "TRANSFER is below 99 (tested on another n than trained). Best: the SPSP method "
+        "with the highest S% there."
+    )
+    lines += ["", "| trained n | tested n | best | S% | TRANSFER | at or above |"]
+    lines.append("|---|---|---|---|---|---|")
+    cells = [(n, n) for n in FOOD_SIZES] + [
+        (trained, tested) for trained in FOOD_SIZES for tested in FIG3_TESTED if tested != trained
+    ]
+    for trained, tested in cells:
+        key = f"n={tested}"
+        base_row = fig3.get(Column("food", trained).stem("transfer"))
+        base = None if base_row is None else base_row[key]
+        base_s = mean(base, "S%")
+        if trained != tested and base_s is not None and base_s >= TARGET_S_PERCENT:
+            continue  # TRANSFER is at 99 or above: no target in this cell
+        ours = [
+            (m, fig3[stem][key])
+            for m in spsp_family
+            if fig3.get(stem := Column("food", trained).stem(m)) is not None
+        ]
+        best_method, best = max(ours, key=lambda x: mean(x[1], "S%") or 0.0, default=("-", None))
+        best_s = mean(best, "S%")
+        met = None if best_s is None or base_s is None else best_s >= base_s
+        lines.append(
+            f"| {trained} | {tested} | {best_method if best is not None else '-'} | "
+            f"{_with_ci(best, 'S%', 1)} | {_with_ci(base, 'S%', 1)} | {judge(met)} |"
+        )
+    summary = (
+        f"{sum(verdicts)} of {len(verdicts)} targets met, by the means of the {backend} "
+        "evaluations (Fig. 3: mpe). Not counted: a target whose policies are not all trained, "
+        "and a variant's own rows in the first two tables (shown for comparison)."
+    )
+    return ["# Targets (issue 12)", "", summary, "", *lines, ""]
+
+
+def _demote(lines: list[str], by: int = 2) -> list[str]:
+    """Headings `by` levels lower, for a page that holds the files' text under its own."""
+    return ["#" * by + line if line.startswith("#") else line for line in lines]
+
+
 def build(
     weights: Path,
     out: Path,
@@ -452,8 +570,11 @@ def build(
     backends: Sequence[str] = BACKENDS,
     workers: int = 1,
     fresh: bool = False,
+    page: Path | None = None,
+    command: str = "python -m spsp_policy.paper_tables",
 ) -> dict[str, Any]:
-    """Evaluate every shipped policy of Table 1 and Fig. 3; write the four files to `out`.
+    """Evaluate every shipped policy of Table 1 and Fig. 3; write the five files to `out`, and
+    with `page`, the same tables into its `paper_tables` section (`spsp_policy.pages`).
     Evaluations in `out`'s results.json are reused where nothing they depend on changed, unless
     `fresh`."""
     unknown_backends = [b for b in backends if b not in BACKENDS]
@@ -478,9 +599,25 @@ def build(
         head += ["Not a policy name of the paper's layout, not evaluated: " + ", ".join(unknown),
                  ""]  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
+    targets = targets_markdown(table, fig3, methods, "mpe" if "mpe" in backends else backends[0])
     (out / "table1.md").write_text("\n".join(head + table1_markdown(table, methods, backends)))
     (out / "fig3.md").write_text("\n".join(fig3_markdown(grids)))
+    (out / "targets.md").write_text("\n".join(targets))
     plot_fig3(grids, out / "fig3.png")
+    if page is not None:
+        picture = Path(os.path.relpath(out / "fig3.png", page.resolve().parent)).as_posix()
+        body = [
+            f"Generated by `{command}` on {datetime.now(UTC):%Y-%m-%d %H:%M UTC} (do not edit "
+            "between the markers: the next run replaces it).",
+            "",
+            *_demote(head + table1_markdown(table, methods, backends)),
+            "",
+            *_demote(fig3_markdown(grids)),
+            f"![Fig. 3]({picture})",
+            "",
+            *_demote(targets),
+        ]
+        pages.write_section(page, "paper_tables", "\n".join(body))
     results = {
         "episodes": episodes,
         "seed": seed,
@@ -516,12 +653,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--fresh", action="store_true", help="evaluate everything, reusing no earlier result"
     )
+    parser.add_argument(
+        "--page", type=Path, metavar="PATH",
+        help="also write the tables into this markdown page's paper_tables section (RESULTS.md)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    command = shlex.join(
+        ["python", "-m", "spsp_policy.paper_tables", *(sys.argv[1:] if argv is None else argv)]
+    )
     configure_simulation_process(1)
     started = time.perf_counter()
     build(
-        args.weights, args.out, args.episodes, args.seed, args.backends, args.workers, args.fresh
-    )
+        args.weights, args.out, args.episodes, args.seed, args.backends, args.workers, args.fresh,
+        args.page, command,
+    )  # fmt: skip
     print((args.out / "table1.md").read_text())
     print((args.out / "fig3.md").read_text())
     print(f"[{time.perf_counter() - started:.0f} s]", file=sys.stderr)
