@@ -2,6 +2,7 @@
 
 python -m spsp_policy.progress training/runs/*
 python -m spsp_policy.progress training/runs/* --plot results/training_curves.png
+python -m spsp_policy.progress training/runs/spsp-food-* --plot curves.png --curriculum
 """
 
 from __future__ import annotations
@@ -59,34 +60,72 @@ def _fmt(row: dict, key: str, spec: str) -> str:
     return format(row[key], spec) if row.get(key) is not None else "-"
 
 
-def plot_curves(runs: list[Path], out: Path) -> None:
-    """Training success rate and episode reward against env steps, one line per run."""
+def trained_before(policy: str | Path | None, root: Path = Path(".")) -> int:
+    """The env steps behind a policy file, summed along its --init-from chain (each file's
+    record names the file it started from; 0 for None): where a run that started from it sits
+    on a curriculum's axis. Raises ValueError naming the file whose record cannot be read."""
+    steps, seen = 0, set()
+    while policy:
+        record = (root / policy).with_suffix(".json")
+        if record in seen:
+            raise ValueError(f"{record}: its --init-from chain comes back to itself")
+        seen.add(record)
+        try:
+            training = json.loads(record.read_text())["training"]
+            steps += int(training["env_steps"])
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise ValueError(
+                f"{record}: no training record to place its run ({error!r})"
+            ) from None
+        policy = training.get("init_from")
+    return steps
+
+
+def run_offset(run: Path, root: Path = Path(".")) -> int:
+    """Env steps before a run's first update along its curriculum (0 from scratch)."""
+    try:
+        init_from = json.loads((run / "policy.json").read_text())["training"].get("init_from")
+    except (OSError, ValueError, KeyError) as error:
+        raise ValueError(f"{run}: no policy.json training record ({error!r})") from None
+    return trained_before(init_from, root)
+
+
+def plot_curves(runs: list[Path], out: Path, curriculum: bool = False) -> dict[str, list[float]]:
+    """Training success rate and episode reward against env steps, one line per run; with
+    `curriculum`, each run shifted by the env steps behind the policy it started from, so a
+    curriculum's stages follow each other on one axis. Returns each run's x values drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    drawn: dict[str, list[float]] = {}
     for run in runs:
         path = run / CHECKPOINT
         if not path.is_file():
             continue
         history = json.loads(torch.load(path, map_location="cpu", weights_only=True)["history"])
-        steps = [h["env_steps"] / 1e6 for h in history]
+        offset = run_offset(run) if curriculum else 0
+        steps = [(offset + h["env_steps"]) / 1e6 for h in history]
+        drawn[run.name] = steps
         (line,) = top.plot(steps, [h.get("success_rate") or 0.0 for h in history], label=run.name)
         bottom.plot(steps, [h.get("episode_reward") or float("nan") for h in history])
-        real = next((h["env_steps"] / 1e6 for h in history if on_real_task(h)), None)
+        real = next(((offset + h["env_steps"]) / 1e6 for h in history if on_real_task(h)), None)
         if real is not None and real > steps[0]:  # a curriculum: dotted where the real task starts
             for ax in (top, bottom):
                 ax.axvline(real, color=line.get_color(), linestyle=":", linewidth=1)
     top.set_ylabel("training success rate")
     top.legend(fontsize=8)
     bottom.set_ylabel("mean episode reward")
-    bottom.set_xlabel("env steps, millions (--init-from runs: from their own start; dotted: "
-                      "a curriculum's end)")  # fmt: skip
+    start = ("from scratch, along each run's --init-from chain" if curriculum
+             else "--init-from runs: from their own start")  # fmt: skip
+    bottom.set_xlabel(f"env steps, millions ({start}; dotted: a curriculum ramp's end)")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return drawn
 
 
 def main() -> None:
@@ -94,12 +133,20 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--every", type=int, default=25, help="show every k-th update")
     parser.add_argument("--plot", type=Path, help="also write the training curves to this PNG")
+    parser.add_argument(
+        "--curriculum", action="store_true",
+        help="plot each run from the env steps behind its --init-from policy (a curriculum's "
+        "stages one after another)",
+    )  # fmt: skip
     args = parser.parse_args()
     runs = [run for run in args.runs if run.is_dir()]
     for run in runs:
         print(summary(run, args.every))
     if args.plot:
-        plot_curves(runs, args.plot)
+        try:
+            plot_curves(runs, args.plot, args.curriculum)
+        except ValueError as error:
+            parser.error(str(error))
         print(f"wrote {args.plot}")
 
 
