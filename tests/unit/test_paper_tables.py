@@ -251,7 +251,7 @@ def test_targets_are_judged_by_the_issues_rules() -> None:
     assert row(wolves, "SPSP", "3, 1")[-1] == "met"  # 0.4 > 0.3, on the trained prey count
     assert row(wolves, "SPSP", "6, 2")[-1] == "**missed**"  # 0.5 < 0.6 (m +- 1 would win)
     assert row(cells, "6", "6")[2:] == ["spsp", "90.0 ± 0.5", "95.0 ± 0.5", "**missed**"]
-    assert row(cells, "6", "12")[2:] == ["spsp-skip", "95.0 ± 0.5", "95.0 ± 0.5", "met"]
+    assert row(cells, "6", "12")[2:] == ["spsp-skip", "95.0 ± 0.5", "95.0 ± 0.5", "met (equal)"]
     assert row(cells, "6", "3")[-1] == "**missed**"
     assert not any(r[:2] == ["6", "9"] for r in cells)  # TRANSFER at 99.5: no target there
     summary = pt.targets_markdown(table, fig3, methods, "mpe")[2]

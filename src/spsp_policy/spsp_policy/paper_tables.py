@@ -547,12 +547,14 @@ def targets_markdown(
         met = None if best_s is None or base_s is None else best_s >= base_s
         lines.append(
             f"| {trained} | {tested} | {best_method if best is not None else '-'} | "
-            f"{_with_ci(best, 'S%', 1)} | {_with_ci(base, 'S%', 1)} | {judge(met)} |"
+            f"{_with_ci(best, 'S%', 1)} | {_with_ci(base, 'S%', 1)} | {judge(met)}"
+            f"{' (equal)' if met and best_s == base_s else ''} |"
         )
     summary = (
         f"{sum(verdicts)} of {len(verdicts)} targets met, by the means of the {backend} "
         "evaluations (Fig. 3: mpe). Not counted: a target whose policies are not all trained, "
-        "and a variant's own rows in the first two tables (shown for comparison)."
+        "and a variant's own rows in the first two tables (shown for comparison). 'equal': "
+        "met with the same S% (e.g. both 0.0)."
     )
     return ["# Targets (issue 12)", "", summary, "", *lines, ""]
 
