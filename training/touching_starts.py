@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from spsp_policy.evaluate import EvalSpec, mpe_episode_starts, run_episodes, run_pymunk_episodes
+from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import load_policy
 from spsp_sim.metrics import EpisodeRecord
 from spsp_sim.runtime import configure_simulation_process
@@ -42,8 +43,7 @@ def score(records: list[EpisodeRecord], keep: np.ndarray) -> float:
     return float(np.mean([r.reward / max(r.length, 1) for r in kept]))
 
 
-def row(policy: Path, spec: EvalSpec) -> str:
-    net, _ = load_policy(policy)
+def row(policy: Path, net: SwarmPolicy, spec: EvalSpec) -> str:
     task = spec.make_task(net.config.num_actions)
     starts = mpe_episode_starts(net, spec)
     mpe = run_episodes(net, spec)
@@ -69,11 +69,14 @@ def main(argv: list[str] | None = None) -> None:
           "Score, mpe / pymunk | Score without the touching starts, mpe / pymunk |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for policy in args.policies:
-        n, m = int(policy.stem.split("-")[-2]), int(policy.stem.split("-")[-1])
+        net, record = load_policy(policy)
+        trained = record["task"]  # the counts it was trained with
+        m = trained["n_sheep"]
         for sheep in sorted({max(1, m - 1), m}):
-            spec = EvalSpec("wolves", n, n_sheep=sheep, n_obstacles=2, episodes=args.episodes,
+            spec = EvalSpec("wolves", trained["n_agents"], n_sheep=sheep,
+                            n_obstacles=trained["n_obstacles"], episodes=args.episodes,
                             seed=args.seed)  # fmt: skip
-            print(row(policy, spec), flush=True)
+            print(row(policy, net, spec), flush=True)
     print(f"[{len(args.policies)} policies]", file=sys.stderr)
 
 

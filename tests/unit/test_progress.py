@@ -9,12 +9,16 @@ from pathlib import Path
 import pytest
 
 from spsp_policy import progress
+from spsp_policy.policy_io import FORMAT
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _record(path: Path, env_steps: int, init_from: str | None) -> None:
-    path.write_text(json.dumps({"training": {"env_steps": env_steps, "init_from": init_from}}))
+    """A policy file's config beside its (empty) weights file: all the chain reads."""
+    training = {"env_steps": env_steps, "init_from": init_from}
+    path.write_text(json.dumps({"format": FORMAT, "training": training}))
+    path.with_suffix(".safetensors").touch()
 
 
 def test_a_run_starts_where_its_init_chain_ends(tmp_path: Path) -> None:
@@ -32,7 +36,8 @@ def test_a_broken_chain_is_named(tmp_path: Path) -> None:
     _record(tmp_path / "a.json", 10, "b.safetensors")
     with pytest.raises(ValueError, match=r"b\.json: no training record"):
         progress.trained_before("a.safetensors", tmp_path)
-    (tmp_path / "b.json").write_text("{not json")
+    (tmp_path / "b.safetensors").touch()
+    (tmp_path / "b.json").write_text("{not json")  # the weights are there, the record is not
     with pytest.raises(ValueError, match=r"b\.json: no training record"):
         progress.trained_before("a.safetensors", tmp_path)
     _record(tmp_path / "b.json", 10, "a.safetensors")

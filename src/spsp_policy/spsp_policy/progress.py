@@ -13,7 +13,8 @@ from pathlib import Path
 
 import torch
 
-from spsp_policy.ppo import CHECKPOINT
+from spsp_policy.policy_io import PolicyFileError, config_path, read_policy_config
+from spsp_policy.ppo import CHECKPOINT, POLICY
 from spsp_sim import constants as C
 
 MILESTONES = (0.95, 0.99)  # success rates whose first update is reported (training rollouts)
@@ -66,14 +67,15 @@ def trained_before(policy: str | Path | None, root: Path = Path(".")) -> int:
     on a curriculum's axis. Raises ValueError naming the file whose record cannot be read."""
     steps, seen = 0, set()
     while policy:
-        record = (root / policy).with_suffix(".json")
+        weights = root / policy
+        record = config_path(weights)
         if record in seen:
             raise ValueError(f"{record}: its --init-from chain comes back to itself")
         seen.add(record)
         try:
-            training = json.loads(record.read_text())["training"]
+            training = read_policy_config(weights)["training"]
             steps += int(training["env_steps"])
-        except (OSError, ValueError, KeyError, TypeError) as error:
+        except (PolicyFileError, OSError, KeyError, TypeError) as error:
             raise ValueError(
                 f"{record}: no training record to place its run ({error!r})"
             ) from None
@@ -84,9 +86,9 @@ def trained_before(policy: str | Path | None, root: Path = Path(".")) -> int:
 def run_offset(run: Path, root: Path = Path(".")) -> int:
     """Env steps before a run's first update along its curriculum (0 from scratch)."""
     try:
-        init_from = json.loads((run / "policy.json").read_text())["training"].get("init_from")
-    except (OSError, ValueError, KeyError) as error:
-        raise ValueError(f"{run}: no policy.json training record ({error!r})") from None
+        init_from = read_policy_config(run / POLICY)["training"].get("init_from")
+    except (PolicyFileError, OSError, KeyError) as error:
+        raise ValueError(f"{run}: no {POLICY} training record ({error!r})") from None
     return trained_before(init_from, root)
 
 
