@@ -6,16 +6,19 @@ from __future__ import annotations
 
 import math
 import subprocess
+import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from cli_process import ROS2
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from scipy.optimize import linear_sum_assignment
 
 ROOT = Path(__file__).parents[2]
 WEIGHTS = ROOT / "weights" / "transfer-food-3.safetensors"
+SPSP_WEIGHTS = ROOT / "weights" / "spsp-food-3.safetensors"  # sends semantic vectors
 EPISODES = 6
 SUCCESS_DISTANCE = 0.1  # m: every matched sheep-food distance below it (the paper's rule)
 KIND_FOOD = 0  # StaticEntity.KIND_FOOD
@@ -50,6 +53,7 @@ def test_every_episode_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
         env=ros_env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
+    assert "rosbag2_recorder subscribed to all" in done.stderr, done.stderr  # --record's wait
     messages = decode(bag)
     reported = {m.episode: m.success for m in messages["/swarm/episode"] if m.done}
     food = {
@@ -81,6 +85,7 @@ def test_the_bridge_run_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
         env=ros_env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
+    assert "rosbag2_recorder subscribed to all" in done.stderr, done.stderr  # --record's wait
     messages = decode(bag)
     [status] = [m for m in messages["/swarm/episode"] if m.done]
     assert status.success, done.stdout  # the run the bridge test solves: a solved state to find
@@ -92,3 +97,32 @@ def test_the_bridge_run_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
     assert solved(sheep, food)
     assert not any(solved([(r.position.x, r.position.y) for r in m.states if r.alive], food)
                    for m in messages["/swarm/states"][:-1])  # fmt: skip
+
+
+def test_a_late_recorder_still_gets_the_whole_run(spawn, tmp_path: Path) -> None:
+    """With wait_for_recorder (the launcher's --record sets it), tick 1 waits for the recorder:
+    one started seconds after every robot reported ready still records every state, command
+    and semantic vector of the episode, from tick 1. Without the wait the sim would have
+    played most of the episode before the recorder heard of it."""
+    sim = spawn(str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args", "-p", "n_agents:=3",
+                "-p", "episodes:=1", "-p", "seed:=3",
+                "-p", "wait_for_recorder:=rosbag2_recorder")  # fmt: skip
+    robots = spawn(str(ROS2), "run", "spsp_policy", "policy_container", "--ros-args",
+                   "-p", "robot_ids:=[0, 1, 2]", "-p", f"weights:={SPSP_WEIGHTS}")  # fmt: skip
+    sim.wait_for("err", lambda line: "all 3 robots ready" in line, timeout=120)
+    time.sleep(3.0)  # an ungated lockstep sim plays this episode in about a second
+    bag = tmp_path / "bag"
+    recorder = spawn(str(ROS2), "bag", "record", "-a", "-o", str(bag))
+    code, _, err = sim.finish(timeout=120)
+    assert code == 0, err
+    assert "rosbag2_recorder subscribed to all" in err, err
+    robots.stop()
+    recorder.stop()
+    messages = decode(bag)
+    ticks = [m.tick for m in messages["/swarm/states"] if m.episode == 1 and not m.terminal]
+    assert ticks == list(range(0, len(ticks))) and len(ticks) > 1, ticks
+    last = ticks[-1]
+    for topic in ("cmd_force", "semantic"):
+        for robot in range(3):
+            sent = [m.tick for m in messages[f"/robot_{robot}/{topic}"] if m.tick > 0]
+            assert sent == list(range(1, last + 1)), (topic, robot, sent)

@@ -321,6 +321,7 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
     assert "all 100 robots ready" in out and "swarm: 1 episodes" in done.stdout, out[-5000:]
     assert f"length={C.MAX_EPISODE_STEPS}" in done.stdout, done.stdout  # untrained: time-up
     assert "silent" not in out and "left out" not in out, out[-5000:]
+    assert "rosbag2_recorder subscribed to all" in out, out[-5000:]  # tick 1 waited for it
     wait = LOCKSTEP_EXCHANGE["neighbour_timeout_s"]  # the launcher's lockstep preset
     assert out.count(f"a round waits {wait:g} s for a vector") == 100, out[-5000:]
     senders: dict[int, set[int]] = defaultdict(set)  # tick -> robots whose vector is recorded
@@ -331,7 +332,8 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
             msg = reader.deserialize(raw, connection.msgtype)
             senders[msg.tick].add(msg.sender_id)
     assert sorted(senders) == list(range(1, C.MAX_EPISODE_STEPS + 1))
-    assert all(ids == set(range(100)) for ids in senders.values())
+    missing = {t: sorted(set(range(100)) - ids) for t, ids in senders.items() if len(ids) < 100}
+    assert not missing, missing
 
 
 @pytest.mark.parametrize("processes", [(), ("--processes", "1")], ids=["P=N", "P=1"])

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
 from spsp_ros import topics
+from spsp_ros.endpoints import RECORDER_NODE
 
 
 @dataclass
@@ -63,6 +64,8 @@ def plan(args: argparse.Namespace) -> list[Child]:
     exchange = REALTIME_EXCHANGE if realtime else LOCKSTEP_EXCHANGE
     children += plan_policies(args.robots, args.processes or args.robots, args.weights, exchange)
     if args.record:
+        # the world's tick 1 waits until the recorder hears every topic: a whole run in the bag
+        children[0].argv += ["-p", f"wait_for_recorder:={RECORDER_NODE}"]
         children.append(Child("recorder", ["ros2", "bag", "record", "-o", str(args.record), "-a"]))
     return children
 

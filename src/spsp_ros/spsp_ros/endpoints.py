@@ -12,9 +12,78 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
+from spsp_ros import topics
+
 GUID_PREFIX_BYTES = 12
+RECORDER_NODE = "rosbag2_recorder"  # `ros2 bag record`'s node name (rosbag2's and ros2lite's)
 
 
 def participants(endpoints: Iterable[Any]) -> set[bytes]:
     """The participants of rclpy `TopicEndpointInfo`s (the GUID prefixes of their GIDs)."""
     return {bytes(e.endpoint_gid[:GUID_PREFIX_BYTES]) for e in endpoints}
+
+
+def unheard_topics(node: Any, topic_names: Iterable[str], listener: str) -> list[str]:
+    """The topics among `topic_names` that have a publisher but no subscription of the node
+    named `listener` (a recorder: `rosbag2_recorder`, or a `/namespace/name`) in `node`'s view
+    of the graph: what such a listener would not record yet."""
+    namespace, _, name = listener.rpartition("/")
+    namespace = namespace or "/"
+    unheard = []
+    for topic in topic_names:
+        if not node.get_publishers_info_by_topic(topic):
+            continue  # nothing to record there
+        heard = any(
+            s.node_name == name and (s.node_namespace == namespace or "/" not in listener)
+            for s in node.get_subscriptions_info_by_topic(topic)
+        )
+        if not heard:
+            unheard.append(topic)
+    return unheard
+
+
+def published_topics(node: Any) -> list[str]:
+    """The topics `node` itself publishes (its /rosout and /parameter_events included)."""
+    own = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())
+    return [name for name, _ in own]
+
+
+class RecorderGate:
+    """A world node's (sim, bridge) start-up wait for a recorder: tick 1 waits until the
+    recorder node subscribes to the node's own topics and the robots', so the bag holds the run
+    from its first tick (a latched topic keeps only its last few messages for a late reader).
+    An empty recorder name waits for nothing."""
+
+    CHECK_PERIOD_S = 0.25  # a graph query per topic: not at every timer wake-up
+
+    def __init__(self, node: Any, recorder: str) -> None:
+        self.node, self.recorder = node, recorder
+        self.next_check = self.next_log = 0.0
+
+    def pending(self, robots: Iterable[int], now: float, may_wait: bool) -> bool:
+        """Whether tick 1 still waits for the recorder to hear the node's topics and those of
+        the `robots` (ready ones); once it does not, the gate stays open for the run."""
+        if not self.recorder:
+            return False
+        if now < self.next_check:
+            return True
+        self.next_check = now + self.CHECK_PERIOD_S
+        wanted = published_topics(self.node) + [
+            topics.robot_topic(i, name) for i in sorted(robots)
+            for name in (topics.COMMAND, topics.SEMANTIC)
+        ]  # fmt: skip
+        unheard = unheard_topics(self.node, wanted, self.recorder)
+        log = self.node.get_logger()
+        if unheard and may_wait:
+            if now >= self.next_log:
+                self.next_log = now + 5.0
+                log.info(f"waiting for {self.recorder} to subscribe to {len(unheard)} of "
+                         f"{len(wanted)} topics ({unheard[0]}, ...)")  # fmt: skip
+            return True
+        if unheard:
+            log.warning(f"starting before {self.recorder} subscribed to {unheard}: the bag may "
+                        "miss their first messages")  # fmt: skip
+        else:
+            log.info(f"{self.recorder} subscribed to all {len(wanted)} topics")
+        self.recorder = ""
+        return False

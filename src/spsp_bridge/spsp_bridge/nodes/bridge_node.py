@@ -42,6 +42,7 @@ from spsp_bridge.velocity_estimate import VelocityEstimator
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, RobotReport, landmarks_message, robot_states_message
+from spsp_ros.endpoints import RecorderGate
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.reports import assemble_state
@@ -80,6 +81,7 @@ class BridgeNode(Node):
         declare("velocity_window_s", 0.1)
         declare("velocity_filter_alpha", 0.5)
         declare("startup_timeout_s", 60.0)
+        declare("wait_for_recorder", "")  # a recorder's node name: the run starts once it listens
         declare("max_steps", 0)  # 0: run until success
         p = lambda name: self.get_parameter(name).value  # noqa: E731
 
@@ -106,6 +108,7 @@ class BridgeNode(Node):
         if int(p("max_steps")) < 0:
             raise ValueError(f"max_steps must be >= 0 (0: until success), got {p('max_steps')}")
         self.startup_timeout = float(p("startup_timeout_s"))
+        self.recorder = RecorderGate(self, str(p("wait_for_recorder")))
         names = [s for s in p("robot_names") if s]
         if names and len(names) != len(self.bodies):
             raise ValueError(f"robot_names has {len(names)} names for {len(self.bodies)} robots")
@@ -273,7 +276,8 @@ class BridgeNode(Node):
         if self.tick == 0:
             waited = now - self.started
             missing = sorted(set(range(self.n)) - self.ready)
-            if missing and waited < self.startup_timeout:
+            may_wait = waited < self.startup_timeout
+            if (missing and may_wait) or self.recorder.pending(self.ready, now, may_wait):
                 self.publish_states(reports)  # tick 0: policy nodes connect and report ready
                 self.send_velocities()
                 return

@@ -17,7 +17,11 @@ Modes:
 Start-up, in both modes: tick 0's states are published at once, and tick 1 waits until every
 robot's policy node has reported ready (a tick-0 command), at most `startup_timeout_s`; the
 robots still missing then are named and left out, and each joins at the tick after its node
-reports ready (late starts are normal: a policy node takes seconds to load).
+reports ready (late starts are normal: a policy node takes seconds to load). With
+`wait_for_recorder` set to a recorder's node name (the launcher's `--record` sets
+`rosbag2_recorder`), tick 1 also waits, within the same `startup_timeout_s`, until that node
+subscribes to the sim's topics and to every ready robot's: a bag then holds the run from its
+first tick, however long the recorder takes to discover a hundred robots' topics.
 
 A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
 in a row it is treated as gone (it leaves the world) and the rest carry on. A gone robot whose
@@ -41,6 +45,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_ros import qos, topics
 from spsp_ros.convert import entities_message, states_message
+from spsp_ros.endpoints import RecorderGate
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
@@ -59,6 +64,7 @@ class SimNode(Node):
         self.declare_parameter("rate_hz", 10.0)
         self.declare_parameter("command_timeout_s", 2.0)
         self.declare_parameter("startup_timeout_s", 60.0)
+        self.declare_parameter("wait_for_recorder", "")  # a recorder's node name; "": no wait
         self.declare_parameter("drop_after_missed", 3)
         self.declare_parameter("episodes", 0)
         self.declare_parameter("markers", True)
@@ -99,6 +105,8 @@ class SimNode(Node):
         # when each robot came into play: its first command may take that long over a slow link
         self.in_play_since: dict[int, float] = {}
         self.startup_timeout = float(p("startup_timeout_s").value)
+        self.recorder = RecorderGate(self, str(p("wait_for_recorder").value))
+        self.all_ready_logged = False
         self.next_wait_log = time.monotonic() + 5.0
         for i in range(self.n):
             self.create_subscription(
@@ -248,6 +256,11 @@ class SimNode(Node):
                         f"({len(self.ready)} of {self.n} ready after {waited:.0f} s)"
                     )
                 return
+            if not missing and not self.all_ready_logged:
+                self.all_ready_logged = True
+                self.get_logger().info(f"all {self.n} robots ready after {waited:.1f} s")
+            if self.recorder.pending(self.ready, now, waited < self.startup_timeout):
+                return
             if missing:
                 self.get_logger().warning(
                     f"starting without robots {missing}: not ready after {waited:.1f} s; each "
@@ -255,8 +268,6 @@ class SimNode(Node):
                 )
                 for i in missing:
                     self.leave(i)
-            else:
-                self.get_logger().info(f"all {self.n} robots ready after {waited:.1f} s")
             self.tick = 1
             self.first_tick_at = time.monotonic()
             self.in_play_since = dict.fromkeys(range(self.n), self.first_tick_at)
