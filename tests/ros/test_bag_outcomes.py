@@ -4,7 +4,10 @@ matching), agrees with what /swarm/episode reported: the sim's episodes and the 
 
 from __future__ import annotations
 
+import json
 import math
+import re
+import signal
 import subprocess
 import time
 from collections import defaultdict
@@ -126,3 +129,32 @@ def test_a_late_recorder_still_gets_the_whole_run(spawn, tmp_path: Path) -> None
         for robot in range(3):
             sent = [m.tick for m in messages[f"/robot_{robot}/{topic}"] if m.tick > 0]
             assert sent == list(range(1, last + 1)), (topic, robot, sent)
+
+
+def test_a_stalled_recorder_says_what_its_bag_misses(spawn, tmp_path: Path) -> None:
+    """A recorder paused for a second (as an overloaded machine might stall it) falls behind
+    the states' keep-last history: it warns of lost messages on /swarm/states, and the states
+    in the bag plus those it counts lost are exactly the states the sim published."""
+    bag, stats = tmp_path / "bag", tmp_path / "stats.json"
+    recorder = spawn(str(ROS2), "bag", "record", "-a", "-o", str(bag))
+    recorder.wait_for("err", lambda line: "Listening for topics" in line)
+    sim = spawn(str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args", "-p", "n_agents:=3",
+                "-p", "seed:=3", "-p", "wait_for_recorder:=rosbag2_recorder",
+                "-p", f"stats_path:={stats}")  # fmt: skip
+    robots = spawn(str(ROS2), "run", "spsp_policy", "policy_container", "--ros-args",
+                   "-p", "robot_ids:=[0, 1, 2]", "-p", f"weights:={WEIGHTS}")  # fmt: skip
+    sim.wait_for("err", lambda line: "rosbag2_recorder subscribed to all" in line, timeout=120)
+    time.sleep(0.5)
+    recorder.popen.send_signal(signal.SIGSTOP)  # the lockstep swarm plays on meanwhile
+    time.sleep(1.0)
+    recorder.popen.send_signal(signal.SIGCONT)
+    time.sleep(1.0)
+    assert sim.stop()[0] == 0
+    robots.stop()
+    code, _, err = recorder.stop()
+    assert code == 0, err
+    recorded = len(decode(bag)["/swarm/states"])
+    lost = sum(int(n) for n in re.findall(r"'/swarm/states': (\d+) messages lost", err))
+    assert lost > 0, err
+    assert recorded + lost == json.loads(stats.read_text())["states_published"], (recorded, err)
+    assert "messages were lost before reaching the recorder" in err, err

@@ -333,7 +333,7 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
             senders[msg.tick].add(msg.sender_id)
     assert sorted(senders) == list(range(1, C.MAX_EPISODE_STEPS + 1))
     missing = {t: sorted(set(range(100)) - ids) for t, ids in senders.items() if len(ids) < 100}
-    assert not missing, missing
+    assert not missing, (missing, [line for line in out.splitlines() if "lost" in line][:5])
 
 
 @pytest.mark.parametrize("processes", [(), ("--processes", "1")], ids=["P=N", "P=1"])

@@ -17,7 +17,9 @@ it, transient local only if every publisher offers it (rosbag2's rule), keep-las
 (rosbag2 asks for 10; a Python recorder is slower, so it buffers more). SIGINT and SIGTERM stop
 it: the messages already received are taken, then the bag is closed (MCAP summary, metadata).
 A write that fails (a full disk) stops the recording with the error; the bag is closed with
-every message written before it.
+every message written before it. Messages DDS reports lost (a recorder stalled for longer than
+a keep-last publisher's history lasts) are warned about as they happen and counted at the end,
+as rosbag2's lost-message events are: a bag never misses messages silently.
 
 info prints rosbag2's summary (Jazzy's format: nanosecond times, the folder's size) from
 metadata.yaml, or from the MCAP file itself when given one.
@@ -43,6 +45,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from mcap.reader import make_reader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import (
     QoSDurabilityPolicy,
@@ -281,6 +284,7 @@ class Recorder:
         self.error: OSError | None = None  # a failed write: the recording stops
         self.skipped: set[str] = set()
         self.received = 0
+        self.lost: dict[str, int] = {}  # topic -> messages DDS reported lost
         self._subscriptions: list[Any] = []
 
     @property
@@ -325,10 +329,24 @@ class Recorder:
         self.subscribed.add(topic)
         self._subscriptions.append(
             self.node.create_subscription(
-                cls, topic, partial(self._on_message, topic), record_qos(offers), raw=True
+                cls,
+                topic,
+                partial(self._on_message, topic),
+                record_qos(offers),
+                raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=partial(self._on_lost, topic)
+                ),
             )
         )
         _log("INFO", f"Subscribed to topic '{topic}'")
+
+    def _on_lost(self, topic: str, status: Any) -> None:
+        """DDS reports samples that will never arrive (a publisher's history overwrote them
+        before this reader got them): the bag is incomplete there, so say so."""
+        self.lost[topic] = self.lost.get(topic, 0) + int(status.total_count_change)
+        _log("WARN", f"Topic '{topic}': {status.total_count_change} messages lost "
+                     f"({status.total_count} in all)")  # fmt: skip
 
     def _on_message(self, topic: str, data: bytes, info: dict[str, int]) -> None:
         """rosbag2's stamps: log time = receive time (the node clock's with --use-sim-time,
@@ -407,6 +425,13 @@ def _record(args: argparse.Namespace) -> int:
                       f"{recorder.received} messages")  # fmt: skip
         return 1
     _log("INFO", f"Recorded {recorder.received} messages to '{output}'")
+    if recorder.lost:
+        worst = ", ".join(
+            f"{t} {n}" for t, n in sorted(recorder.lost.items(), key=lambda kv: -kv[1])[:3]
+        )
+        _log("WARN", f"{sum(recorder.lost.values())} messages were lost before reaching the "
+                     f"recorder, on {len(recorder.lost)} topics (most: {worst}): the bag "
+                     "misses them")  # fmt: skip
     return 0
 
 

@@ -96,6 +96,7 @@ class SimNode(Node):
         self.tick_latencies: list[float] = []  # states published -> last command received
         self.stale_commands = 0  # robot-ticks stepped without a command answering that tick
         self.drops: list[tuple[int, int]] = []  # (tick, robot) of each robot treated as gone
+        self.states_published = 0
         self.last_command_at = 0.0
         self.received_at: dict[int, float] = {}
         self.ready: set[int] = set()  # reported ready before tick 1
@@ -144,7 +145,7 @@ class SimNode(Node):
         stats = {"tick_latency_s": self.tick_latencies, "ticks": self.tick,
                  "wall_s": time.monotonic() - self.first_tick_at,
                  "steps": self.sim_steps, "stale_commands": self.stale_commands,
-                 "drops": self.drops,
+                 "drops": self.drops, "states_published": self.states_published,
                  "mode": self.mode}  # fmt: skip
         with open(path, "w") as f:
             json.dump(stats, f)
@@ -160,6 +161,7 @@ class SimNode(Node):
         self.states_pub.publish(
             states_message(self.world.state, self.tick, stamp, self.episode, terminal)
         )
+        self.states_published += 1  # a bag's count checks against it
         if self.markers_pub is not None:
             self.markers_pub.publish(self.markers(stamp))
         self.tick_started = time.monotonic()
