@@ -445,7 +445,9 @@ def test_the_launcher_switches_its_containers_from_spsp_to_transfer(ros_env, pro
     interaction round to three) on both its containers, without a restart: both take it, the
     launcher finishes its episodes and exits 0, and each episode before the switch is the
     in-process SPSP rollout's (length and success), each after it the TRANSFER rollout's."""
-    episodes, spsp = 16, WEIGHTS / "spsp-food-3.safetensors"
+    # the lockstep swarm plays on while the containers load the new file: under load that
+    # took 9 of 16 episodes once, so the run is long and the check asks for 4 episodes after
+    episodes, spsp = 32, WEIGHTS / "spsp-food-3.safetensors"
     launcher = subprocess.Popen(
         ["ros2", "run", "spsp_bringup", "swarm", "--robots", str(ROBOTS), "--processes", "2",
          "--weights", str(spsp), "--episodes", str(episodes), "--seed", "1"],
@@ -478,7 +480,7 @@ def test_the_launcher_switches_its_containers_from_spsp_to_transfer(ros_env, pro
         elif first >= max(swaps):
             after.append(e)
         first += length + 1  # its outcome took a tick
-    assert len(before) >= 2 and len(after) >= episodes // 2, (swaps, played)
+    assert len(before) >= 2 and len(after) >= 4, (swaps, played)
     for weights, which in ((spsp, before), (OLD, after)):
         rollout = reference({i: [(1, weights)] for i in range(ROBOTS)}, max(which) + 1, seed=1)
         expected = [(int(rollout.episodes[e][1]), rollout.episodes[e][0]) for e in which]
