@@ -24,22 +24,15 @@ def participants(endpoints: Iterable[Any]) -> set[bytes]:
 
 
 def unheard_topics(node: Any, topic_names: Iterable[str], listener: str) -> list[str]:
-    """The topics among `topic_names` that have a publisher but no subscription of the node
-    named `listener` (a recorder: `rosbag2_recorder`, or a `/namespace/name`) in `node`'s view
-    of the graph: what such a listener would not record yet."""
-    namespace, _, name = listener.rpartition("/")
-    namespace = namespace or "/"
-    unheard = []
-    for topic in topic_names:
-        if not node.get_publishers_info_by_topic(topic):
-            continue  # nothing to record there
-        heard = any(
-            s.node_name == name and (s.node_namespace == namespace or "/" not in listener)
-            for s in node.get_subscriptions_info_by_topic(topic)
-        )
-        if not heard:
-            unheard.append(topic)
-    return unheard
+    """The topics among `topic_names` that have a publisher but no subscription of a node
+    named `listener` (a recorder: `rosbag2_recorder`, in any namespace) in `node`'s view of the
+    graph: what such a listener would not record yet."""
+    return [
+        topic
+        for topic in topic_names
+        if node.get_publishers_info_by_topic(topic)  # else nothing to record there
+        and not any(s.node_name == listener for s in node.get_subscriptions_info_by_topic(topic))
+    ]
 
 
 def published_topics(node: Any) -> list[str]:
