@@ -3,10 +3,12 @@ and its safety rules hold against a live probe node."""
 
 from __future__ import annotations
 
+import importlib
 import math
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -14,9 +16,11 @@ import rclpy
 import yaml
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import NodeNameNonExistentError
 
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_ros import qos, topics
+from spsp_ros.endpoints import RECORDER_NODE
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
 POSE, CMD_VEL = "/mocap/{name}/pose", "/{name}/cmd_vel"  # a fleet's names, not the defaults
@@ -256,3 +260,68 @@ def test_bridge_steers_the_prey_away_and_counts_the_catch(
     assert "robot 1 (prey) caught" in out, out
     assert sheep_twists[-1] == (0.0, 0.0)
     assert bridge.returncode == 0, out
+
+
+class StandInRecorder:
+    """A node named as `ros2 bag record`'s, in the probe's context, that subscribes to the
+    bridge's topics as they appear, leaving out those `skip` matches: what the bridge's
+    start-up gate sees of a recorder that has not reached some topics yet."""
+
+    def __init__(self, probe: Probe) -> None:
+        self.node = rclpy.create_node(RECORDER_NODE, context=probe.context)
+        probe.executor.add_node(self.node)
+        self.subscribed: set[str] = set()
+
+    def subscribe(self, skip: Callable[[str], bool]) -> None:
+        try:
+            own = self.node.get_publisher_names_and_types_by_node("bridge", "/")
+            own += self.node.get_subscriber_names_and_types_by_node("bridge", "/")
+        except NodeNameNonExistentError:
+            return  # not discovered yet
+        for topic, [type_name] in own:
+            if topic in self.subscribed or skip(topic):
+                continue
+            package, _, name = type_name.split("/")
+            cls = getattr(importlib.import_module(f"{package}.msg"), name)
+            self.node.create_subscription(cls, topic, lambda _: None, 10, raw=True)
+            self.subscribed.add(topic)
+
+
+def test_the_bridge_waits_for_a_recorder_to_hear_the_pose_topics(
+    ros_env, tmp_path: Path, monkeypatch
+) -> None:
+    """With wait_for_recorder, the run starts only once the recorder also subscribes to the
+    bridge's inputs: the robots' and tracked entities' poses (best effort: a late reader gets
+    none of the earlier ones). Gated on the bridge's own topics alone, it would start here."""
+    layout = tmp_path / "arena.yaml"
+    layout.write_text("food:\n  - {pose_topic: /mocap/food_1/pose}\nobstacles: []\n")
+    params = {"n_agents": 1, "entities_file": str(layout), "robot_names": ["alpha"],
+              "pose_pattern": POSE, "cmd_vel_pattern": CMD_VEL,
+              "wait_for_recorder": RECORDER_NODE}  # fmt: skip
+    bridge = start_bridge(params, ros_env, tmp_path)
+    probe = Probe(ros_env, monkeypatch)
+    probe.force = (0.0, 0.0)
+    recorder = StandInRecorder(probe)
+    try:
+        deadline = time.monotonic() + 60
+        while len(recorder.subscribed) < 6 and time.monotonic() < deadline:
+            recorder.subscribe(skip=lambda topic: topic.startswith("/mocap/"))
+            probe.spin(0.2)  # states, entities, episode, cmd_vel, cmd_force, rosout at least
+        assert {topics.STATES, "/alpha/cmd_vel", "/robot_0/cmd_force"} <= recorder.subscribed
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            recorder.subscribe(skip=lambda topic: topic.startswith("/mocap/"))
+            probe.spin(0.2)
+        assert probe.tick == 0, "the run started before the recorder heard the pose topics"
+        recorder.subscribe(skip=lambda topic: False)
+        assert {"/mocap/alpha/pose", "/mocap/food_1/pose"} <= recorder.subscribed
+        deadline = time.monotonic() + 30
+        while probe.tick < 3 and time.monotonic() < deadline:
+            probe.spin(0.2)
+        assert probe.tick >= 3, "the run did not start once the recorder heard every topic"
+    finally:
+        probe.close()
+        bridge.send_signal(signal.SIGINT)
+        out, _ = bridge.communicate(timeout=30)
+    assert f"waiting for {RECORDER_NODE} to subscribe to" in out, out
+    assert f"{RECORDER_NODE} subscribed to all" in out, out

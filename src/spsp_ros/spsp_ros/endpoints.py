@@ -35,17 +35,21 @@ def unheard_topics(node: Any, topic_names: Iterable[str], listener: str) -> list
     ]
 
 
-def published_topics(node: Any) -> list[str]:
-    """The topics `node` itself publishes (its /rosout and /parameter_events included)."""
-    own = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())
-    return [name for name, _ in own]
+def own_topics(node: Any) -> list[str]:
+    """The topics `node` itself publishes (its /rosout and /parameter_events included) or
+    subscribes to (its inputs: the robots' commands, the bridge's pose topics), each once."""
+    name, namespace = node.get_name(), node.get_namespace()
+    both = node.get_publisher_names_and_types_by_node(name, namespace)
+    both += node.get_subscriber_names_and_types_by_node(name, namespace)
+    return list(dict.fromkeys(topic for topic, _ in both))
 
 
 class RecorderGate:
     """A world node's (sim, bridge) start-up wait for a recorder: tick 1 waits until the
-    recorder node subscribes to the node's own topics and the robots', so the bag holds the run
-    from its first tick (a latched topic keeps only its last few messages for a late reader).
-    An empty recorder name waits for nothing."""
+    recorder node subscribes to the topics the node publishes and reads (the bridge's pose
+    inputs among them) and to the ready robots' semantic vectors, so the bag holds the run from
+    its first tick (a latched topic keeps only its last few messages for a late reader, a
+    best-effort pose none). An empty recorder name waits for nothing."""
 
     CHECK_PERIOD_S = 0.25  # a graph query per topic: not at every timer wake-up
 
@@ -61,10 +65,9 @@ class RecorderGate:
         if now < self.next_check:
             return True
         self.next_check = now + self.CHECK_PERIOD_S
-        wanted = published_topics(self.node) + [
-            topics.robot_topic(i, name) for i in sorted(robots)
-            for name in (topics.COMMAND, topics.SEMANTIC)
-        ]  # fmt: skip
+        wanted = own_topics(self.node) + [
+            topics.robot_topic(i, topics.SEMANTIC) for i in sorted(robots)
+        ]  # the commands are among the node's inputs
         unheard = unheard_topics(self.node, wanted, self.recorder)
         log = self.node.get_logger()
         if unheard and may_wait:
