@@ -7,6 +7,7 @@ defaults. Each cell times `--updates` updates after one warm-up update.
     python bench/ppo_throughput.py [--updates 3] [--threads 1] [--methods ...] [--sizes ...]
     python bench/ppo_throughput.py --markdown docs/benchmarks.md   # also rewrite its section
     python bench/ppo_throughput.py --parallel   # seconds per update: ranks x threads
+    python bench/ppo_throughput.py --precision  # float32 against bf16 autocast, this machine
 """
 
 from __future__ import annotations
@@ -33,13 +34,18 @@ TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machin
 }  # fmt: skip
 
 
-def env_steps_per_s(method: str, n: int, updates: int, threads: int) -> float:
+def env_steps_per_s(
+    method: str, n: int, updates: int, threads: int, bf16: bool | None = None
+) -> float:
+    """bf16: None, the trainer's choice for this machine; True or False, forced."""
     with tempfile.TemporaryDirectory() as run_dir:
         args = replace(
             Args(), method=method, n_agents=n, threads=threads, run_dir=run_dir,
             progress=False, tensorboard=False,
         )  # fmt: skip
         trainer = Trainer(args)
+        if bf16 is not None:
+            trainer.bf16 = bf16
         trainer.train_one_update()
         start = time.perf_counter()
         for _ in range(updates):
@@ -140,6 +146,25 @@ def measure_parallel(args: argparse.Namespace) -> None:
     print(f"\n1-minute load average at the end: {_load()}")
 
 
+def measure_precision(args: argparse.Namespace) -> None:
+    """float32 against bf16 autocast, interleaved, on this machine: whether `--bf16`'s choice
+    (bf16 only where the CPU multiplies it natively) is the faster one here."""
+    probe = Trainer(replace(Args(), n_agents=1, num_envs=1, num_steps=1, progress=False,
+                            tensorboard=False, run_dir=tempfile.mkdtemp()))  # fmt: skip
+    print(f"PPO env steps/s, float32 and bfloat16 autocast, {args.threads} thread(s); "
+          f"this machine's default: {'bf16' if probe.bf16 else 'float32'}\n")  # fmt: skip
+    print(f"1-minute load average at the start: {_load()}\n")
+    print("| network | n | float32 | bf16 | bf16 / float32 | target |\n|---|---|---|---|---|---|")
+    for method in args.methods:
+        for n in args.sizes:
+            fp32, bf16 = (env_steps_per_s(method, n, args.updates, args.threads, bf16=b)
+                          for b in (False, True))  # fmt: skip
+            goal = "default is the faster" + (" (yes)" if (bf16 > fp32) == probe.bf16 else " (no)")
+            print(f"| {method} | {n} | {fp32:,.0f} | {bf16:,.0f} | {bf16 / fp32:.2f}x | {goal} |",
+                  flush=True)  # fmt: skip
+    print(f"\n1-minute load average at the end: {_load()}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
@@ -150,8 +175,17 @@ def main() -> None:
         "--parallel", action="store_true",
         help="seconds per update as 1 rank x 1 thread, 2 ranks x 1 thread, 1 rank x 2 threads",
     )  # fmt: skip
+    parser.add_argument(
+        "--precision", action="store_true",
+        help="float32 against bfloat16 autocast, side by side (the --bf16 choice)",
+    )  # fmt: skip
     report.add_markdown_option(parser)
     args = parser.parse_args()
+    if args.precision:
+        if args.markdown:
+            parser.error("--precision prints its table; it has no section to --markdown")
+        measure_precision(args)
+        return
     if args.parallel:  # printed only: docs/training.md keeps its rows, with the machine's load
         if args.markdown:
             parser.error("--parallel prints its table; it has no section to --markdown")

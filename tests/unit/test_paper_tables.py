@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from spsp_policy.policy_io import load_policy, save_policy
 from spsp_sim.batched_env import BatchedSwarmEnv
 
 ROOT = Path(__file__).resolve().parents[2]
+WEIGHTS = ROOT / "weights"
 SMALL = ROOT / "weights" / "transfer-food-3.safetensors"
 
 
@@ -209,6 +211,39 @@ def test_the_code_fingerprint_covers_evaluation_code_not_reporting(tmp_path: Pat
     (core / "evaluate.py").rename(core / "evaluation.py")
     assert pt.source_digest([core]) != before
     assert len(pt.code_fingerprint()) == 64
+
+
+def test_the_code_left_out_of_the_fingerprint_runs_in_no_evaluation() -> None:
+    """Leaving the trainer's modules out of the fingerprint is right only while evaluating runs
+    none of their code: trace the calls of evaluations of every kind (both tasks, both
+    methods, both backends) and look for a function defined in a left-out file."""
+    roots = {Path(p.__file__).parent for p in (pt.spsp_sim, pt.spsp_policy)}
+    ran: set[str] = set()
+
+    def profile(frame, event: str, _arg) -> None:
+        if event == "call":
+            ran.add(frame.f_code.co_filename)
+
+    cases = [
+        ("spsp-food-3", ev.EvalSpec("food", 3, episodes=2, num_envs=2)),
+        ("transfer-wolves-3-1", ev.EvalSpec("wolves", 3, episodes=2, num_envs=2)),
+    ]
+    sys.setprofile(profile)
+    try:
+        for name, spec in cases:
+            for backend in ev.BACKENDS:
+                ev.evaluate(WEIGHTS / f"{name}.safetensors", replace(spec, backend=backend))
+    finally:
+        sys.setprofile(None)
+    core = [Path(f) for f in ran if any(Path(f).is_relative_to(r) for r in roots)]
+    assert any(f.name == "networks.py" for f in core)  # the trace sees the core
+    left_out = [
+        f
+        for f in core
+        for r in roots
+        if f.is_relative_to(r) and pt._not_evaluation_code(f.relative_to(r))
+    ]
+    assert not left_out, left_out
 
 
 def _result(**means: float) -> dict:

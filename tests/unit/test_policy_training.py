@@ -13,7 +13,8 @@ from safetensors.torch import save_file
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
-from spsp_policy.ppo import Args, parse_args, train
+from spsp_policy.ppo import Args, Trainer, parse_args, train
+from spsp_sim import runtime
 
 TINY = Args(
     method="transfer", task="food", n_agents=2, hidden=16, num_envs=8, num_steps=16,
@@ -210,3 +211,24 @@ def test_resume_flag_reads_the_runs_own_arguments(tmp_path: Path) -> None:
     assert resume_args(tmp_path).stop_after_updates == 0
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert state["update"] == 3
+
+
+@pytest.mark.parametrize(
+    ("cpuinfo", "native"),
+    [
+        ("flags\t\t: fpu sse4_2 avx avx2 fma", False),  # an AMD EPYC: emulated bf16, 5.5x slower
+        ("flags\t\t: fpu avx2 avx512f avx512_bf16", True),
+        ("flags\t\t: fpu avx512f amx_bf16 amx_tile", True),  # a Xeon with AMX
+        ("Features\t: fp asimd sve bf16", True),  # Arm
+    ],
+)
+def test_bf16_autocast_only_where_the_cpu_multiplies_bf16(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, cpuinfo: str, native: bool
+) -> None:
+    monkeypatch.setattr(runtime, "cpu_flags", lambda: cpuinfo)
+    trainer = Trainer(replace(TINY, run_dir=str(tmp_path)))
+    assert trainer.bf16 is native
+    with trainer.autocast():
+        out = torch.nn.Linear(4, 4)(torch.ones(2, 4))
+    assert out.dtype == (torch.bfloat16 if native else torch.float32)
+    assert Trainer(replace(TINY, bf16=False, run_dir=str(tmp_path))).bf16 is False

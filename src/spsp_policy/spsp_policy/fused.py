@@ -35,22 +35,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from spsp_sim.native import NO_COMPILER, compile_library
+from spsp_sim.native import NO_COMPILER, compile_library, cpu_flags
 
 _SOURCE = Path(__file__).with_name("_fused.c")
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
-
-
-def _cpu_flags() -> str:
-    """What -march=native compiles for: the library is only valid on CPUs with these flags."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                return line
-    except OSError:
-        pass
-    return platform.processor() + platform.machine()
 
 
 def _flag_sets() -> list[list[str]]:
@@ -64,7 +53,8 @@ def _flag_sets() -> list[list[str]]:
 @cache
 def _library() -> ctypes.CDLL | None:
     """The compiled kernels, building them if needed; None (and one warning) when that fails."""
-    lib, complaint = compile_library(_SOURCE, "fused", _flag_sets(), depends_on=_cpu_flags())
+    # built for this CPU (-march=native): a library per set of flags
+    lib, complaint = compile_library(_SOURCE, "fused", _flag_sets(), depends_on=cpu_flags())
     if lib is None:
         if complaint == NO_COMPILER:
             warnings.warn("no C compiler: the fused kernels run as plain PyTorch", stacklevel=3)

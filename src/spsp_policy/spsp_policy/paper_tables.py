@@ -156,9 +156,21 @@ def find_methods(weights: Path) -> tuple[list[str], list[str]]:
     return list(PAPER_METHODS) + sorted(variants - set(PAPER_METHODS)), unknown
 
 
-# The source an evaluation runs: both core packages but their ROS nodes and this module's
-# reporting neighbours (changing a table's layout must not re-run its evaluations).
-_NOT_EVALUATION_CODE = {"nodes", "paper_tables.py", "progress.py", "pages.py"}
+# The source an evaluation runs: both core packages but their ROS nodes, this module's
+# reporting neighbours (changing a table's layout must not re-run its evaluations) and the
+# trainer's own modules (an evaluation samples actions with ppo/algorithm.py alone; changing
+# how a run trains must not re-run the evaluations of the policies it trained). Names match a
+# path component, paths with a / the whole relative path; tests/unit/test_paper_tables.py
+# traces an evaluation and finds none of these run.
+_NOT_EVALUATION_CODE = {
+    "nodes", "paper_tables.py", "progress.py", "pages.py",
+    "ppo/__main__.py", "ppo/args.py", "ppo/checkpoint.py", "ppo/distributed.py",
+    "ppo/rollout.py", "ppo/shards.py", "ppo/train.py",
+}  # fmt: skip
+
+
+def _not_evaluation_code(relative: Path) -> bool:
+    return bool(_NOT_EVALUATION_CODE & {*relative.parts, relative.as_posix()})
 
 
 def source_digest(roots: Sequence[Path]) -> str:
@@ -168,7 +180,7 @@ def source_digest(roots: Sequence[Path]) -> str:
     for root in roots:
         for path in sorted(root.rglob("*")):
             relative = path.relative_to(root)
-            if path.suffix not in (".py", ".c") or _NOT_EVALUATION_CODE & set(relative.parts):
+            if path.suffix not in (".py", ".c") or _not_evaluation_code(relative):
                 continue
             digest.update(f"{root.name}/{relative.as_posix()}\0".encode())
             digest.update(path.read_bytes())

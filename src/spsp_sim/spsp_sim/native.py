@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,18 @@ from collections.abc import Sequence
 from pathlib import Path
 
 NO_COMPILER = "no C compiler"
+
+
+def cpu_flags() -> str:
+    """The CPU's feature flags, /proc/cpuinfo's `flags` (x86) or `Features` (Arm) line: what
+    -march=native compiles for, and what a bfloat16 matmul runs on."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                return line
+    except OSError:
+        pass
+    return platform.processor() + platform.machine()
 
 
 def cache_dir() -> Path:

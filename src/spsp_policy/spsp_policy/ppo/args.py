@@ -123,8 +123,10 @@ class Args:
     )
     bf16: bool = arg(
         True,
-        "bfloat16 matmuls through torch.autocast in rollouts and updates (about 2x faster on "
-        "CPUs with AMX, such as these); losses, softmaxes and the optimizer stay float32",
+        "bfloat16 matmuls through torch.autocast in rollouts and updates, where the hardware "
+        "has them (CPUs with AMX or AVX512-BF16, CUDA devices with bf16: about 2x faster); "
+        "elsewhere the run computes in float32, as emulated bf16 is several times slower. "
+        "Losses, softmaxes and the optimizer stay float32",
     )
     progress: bool = arg(True, "show a progress bar")
     tensorboard: bool = arg(True, "write TensorBoard scalars to run_dir/tb")

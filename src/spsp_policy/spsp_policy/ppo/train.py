@@ -53,7 +53,7 @@ from spsp_policy.ppo.shards import (
     semantic_part,
     split_minibatch,
 )
-from spsp_sim.runtime import configure_simulation_process
+from spsp_sim.runtime import configure_simulation_process, native_bf16
 
 LOSS_TERMS = ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
 
@@ -72,6 +72,8 @@ class Trainer:
         self.args = args = with_shards(self.args, self.dist.world, None)
         configure_simulation_process(args.threads)
         self.device = self.dist.device(args.device)
+        # bf16 where the hardware has it: a run may resume on another machine
+        self.bf16 = args.bf16 and native_bf16(self.device)
         torch.manual_seed(args.seed)
         self.task = make_task(args)
         self.curriculum = args.curriculum()
@@ -112,7 +114,7 @@ class Trainer:
         return self.args.shards == 1
 
     def autocast(self) -> torch.autocast:
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.args.bf16)
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
 
     def act(self, shard: Shard) -> Step:
         """One step of a shard's environments with actions sampled from the current network."""
@@ -292,6 +294,7 @@ class Trainer:
         stats.update(episode_stats(rollouts, self.dist, self.device))
         stats.update(
             env_steps_per_s=args.batch_env_steps / elapsed,
+            bf16=float(self.bf16),  # which precision each part of a run trained in
             env_steps=float(self.env_steps),
             wall_seconds=self.wall_seconds,
             learning_rate=self.optimizer.param_groups[0]["lr"],
@@ -322,6 +325,9 @@ def train(args: Args) -> Trainer:
         from tqdm import tqdm
 
         bar = tqdm(total=args.num_updates, initial=trainer.update, unit="update")
+    if args.bf16 and not trainer.bf16 and dist.main:
+        print(f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
+              flush=True)  # fmt: skip
     first = trainer.update
     with StopRequest() as stop:
         try:
