@@ -194,6 +194,40 @@ def test_a_rerun_reuses_only_evaluations_whose_inputs_are_unchanged(
     assert "results.json: not reused, evaluating everything" in capsys.readouterr().err
 
 
+def test_an_interrupted_run_continues_where_it_stopped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each evaluation is journaled as it finishes: a run stopped after some (Ctrl-C, the end of
+    a session) evaluates only the rest when started again, and a line cut short is skipped."""
+    weights, out = tmp_path / "weights", tmp_path / "out"
+    weights.mkdir()
+    for suffix in (".safetensors", ".json"):
+        (weights / f"transfer-food-3{suffix}").write_bytes(SMALL.with_suffix(suffix).read_bytes())
+    monkeypatch.setattr(pt, "FIG3_TESTED", (3, 6, 9))
+    runs: list[int] = []
+    stop_after = [2]
+
+    def stopping(path: Path, spec: ev.EvalSpec, workers: int = 1) -> dict:
+        if len(runs) == stop_after[0]:
+            raise KeyboardInterrupt
+        runs.append(spec.n_agents)
+        return ev.evaluate(path, spec, workers)
+
+    monkeypatch.setattr(pt, "evaluate", stopping)
+    build = lambda: pt.build(weights, out, episodes=2, seed=3, backends=("mpe",))  # noqa: E731
+    with pytest.raises(KeyboardInterrupt):
+        build()
+    assert not (out / "results.json").exists()
+    with (out / pt.JOURNAL).open("a") as f:
+        f.write('{"policy_sha256": "cut sh')  # killed mid-line
+    stop_after[0] = 99
+    done = build()
+    assert runs == [3, 6, 9]  # 3 and 6 from the first run, 9 only now
+    assert not (out / pt.JOURNAL).exists()  # all of it is in results.json
+    runs.clear()
+    assert pt.build(weights, out, episodes=2, seed=3, backends=("mpe",), fresh=True) == done
+
+
 def test_the_code_fingerprint_covers_evaluation_code_not_reporting(tmp_path: Path) -> None:
     core = tmp_path / "spsp_policy"
     (core / "nodes").mkdir(parents=True)

@@ -20,6 +20,8 @@ generated section.
 An evaluation already in `--out`'s results.json is reused when its policy file (by sha256), its
 spec and the learning core's source (the simulators, networks and sampling it ran) are all the
 same, so a rerun after shipping one policy evaluates only that one; `--fresh` evaluates all.
+Each new evaluation goes to `--out`'s evaluations.jsonl as it finishes: a run that is stopped
+(Ctrl-C, the end of a session) continues where it stopped when started again.
 
     python -m spsp_policy.paper_tables --weights weights --out results --episodes 500
     python -m spsp_policy.paper_tables --out /tmp/tables --episodes 50 --backends mpe  # quick
@@ -200,6 +202,26 @@ def _reuse_key(policy_sha256: str, spec: dict[str, Any], code_sha256: str) -> st
     return json.dumps([policy_sha256, spec, code_sha256], sort_keys=True)
 
 
+JOURNAL = "evaluations.jsonl"  # in --out: each new evaluation, as it finishes
+
+
+def journal_results(path: Path) -> dict[str, dict[str, Any]]:
+    """The evaluations an interrupted run appended to its journal, by their reuse key; a line
+    cut short by the interruption is skipped."""
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        return {}
+    found: dict[str, dict[str, Any]] = {}
+    for number, line in enumerate(lines, 1):
+        try:
+            node = json.loads(line)
+            found[_reuse_key(node["policy_sha256"], node["spec"], node["code_sha256"])] = node
+        except (ValueError, KeyError, TypeError):
+            print(f"{path}:{number}: not a whole evaluation, skipped", file=sys.stderr)
+    return found
+
+
 def previous_results(path: Path) -> dict[str, dict[str, Any]]:
     """The evaluations of an earlier results.json that can be reused, by their reuse key; none
     (with a warning, the file left as it is until it is rewritten) if it cannot be read."""
@@ -228,12 +250,14 @@ def previous_results(path: Path) -> dict[str, dict[str, Any]]:
 @dataclass
 class Evaluator:
     """Evaluates each (policy file, spec) once: Fig. 3's diagonal is Table 1's food row; an
-    identical evaluation in `previous` (same file contents, spec and core source) is reused."""
+    identical evaluation in `previous` (same file contents, spec and core source) is reused.
+    Each new one is appended to `journal` at once, so an interrupted run loses none."""
 
     episodes: int
     seed: int
     workers: int = 1
     previous: dict[str, dict[str, Any]] = field(default_factory=dict)
+    journal: Path | None = None
     cache: dict[tuple[Path, EvalSpec], dict[str, Any]] = field(default_factory=dict)
     code_sha256: str = field(default_factory=lambda: code_fingerprint())
     evaluated: int = 0
@@ -262,6 +286,9 @@ class Evaluator:
             print(f"{path.name}: {format_metrics(result)} [{wall:.1f} s]", file=sys.stderr)
             result.update(policy_sha256=policy_sha256, code_sha256=self.code_sha256)
             self.evaluated += 1
+            if self.journal is not None:
+                with self.journal.open("a") as f:
+                    f.write(json.dumps(result) + "\n")
         self.cache[(path, spec)] = result
         return result
 
@@ -592,8 +619,12 @@ def build(
     if unknown_backends or not backends:
         raise ValueError(f"backends {list(backends)}: choose from {', '.join(BACKENDS)}")
     methods, unknown = find_methods(weights)
-    previous = {} if fresh else previous_results(out / "results.json")
-    run = Evaluator(episodes, seed, workers, previous)
+    journal = out / JOURNAL
+    if fresh:
+        journal.unlink(missing_ok=True)
+    previous = {} if fresh else previous_results(out / "results.json") | journal_results(journal)
+    out.mkdir(parents=True, exist_ok=True)
+    run = Evaluator(episodes, seed, workers, previous, journal)
     table = evaluate_table1(weights, methods, backends, run)
     fig3 = evaluate_fig3(weights, methods, run)
     grids = {method: fig3_grid(fig3, method) for method in methods}
@@ -609,7 +640,6 @@ def build(
     if unknown:
         head += ["Not a policy name of the paper's layout, not evaluated: " + ", ".join(unknown),
                  ""]  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
     table1 = head + table1_markdown(table, methods, backends)
     figure = fig3_markdown(grids)
     targets = targets_markdown(table, fig3, methods, "mpe" if "mpe" in backends else backends[0])
@@ -640,8 +670,9 @@ def build(
         "fig3": fig3,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    print(f"{run.evaluated} evaluations run, {run.reused} reused from the previous results.json",
-          file=sys.stderr)  # fmt: skip
+    journal.unlink(missing_ok=True)  # what it held is in results.json now
+    print(f"{run.evaluated} evaluations run, {run.reused} reused from the previous results.json"
+          f" and {JOURNAL}", file=sys.stderr)  # fmt: skip
     return results
 
 
