@@ -20,10 +20,12 @@ import time
 from dataclasses import replace
 
 import report
+import torch
 import torch.multiprocessing as mp
 
 from spsp_policy.ppo import Args, Dist, Trainer
 from spsp_policy.ppo.distributed import end_rank
+from spsp_sim.runtime import native_bf16
 
 REFERENCE = 1180  # TRANSFER's own trainer, its defaults, n = 3, on these 2-core machines
 METHODS = ("transfer", "spsp")
@@ -149,17 +151,17 @@ def measure_parallel(args: argparse.Namespace) -> None:
 def measure_precision(args: argparse.Namespace) -> None:
     """float32 against bf16 autocast, interleaved, on this machine: whether `--bf16`'s choice
     (bf16 only where the CPU multiplies it natively) is the faster one here."""
-    probe = Trainer(replace(Args(), n_agents=1, num_envs=1, num_steps=1, progress=False,
-                            tensorboard=False, run_dir=tempfile.mkdtemp()))  # fmt: skip
+    default_bf16 = Args().bf16 and native_bf16(torch.device("cpu"))  # as the Trainer decides
     print(f"PPO env steps/s, float32 and bfloat16 autocast, {args.threads} thread(s); "
-          f"this machine's default: {'bf16' if probe.bf16 else 'float32'}\n")  # fmt: skip
+          f"this machine's default: {'bf16' if default_bf16 else 'float32'}\n")  # fmt: skip
     print(f"1-minute load average at the start: {_load()}\n")
     print("| network | n | float32 | bf16 | bf16 / float32 | target |\n|---|---|---|---|---|---|")
     for method in args.methods:
         for n in args.sizes:
             fp32, bf16 = (env_steps_per_s(method, n, args.updates, args.threads, bf16=b)
                           for b in (False, True))  # fmt: skip
-            goal = "default is the faster" + (" (yes)" if (bf16 > fp32) == probe.bf16 else " (no)")
+            met = "yes" if (bf16 > fp32) == default_bf16 else "no"
+            goal = f"default is the faster ({met})"
             print(f"| {method} | {n} | {fp32:,.0f} | {bf16:,.0f} | {bf16 / fp32:.2f}x | {goal} |",
                   flush=True)  # fmt: skip
     print(f"\n1-minute load average at the end: {_load()}")

@@ -202,6 +202,11 @@ def _reuse_key(policy_sha256: str, spec: dict[str, Any], code_sha256: str) -> st
     return json.dumps([policy_sha256, spec, code_sha256], sort_keys=True)
 
 
+def _recorded_key(node: dict[str, Any]) -> str:
+    """The reuse key of a recorded evaluation (results.json's or the journal's)."""
+    return _reuse_key(node["policy_sha256"], node["spec"], node["code_sha256"])
+
+
 JOURNAL = "evaluations.jsonl"  # in --out: each new evaluation, as it finishes
 
 
@@ -216,7 +221,7 @@ def journal_results(path: Path) -> dict[str, dict[str, Any]]:
     for number, line in enumerate(lines, 1):
         try:
             node = json.loads(line)
-            found[_reuse_key(node["policy_sha256"], node["spec"], node["code_sha256"])] = node
+            found[_recorded_key(node)] = node
         except (ValueError, KeyError, TypeError):
             print(f"{path}:{number}: not a whole evaluation, skipped", file=sys.stderr)
     return found
@@ -237,7 +242,7 @@ def previous_results(path: Path) -> dict[str, dict[str, Any]]:
     def walk(node: Any) -> None:
         if isinstance(node, dict):
             if {"policy_sha256", "code_sha256", "spec", "metrics"} <= node.keys():
-                found[_reuse_key(node["policy_sha256"], node["spec"], node["code_sha256"])] = node
+                found[_recorded_key(node)] = node
                 return
             for value in node.values():
                 walk(value)

@@ -315,6 +315,9 @@ def train(args: Args) -> Trainer:
     trainer = Trainer(with_shards(args, dist.world, saved_shards(checkpoint)), dist)
     if checkpoint.exists():
         load_checkpoint(trainer, checkpoint)
+    if args.bf16 and not trainer.bf16 and dist.main:  # said before the progress bar draws
+        print(f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
+              flush=True)  # fmt: skip
     writer = None
     if args.tensorboard and dist.main:
         from torch.utils.tensorboard import SummaryWriter
@@ -325,9 +328,6 @@ def train(args: Args) -> Trainer:
         from tqdm import tqdm
 
         bar = tqdm(total=args.num_updates, initial=trainer.update, unit="update")
-    if args.bf16 and not trainer.bf16 and dist.main:
-        print(f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
-              flush=True)  # fmt: skip
     first = trainer.update
     with StopRequest() as stop:
         try:
