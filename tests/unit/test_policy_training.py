@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 from dataclasses import replace
 from pathlib import Path
 
@@ -151,6 +153,20 @@ def test_policy_file_round_trip(tmp_path: Path) -> None:
     path = _saved(tmp_path)
     net, record = load_policy(path, expect_method="spsp", expect_task="food")
     assert record["network"]["hidden"] == 16 and not net.training
+
+
+def test_a_runs_policy_files_get_the_umasks_mode(tmp_path: Path) -> None:
+    # a robot's node may run as another user than the trainer: group and others can read
+    args = replace(TINY, total_env_steps=2 * 8 * 16, snapshot_every=2, run_dir=str(tmp_path))
+    old = os.umask(0o022)
+    try:
+        train(args)
+    finally:
+        os.umask(old)
+    files = [*tmp_path.glob("policy.*"), *(tmp_path / "snapshots").iterdir()]
+    assert len(files) == 4
+    for file in files:
+        assert stat.S_IMODE(file.stat().st_mode) == 0o644, file
 
 
 @pytest.mark.parametrize(

@@ -294,6 +294,8 @@ class Evaluator:
             if self.journal is not None:
                 with self.journal.open("a") as f:
                     f.write(json.dumps(result) + "\n")
+                    f.flush()
+                    os.fsync(f.fileno())  # on disk: minutes of work, kept across a power cut
         self.cache[(path, spec)] = result
         return result
 
