@@ -2,13 +2,19 @@
 
 Each test that starts ROS processes gets its own ROS_DOMAIN_ID, held with a file lock so that
 concurrent test runs on one machine (two checkouts, CI beside a developer) never share a domain.
+A process a test leaves running (an orphaned recorder, a robot whose launcher died) is found by
+the test's ROS_LOG_DIR in its environment, killed, and named in an error of that test: left
+alone it would sit on the next test's domain and fail that one instead.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
+import signal
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,9 +45,28 @@ def ros_domain_id() -> Iterator[int]:
     pytest.fail(f"no free ROS_DOMAIN_ID in {_DOMAIN_RANGE}")
 
 
+def processes_with(entry: str) -> dict[int, str]:
+    """The live processes whose environment holds `entry` ("NAME=value"), with their command
+    lines; zombies and processes that vanish while read are left out."""
+    found = {}
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            if (proc / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+                continue
+            if entry.encode() in (proc / "environ").read_bytes().split(b"\0"):
+                argv = (proc / "cmdline").read_bytes().split(b"\0")
+                found[int(proc.name)] = b" ".join(argv).decode(errors="replace").strip()
+        except (OSError, IndexError):
+            continue
+    return found
+
+
 @pytest.fixture
-def ros_env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
-    """Environment for child processes: private domain, loopback-only discovery, local logs."""
+def ros_env(ros_domain_id: int, tmp_path: Path) -> Iterator[dict[str, str]]:
+    """Environment for child processes: private domain, loopback-only discovery, local logs.
+    At the end, any process still running with it is killed and reported as this test's leak."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(ros_domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -49,4 +74,13 @@ def ros_env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     env["PYTHONFAULTHANDLER"] = "1"  # a hung child killed by SIGABRT prints its threads' stacks
     env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
+    yield env
+    entry = f"ROS_LOG_DIR={env['ROS_LOG_DIR']}"
+    deadline = time.monotonic() + 10.0  # a child that was just stopped may still be exiting
+    while (leaked := processes_with(entry)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    for pid in leaked:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    if leaked:
+        pytest.fail(f"the test left processes running on its domain (killed now): {leaked}")
