@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from process_leaks import processes_with
 
 # Domains 0-101 are safe for Fast DDS ports; 0 is the default a user's own nodes would be on.
 _DOMAIN_RANGE = range(60, 101)
@@ -43,24 +44,6 @@ def ros_domain_id() -> Iterator[int]:
             handle.close()
         return
     pytest.fail(f"no free ROS_DOMAIN_ID in {_DOMAIN_RANGE}")
-
-
-def processes_with(entry: str) -> dict[int, str]:
-    """The live processes whose environment holds `entry` ("NAME=value"), with their command
-    lines; zombies and processes that vanish while read are left out."""
-    found = {}
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit() or int(proc.name) == os.getpid():
-            continue
-        try:
-            if (proc / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
-                continue
-            if entry.encode() in (proc / "environ").read_bytes().split(b"\0"):
-                argv = (proc / "cmdline").read_bytes().split(b"\0")
-                found[int(proc.name)] = b" ".join(argv).decode(errors="replace").strip()
-        except (OSError, IndexError):
-            continue
-    return found
 
 
 @pytest.fixture

@@ -1,5 +1,6 @@
-"""The ROS tests' leak finder (tests/conftest.py): it must see a process left running with a
-test's environment, else a leak would sit on the next test's domain unnoticed."""
+"""The ROS tests' leak finder (tests/process_leaks.py, which tests/conftest.py runs after each
+test): it must see a process left running with a test's environment, else a leak would sit on
+the next test's domain unnoticed."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import subprocess
 import sys
 import uuid
 
-from conftest import processes_with
+from process_leaks import processes_with
 
 
 def test_a_child_with_the_entry_is_found_until_it_exits() -> None:
