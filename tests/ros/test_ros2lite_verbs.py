@@ -330,7 +330,7 @@ def test_node_list_and_info_see_a_started_node(ros_env: dict[str, str], peer: Pr
         listed, every = plain.stdout.splitlines(), hidden.stdout.splitlines()
         own = [line for line in every if line.startswith("/_ros2cli_")]
         # ros2lite's own node is hidden, and shown with -a; the peer is in both. Other nodes
-        # are not asserted absent: CI once saw a /rosbag2_recorder there that no live process
+        # are not asserted absent: CI twice saw a /rosbag2_recorder there that no live process
         # of the tests held (tests/conftest.py finds those), so it is no sign of ros2lite's.
         if NODE in listed and NODE in every and own and not any(n in listed for n in own):
             assert listed == sorted(listed) and set(listed) <= set(every), outputs
