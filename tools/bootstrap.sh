@@ -34,6 +34,11 @@ fi
 if [[ ! -x "$VENV/bin/python" ]]; then
   log "creating venv at $VENV"
   "$python_bin" -m venv "$VENV"
+elif ! compgen -G "$VENV/lib/python3*/site-packages/pip/__init__.py" >/dev/null; then
+  # `python -m venv` writes bin/python before it installs pip: a set-up stopped in between
+  # (Ctrl-C) leaves a venv that cannot install anything
+  log "the venv at $VENV has no pip (a set-up stopped early?): creating it again"
+  "$python_bin" -m venv --clear "$VENV"
 fi
 install_pinned() {  # $1: requirements file, $2: stamp name; true when it (re)installed
   local hash stamp="$VENV/.spsp-$2" pip_log="$VENV/.spsp-$2.log"
