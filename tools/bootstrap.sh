@@ -7,6 +7,7 @@
 # Environment knobs: PYTHON (interpreter for the venv, default python3.11 or python3),
 # SPSP_VENV (venv path, default .venv in the repository).
 # `tools/bootstrap.sh bench` also installs the bench-only extras of requirements-bench.txt.
+# `tools/bootstrap.sh venv` makes (or repairs) the venv alone, without installing anything.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -40,6 +41,7 @@ elif ! compgen -G "$VENV/lib/python3*/site-packages/pip/__init__.py" >/dev/null;
   log "the venv at $VENV has no pip (a set-up stopped early?): creating it again"
   "$python_bin" -m venv --clear "$VENV"
 fi
+[[ "${1:-}" == "venv" ]] && exit 0
 install_pinned() {  # $1: requirements file, $2: stamp name; true when it (re)installed
   local hash stamp="$VENV/.spsp-$2" pip_log="$VENV/.spsp-$2.log"
   hash="$( { "$VENV/bin/python" -V; cat "$1"; } | sha256sum | cut -d' ' -f1)"
