@@ -1,4 +1,5 @@
-"""tools/bootstrap.sh rebuilds exactly what changed, on a copy of the workspace.
+"""tools/bootstrap.sh rebuilds exactly what changed, on a copy of the workspace, and repairs a
+venv that a stopped set-up left without pip.
 
 The copy reuses this checkout's venv (SPSP_VENV), so no dependency is installed again; the colcon
 builds are real.
@@ -10,6 +11,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -57,3 +59,20 @@ def test_a_changed_package_is_rebuilt_alone(workspace: Path) -> None:
     setup_cfg.write_text(setup_cfg.read_text() + "\n# touched by the test\n")
     assert run_bootstrap(workspace) == ["spsp_bridge"]
     assert run_bootstrap(workspace) == []
+
+
+def test_a_venv_without_pip_is_made_again(tmp_path: Path) -> None:
+    venv = tmp_path / "venv"
+    # what `python -m venv` leaves when stopped before it installs pip
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    env = {**os.environ, "SPSP_VENV": str(venv), "PYTHON": sys.executable}
+    done = subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "has no pip" in done.stderr
+    pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "--version"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert pip.returncode == 0, pip.stderr
+    again = subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert again.returncode == 0 and "venv" not in again.stderr, again.stderr
