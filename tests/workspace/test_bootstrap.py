@@ -61,18 +61,22 @@ def test_a_changed_package_is_rebuilt_alone(workspace: Path) -> None:
     assert run_bootstrap(workspace) == []
 
 
+def bootstrap_venv(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """`tools/bootstrap.sh venv`: the venv step alone, so nothing is installed."""
+    return subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+
+
 def test_a_venv_without_pip_is_made_again(tmp_path: Path) -> None:
     venv = tmp_path / "venv"
     # what `python -m venv` leaves when stopped before it installs pip
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     env = {**os.environ, "SPSP_VENV": str(venv), "PYTHON": sys.executable}
-    done = subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = bootstrap_venv(env)
     assert done.returncode == 0, done.stderr
     assert "has no pip" in done.stderr
     pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "--version"],
                          capture_output=True, text=True)  # fmt: skip
     assert pip.returncode == 0, pip.stderr
-    again = subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
-                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    again = bootstrap_venv(env)
     assert again.returncode == 0 and "venv" not in again.stderr, again.stderr
