@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spsp_policy.evaluate import EvalSpec, mpe_episode_starts, run_episodes, run_pymunk_episodes
+from spsp_policy.evaluate import EvalSpec, mpe_episodes_and_starts, run_pymunk_episodes
 from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import load_policy
 from spsp_sim.metrics import EpisodeRecord
@@ -45,8 +45,7 @@ def score(records: list[EpisodeRecord], keep: np.ndarray) -> float:
 
 def row(policy: Path, net: SwarmPolicy, spec: EvalSpec) -> str:
     task = spec.make_task(net.config.num_actions)
-    starts = mpe_episode_starts(net, spec)
-    mpe = run_episodes(net, spec)
+    mpe, starts = mpe_episodes_and_starts(net, spec)
     pymunk = run_pymunk_episodes(net, replace(spec, backend="pymunk"), starts)
     touch = np.array([touching(task, s) for s in starts])
     first = [sum(r.length == 1 for r in rs) for rs in (mpe, pymunk)]

@@ -98,6 +98,17 @@ def test_pymunk_backend_plays_a_shipped_policy_deterministically() -> None:
     assert mpe["backend"] == "mpe" and mpe["metrics"] != first["metrics"]  # other physics
 
 
+def test_one_mpe_play_gives_the_evaluations_records_and_starts() -> None:
+    # sampled actions: keeping the starts must not move the action stream
+    net, _ = load_policy(SMALL)
+    spec = ev.EvalSpec("food", 3, episodes=20, num_envs=10, seed=5)
+    records, starts = ev.mpe_episodes_and_starts(net, spec)
+    assert records == ev.run_episodes(net, spec)
+    again = ev.mpe_episode_starts(net, spec)
+    assert len(starts) == len(again) == 20
+    assert all(torch.equal(a.pos, b.pos) for a, b in zip(starts, again, strict=True))
+
+
 def test_pymunk_episodes_start_where_the_mpe_ones_do() -> None:
     # greedy actions: replaying each recorded start in MPE must give back its episode
     net, _ = load_policy(SMALL)

@@ -155,6 +155,16 @@ def test_policy_file_round_trip(tmp_path: Path) -> None:
     assert record["network"]["hidden"] == 16 and not net.training
 
 
+def test_a_saved_policy_gets_the_umasks_mode(tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        path = _saved(tmp_path)
+    finally:
+        os.umask(old)
+    for file in (path, path.with_suffix(".json")):
+        assert stat.S_IMODE(file.stat().st_mode) == 0o644, file
+
+
 def test_a_runs_policy_files_get_the_umasks_mode(tmp_path: Path) -> None:
     # a robot's node may run as another user than the trainer: group and others can read
     args = replace(TINY, total_env_steps=2 * 8 * 16, snapshot_every=2, run_dir=str(tmp_path))

@@ -85,6 +85,14 @@ def mpe_episode_starts(net: SwarmPolicy, spec: EvalSpec) -> list[SwarmState]:
     return _run_mpe(net, spec, keep_starts=True)[1]
 
 
+def mpe_episodes_and_starts(
+    net: SwarmPolicy, spec: EvalSpec
+) -> tuple[list[EpisodeRecord], list[SwarmState]]:
+    """The mpe evaluation's records and their starts from one play (keeping the starts does
+    not change the records): for comparing the backends on the same episodes."""
+    return _run_mpe(net, spec, keep_starts=True)
+
+
 def _run_mpe(
     net: SwarmPolicy, spec: EvalSpec, keep_starts: bool
 ) -> tuple[list[EpisodeRecord], list[SwarmState]]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,9 @@ def save_policy(weights: Path | str, net: SwarmPolicy, meta: dict[str, Any]) -> 
     tmp_config = config_path(weights).with_name(config_path(weights).name + ".tmp")
     save_file(tensors, str(tmp_weights))
     tmp_config.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    # safetensors writes 0600: give the weights the umask's mode, as their JSON got, so that a
+    # robot's node running as another user can read them
+    tmp_weights.chmod(stat.S_IMODE(tmp_config.stat().st_mode))
     tmp_weights.replace(weights)
     tmp_config.replace(config_path(weights))
     return weights

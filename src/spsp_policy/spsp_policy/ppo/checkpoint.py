@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import signal
-import stat
 import sys
 import threading
 from pathlib import Path
@@ -21,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from spsp_policy.policy_io import config_path, save_policy
+from spsp_policy.policy_io import save_policy
 from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, SNAPSHOTS, Args, task_record
 
 if TYPE_CHECKING:
@@ -129,11 +128,7 @@ def write_policy(trainer: Trainer, name: Path | str = POLICY) -> Path:
             "init_from": args.init_from,
         },
     }
-    weights = save_policy(trainer.run_dir / name, trainer.net, meta)  # it makes the folder
-    # safetensors writes 0600: give the weights the umask's mode, as their JSON got, so that a
-    # robot's node running as another user can read them
-    weights.chmod(stat.S_IMODE(config_path(weights).stat().st_mode))
-    return weights
+    return save_policy(trainer.run_dir / name, trainer.net, meta)  # it makes the folder
 
 
 class StopRequest:
