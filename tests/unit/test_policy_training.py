@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import stat
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -15,7 +18,7 @@ from safetensors.torch import save_file
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
-from spsp_policy.ppo import Args, Trainer, parse_args, train
+from spsp_policy.ppo import Args, Trainer, checkpoint, parse_args, train
 from spsp_sim import runtime
 
 TINY = Args(
@@ -65,6 +68,47 @@ def test_snapshots_are_kept_and_survive_a_resume(tmp_path: Path) -> None:
         assert torch.equal(value, again.state_dict()[name])
         assert torch.equal(final.state_dict()[name], resumed.net.state_dict()[name])
     assert any(not torch.equal(v, final.state_dict()[k]) for k, v in net2.state_dict().items())
+
+
+def _run_files(run_dir: Path) -> dict[str, bytes]:
+    return {p.relative_to(run_dir).as_posix(): p.read_bytes()
+            for p in sorted(run_dir.rglob("*")) if p.is_file()}  # fmt: skip
+
+
+@pytest.mark.parametrize("failing", ["snapshot", "policy", "checkpoint"])
+def test_a_full_disk_at_a_checkpoint_loses_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failing: str
+) -> None:
+    # update 2 writes a checkpoint, the policy and a snapshot: the disk fills in one of them
+    args = replace(TINY, total_env_steps=4 * 8 * 16, snapshot_every=2, run_dir=str(tmp_path))
+    train(replace(args, stop_after_updates=1))
+    before = _run_files(tmp_path)
+
+    def full_after(write: Callable[..., Any]) -> Callable[..., Any]:
+        def write_then_fail(*args: Any) -> Any:  # the bytes went out, then the disk was full
+            write(*args)
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        return write_then_fail
+
+    if failing == "checkpoint":
+        monkeypatch.setattr(checkpoint.torch, "save", full_after(torch.save))
+    else:
+        real = checkpoint.save_policy
+
+        def save_policy(path: Path, *rest: Any) -> Path:
+            snapshot = path.name.startswith("policy-u")
+            return (full_after(real) if snapshot == (failing == "snapshot") else real)(path, *rest)
+
+        monkeypatch.setattr(checkpoint, "save_policy", save_policy)
+    with pytest.raises(OSError, match=r"No space left.*previous checkpoint, at update 1, is"):
+        train(args)
+    assert _run_files(tmp_path) == before  # nothing replaced, nothing left behind
+    monkeypatch.undo()
+    assert train(args).update == 4  # it resumes from update 1, and writes update 2's snapshot
+    assert sorted(p.name for p in (tmp_path / "snapshots").glob("*.safetensors")) == [
+        "policy-u00002.safetensors", "policy-u00004.safetensors"
+    ]  # fmt: skip
 
 
 def test_snapshot_every_must_fall_on_checkpoints() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import signal
 import sys
 import threading
@@ -20,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from spsp_policy.policy_io import save_policy
+from spsp_policy.policy_io import config_path, save_policy
 from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, SNAPSHOTS, Args, task_record
 
 if TYPE_CHECKING:
@@ -49,30 +50,50 @@ def checkpoint_state(trainer: Trainer) -> dict[str, Any]:
     return state
 
 
+STAGING = ".staging"  # in run_dir: a checkpoint's files, written whole before any replaces one
+
+
 def save_checkpoint(trainer: Trainer) -> None:
-    """The checkpoint and the policy file, into run_dir, by rank 0 (every rank calls it).
-    Atomic: a crash or a full disk mid-write leaves the previous checkpoint intact."""
+    """The checkpoint, the policy file and a snapshot when one is due, into run_dir, by rank 0
+    (every rank calls it). All of them are written into run_dir/.staging first and only then
+    moved into place, the checkpoint last: a crash or a full disk mid-write leaves the previous
+    checkpoint and the files that go with it (the policy, every snapshot up to it) intact, and
+    the run resumes from there. Otherwise a snapshot lost to a full disk after its checkpoint
+    was replaced would never be written again."""
     trainer.dist.check_replicas(trainer.net)
     state = checkpoint_state(trainer)
     if trainer.dist.main:
         run_dir = trainer.run_dir
-        run_dir.mkdir(parents=True, exist_ok=True)
-        tmp = run_dir / (CHECKPOINT + ".tmp")
+        staging = run_dir / STAGING
+        moves = []  # (staged, final), in the order they are moved
         try:
-            torch.save(state, tmp)
-            tmp.replace(run_dir / CHECKPOINT)
-            write_policy(trainer)
+            shutil.rmtree(staging, ignore_errors=True)  # what an earlier crash left
+            staging.mkdir(parents=True)
             every = trainer.args.snapshot_every
             if every and trainer.update % every == 0:
-                write_policy(trainer, f"{SNAPSHOTS}/policy-u{trainer.update:05d}.safetensors")
+                name = f"policy-u{trainer.update:05d}.safetensors"
+                (run_dir / SNAPSHOTS).mkdir(exist_ok=True)
+                moves += _policy_moves(write_policy(trainer, f"{STAGING}/{name}"),
+                                       run_dir / SNAPSHOTS / name)  # fmt: skip
+            moves += _policy_moves(write_policy(trainer, f"{STAGING}/{POLICY}"), run_dir / POLICY)
+            torch.save(state, staging / CHECKPOINT)
+            moves.append((staging / CHECKPOINT, run_dir / CHECKPOINT))
+            for staged, final in moves:
+                staged.replace(final)
         except OSError as err:
-            tmp.unlink(missing_ok=True)
             raise OSError(
                 f"could not write a checkpoint to {run_dir} ({err}); the previous "
                 f"checkpoint, at update {trainer.saved_update}, is intact"
             ) from err
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     trainer.dist.barrier()  # no rank runs on (or exits, and gets the others killed) before it
     trainer.saved_update = trainer.update
+
+
+def _policy_moves(staged: Path, final: Path) -> list[tuple[Path, Path]]:
+    """A staged policy file's two moves: its weights, then its config (as save_policy does)."""
+    return [(staged, final), (config_path(staged), config_path(final))]
 
 
 # the per-environment state of a checkpoint from before shards: one shard, at the top level
