@@ -19,6 +19,7 @@ from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
 from spsp_policy.ppo import Args, Trainer, checkpoint, parse_args, train
+from spsp_policy.ppo.train import main
 from spsp_sim import runtime
 
 TINY = Args(
@@ -101,8 +102,10 @@ def test_a_full_disk_at_a_checkpoint_loses_nothing(
             return (full_after(real) if snapshot == (failing == "snapshot") else real)(path, *rest)
 
         monkeypatch.setattr(checkpoint, "save_policy", save_policy)
-    with pytest.raises(OSError, match=r"No space left.*previous checkpoint, at update 1, is"):
-        train(args)
+    # the command says so in one line and exits 1
+    with pytest.raises(SystemExit, match=r"^error: could not write a checkpoint to .*No space "
+                       r"left.*the previous checkpoint, at update 1, is intact$"):  # fmt: skip
+        main(["--resume", str(tmp_path), "--ranks", "1"])
     assert _run_files(tmp_path) == before  # nothing replaced, nothing left behind
     monkeypatch.undo()
     assert train(args).update == 4  # it resumes from update 1, and writes update 2's snapshot

@@ -50,6 +50,10 @@ def checkpoint_state(trainer: Trainer) -> dict[str, Any]:
     return state
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (a full disk): the previous one stands."""
+
+
 STAGING = ".staging"  # in run_dir: a checkpoint's files, written whole before any replaces one
 
 
@@ -81,7 +85,7 @@ def save_checkpoint(trainer: Trainer) -> None:
             for staged, final in moves:
                 staged.replace(final)
         except OSError as err:
-            raise OSError(
+            raise CheckpointWriteError(
                 f"could not write a checkpoint to {run_dir} ({err}); the previous "
                 f"checkpoint, at update {trainer.saved_update}, is intact"
             ) from err

@@ -28,6 +28,7 @@ from spsp_policy.ppo.algorithm import (
 )
 from spsp_policy.ppo.args import CHECKPOINT, Args, make_task, parse_args
 from spsp_policy.ppo.checkpoint import (
+    CheckpointWriteError,
     StopRequest,
     load_checkpoint,
     save_checkpoint,
@@ -361,6 +362,14 @@ def train(args: Args) -> Trainer:
     return trainer
 
 
+def _train_or_exit(args: Args) -> None:
+    """train(), with a checkpoint that could not be written said in one line, not a trace."""
+    try:
+        train(args)
+    except CheckpointWriteError as err:
+        raise SystemExit(f"error: {err}") from err
+
+
 def main(argv: list[str] | None = None) -> None:
     """`python -m spsp_policy.ppo [flags | --resume RUN_DIR]`: under torchrun, this rank's
     part; otherwise --ranks processes (default: one per core, at most 2) or this one alone."""
@@ -368,7 +377,7 @@ def main(argv: list[str] | None = None) -> None:
     if under_torchrun():
         if args.ranks and args.ranks != Dist.from_environment(args.device).world:
             raise SystemExit(f"error: --ranks {args.ranks}, but torchrun started other ranks")
-        train(args)
+        _train_or_exit(args)
         end_rank()
     saved = saved_shards(Path(args.run_dir) / CHECKPOINT)
     ranks = auto_ranks(args, saved)
@@ -377,6 +386,6 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as err:
         raise SystemExit(f"error: {err}") from err
     if ranks == 1:
-        train(args)
+        _train_or_exit(args)
     else:
         launch(args, ranks)
