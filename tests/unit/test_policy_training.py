@@ -19,6 +19,7 @@ from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import PolicyFileError, load_policy, save_policy
 from spsp_policy.ppo import Args, Trainer, checkpoint, parse_args, train
+from spsp_policy.ppo.checkpoint import CheckpointWriteError
 from spsp_policy.ppo.train import main
 from spsp_sim import runtime
 
@@ -112,6 +113,12 @@ def test_a_full_disk_at_a_checkpoint_loses_nothing(
     assert sorted(p.name for p in (tmp_path / "snapshots").glob("*.safetensors")) == [
         "policy-u00002.safetensors", "policy-u00004.safetensors"
     ]  # fmt: skip
+
+
+def test_a_first_checkpoint_that_cannot_be_written_says_there_is_none(tmp_path: Path) -> None:
+    (tmp_path / "run").write_text("a file where the run's folder should be")
+    with pytest.raises(CheckpointWriteError, match="the run has no checkpoint yet"):
+        train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path / "run")))
 
 
 def test_snapshot_every_must_fall_on_checkpoints() -> None:

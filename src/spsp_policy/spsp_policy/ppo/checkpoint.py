@@ -85,9 +85,10 @@ def save_checkpoint(trainer: Trainer) -> None:
             for staged, final in moves:
                 staged.replace(final)
         except OSError as err:
+            kept = (f"the previous checkpoint, at update {trainer.saved_update}, is intact"
+                    if trainer.saved_update else "the run has no checkpoint yet")  # fmt: skip
             raise CheckpointWriteError(
-                f"could not write a checkpoint to {run_dir} ({err}); the previous "
-                f"checkpoint, at update {trainer.saved_update}, is intact"
+                f"could not write a checkpoint to {run_dir} ({err}); {kept}"
             ) from err
         finally:
             shutil.rmtree(staging, ignore_errors=True)
