@@ -115,10 +115,30 @@ def test_a_full_disk_at_a_checkpoint_loses_nothing(
     ]  # fmt: skip
 
 
-def test_a_first_checkpoint_that_cannot_be_written_says_there_is_none(tmp_path: Path) -> None:
-    (tmp_path / "run").write_text("a file where the run's folder should be")
+def test_a_first_checkpoint_lost_to_a_full_disk_says_there_is_none(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full_disk(*_: Any) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.torch, "save", full_disk)
     with pytest.raises(CheckpointWriteError, match="the run has no checkpoint yet"):
-        train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path / "run")))
+        train(replace(TINY, total_env_steps=8 * 16, run_dir=str(tmp_path)))
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_run_folder_that_cannot_be_made_is_said_before_training(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def no_update(_: Trainer) -> None:
+        raise AssertionError("trained an update with nowhere to save it")
+
+    monkeypatch.setattr(Trainer, "train_one_update", no_update)
+    (tmp_path / "run").write_text("a file where the run's folder should be")
+    tiny = ["--method", "transfer", "--task", "food", "--n-agents", "2", "--hidden", "16",
+            "--num-envs", "8", "--num-steps", "16", "--ranks", "1"]  # fmt: skip
+    with pytest.raises(SystemExit, match=r"^error: cannot make the run folder .*Not a directory"):
+        main([*tiny, "--run-dir", str(tmp_path / "run" / "sub")])
 
 
 def test_snapshot_every_must_fall_on_checkpoints() -> None:

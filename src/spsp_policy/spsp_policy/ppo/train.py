@@ -319,6 +319,12 @@ def train(args: Args) -> Trainer:
     if args.bf16 and not trainer.bf16 and dist.main:  # said before the progress bar draws
         print(f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
               flush=True)  # fmt: skip
+    if dist.main:  # a folder that cannot be made is said now, not after the first updates
+        try:
+            trainer.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            message = f"cannot make the run folder {trainer.run_dir} ({err})"
+            raise CheckpointWriteError(message) from err
     writer = None
     if args.tensorboard and dist.main:
         from torch.utils.tensorboard import SummaryWriter
