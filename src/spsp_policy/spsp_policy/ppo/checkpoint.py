@@ -60,10 +60,10 @@ STAGING = ".staging"  # in run_dir: a checkpoint's files, written whole before a
 def save_checkpoint(trainer: Trainer) -> None:
     """The checkpoint, the policy file and a snapshot when one is due, into run_dir, by rank 0
     (every rank calls it). All of them are written into run_dir/.staging first and only then
-    moved into place, the checkpoint last: a crash or a full disk mid-write leaves the previous
-    checkpoint and the files that go with it (the policy, every snapshot up to it) intact, and
-    the run resumes from there. Otherwise a snapshot lost to a full disk after its checkpoint
-    was replaced would never be written again."""
+    moved into place, the checkpoint last: a full disk mid-write changes no file, and a crash
+    mid-move leaves the previous checkpoint with, at worst, the policy and snapshot of the
+    update after it, which the resumed run writes again. Otherwise a snapshot lost after its
+    checkpoint was replaced would never be written again."""
     trainer.dist.check_replicas(trainer.net)
     state = checkpoint_state(trainer)
     if trainer.dist.main:
