@@ -5,14 +5,16 @@
     python training/campaign.py run --only ablate # only the runs whose name contains "ablate"
     python training/campaign.py ship              # weights/ and results/ from the finished runs
 
-Each run is `python -m spsp_policy.ppo` in training/runs/<name>, on one process with one
-thread (two lanes use a 2-core machine well; see docs/training.md), two shards (so a run can
-also continue on 2 ranks alone), stopped at its budget of updates. A run that starts from
-another one's policy (the curriculum by model reload) waits until that one has its budget and
-then reads the snapshot taken there, which no later update overwrites. Stopping this script
+Each run is `python -m spsp_policy.ppo` in training/runs/<name>, on one process with one thread
+(two lanes use a 2-core machine well; see docs/training.md), two shards, stopped at its budget
+of updates. A run left going alone (nothing else ready) takes both lanes: it continues on 2
+ranks, one per shard, so the last run of a plan does not leave a core idle. A run that starts
+from another one's policy (the curriculum by model reload) waits until that one has its budget
+and then reads the snapshot taken there, which no later update overwrites. Stopping this script
 (Ctrl-C, SIGTERM, the end of a session) stops the runs after their update in flight, with a
 checkpoint; `run` again continues them exactly. `ship` copies each finished run's snapshot at
-its budget into weights/ and evaluates it into results/ (500 episodes, as every shipped policy).
+its budget into weights/ and evaluates it into results/ (500 episodes, as every shipped
+policy).
 """
 
 from __future__ import annotations
@@ -32,10 +34,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SAME = "="  # ship_as: under the run's own name
 RUNS = Path("training/runs")  # relative to ROOT, as the runs' records name it
+SHARDS = 2  # a run's environments in this many shards: it may go on 1 rank or SHARDS ranks
 COMMON = (
-    "--total-env-steps", "20000000", "--seed", "1", "--shards", "2", "--threads", "1",
+    "--total-env-steps", "20000000", "--seed", "1", "--shards", str(SHARDS), "--threads", "1",
     "--checkpoint-every", "5", "--progress", "false",
 )  # fmt: skip
+TRAINER = ("-m", "spsp_policy.ppo")  # after sys.executable; a test puts a fake trainer here
+POLL_S = 5.0  # how often `run` looks at its runs
 
 
 @dataclass(frozen=True)
@@ -60,8 +65,8 @@ class Run:
             return 0
         return int(json.loads(record.read_text())["training"]["updates"])
 
-    def command(self, plan: dict[str, Run]) -> list[str]:
-        ppo = [sys.executable, "-m", "spsp_policy.ppo", "--ranks", "1"]
+    def command(self, plan: dict[str, Run], ranks: int = 1) -> list[str]:
+        ppo = [sys.executable, *TRAINER, "--ranks", str(ranks)]
         left = self.updates - self.done_updates()
         if (ROOT / self.dir / "checkpoint.pt").is_file():
             return [*ppo, "--resume", str(self.dir), "--stop-after-updates", str(left)]
@@ -166,25 +171,31 @@ def show(chosen: dict[str, Run], runs: dict[str, Run]) -> None:
 
 def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
     """Keep `lanes` of the chosen runs going, in plan order, until none is left (a chosen run
-    still waits for the run it starts from); 1 if one failed."""
-    running: dict[str, subprocess.Popen] = {}
+    still waits for the run it starts from); 1 if one failed. A run going alone with two lanes
+    or more runs on SHARDS ranks: one started alone starts so, one left alone when the other
+    finished is stopped after its update in flight and resumed so."""
+    running: dict[str, tuple[subprocess.Popen, int]] = {}  # name -> (process, ranks)
     failed: set[str] = set()
+    widening: set[str] = set()  # stopped to be resumed on SHARDS ranks
     stopping = False
 
     def stop(signum: int, _frame: object) -> None:
         nonlocal stopping
         stopping = True
-        for proc in running.values():
+        for proc, _ranks in running.values():
             proc.send_signal(signal.SIGTERM)  # each checkpoints after its update in flight
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     while True:
-        for name, proc in list(running.items()):
+        for name, (proc, _ranks) in list(running.items()):
             if proc.poll() is not None:
                 del running[name]
-                if proc.returncode != 0:
+                # killed by the widening stop before its handler was set: its checkpoint stands
+                killed_to_widen = name in widening and proc.returncode == -signal.SIGTERM
+                widening.discard(name)
+                if proc.returncode != 0 and not killed_to_widen:
                     failed.add(name)
                 print(f"[campaign] {name} exited {proc.returncode}", flush=True)
         if stopping and not running:
@@ -193,18 +204,30 @@ def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
                 and r.name not in running and r.name not in failed]  # fmt: skip
         if not todo and not running:
             return 1 if failed else 0
-        for run in todo:
-            if stopping or len(running) >= lanes or not ready(run, runs):
-                continue
+        free = lanes - sum(ranks for _proc, ranks in running.values())
+        starts = [] if stopping else [r for r in todo if ready(r, runs)][: max(free, 0)]
+        alone = lanes >= SHARDS and len(running) + len(starts) == 1
+        if alone and running and not stopping:
+            ((name, (proc, ranks)),) = running.items()
+            if ranks < SHARDS and name not in widening:
+                print(f"[campaign] {name} goes on alone: resuming it on {SHARDS} ranks after "
+                      "its update in flight", flush=True)  # fmt: skip
+                widening.add(name)
+                proc.send_signal(signal.SIGTERM)
+        for run in starts:
+            ranks = SHARDS if alone else 1
             log = ROOT / RUNS / f"{run.name}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
-            command = run.command(runs)
+            command = run.command(runs, ranks)
             print(f"[campaign] start {run.name}: {' '.join(command[1:])}", flush=True)
             with log.open("a") as out:
-                running[run.name] = subprocess.Popen(
-                    command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT
+                running[run.name] = (
+                    subprocess.Popen(
+                        command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT
+                    ),
+                    ranks,
                 )
-        time.sleep(5)
+        time.sleep(POLL_S)
 
 
 def ship(chosen: dict[str, Run]) -> None:

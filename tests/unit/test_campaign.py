@@ -84,3 +84,65 @@ def test_ship_copies_the_snapshot_at_the_budget_and_evaluates_it(
     campaign.ship({run.name: run})
     assert "shipped already" in capsys.readouterr().out
     assert (tmp_path / "results" / "spsp-food-3.json").stat().st_mtime_ns == written
+
+
+FAKE_TRAINER = """
+import json, signal, sys, time
+from pathlib import Path
+
+flags = dict(zip(sys.argv[1::2], sys.argv[2::2]))  # every flag the campaign passes has a value
+run_dir = Path(flags.get("--resume") or flags["--run-dir"])
+record = run_dir / "policy.json"
+done = json.loads(record.read_text())["training"]["updates"] if record.is_file() else 0
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(True))  # as ppo: after the update
+for _ in range(int(flags["--stop-after-updates"])):
+    if stop:
+        break
+    time.sleep(0.1)
+    done += 1
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with (run_dir / "ranks").open("a") as out:
+        out.write(flags["--ranks"] + "\\n")
+    record.with_suffix(".tmp").write_text(json.dumps({"training": {"updates": done}}))
+    record.with_suffix(".tmp").replace(record)  # whole, as save_policy writes it
+(run_dir / "checkpoint.pt").touch()
+"""
+
+
+@pytest.mark.parametrize("lanes", [1, 2])
+def test_a_run_left_alone_goes_on_over_both_lanes(
+    lanes: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With two lanes, the last run going must not leave a core idle: a run that starts alone
+    starts on two ranks, and one whose partner finished is resumed on two after its update in
+    flight; every update is trained once, and none past the budget. One lane: one rank."""
+    trainer = tmp_path / "fake_trainer.py"
+    trainer.write_text(FAKE_TRAINER)
+    monkeypatch.setattr(campaign, "ROOT", tmp_path)
+    monkeypatch.setattr(campaign, "TRAINER", (str(trainer),))
+    monkeypatch.setattr(campaign, "POLL_S", 0.05)
+    short, long = (campaign.Run(name, campaign.food("spsp", 3), updates)
+                   for name, updates in (("short", 2), ("long", 20)))  # fmt: skip
+    alone = campaign.Run("alone", campaign.food("spsp", 3), 4)
+    handlers = {s: campaign.signal.getsignal(s) for s in (campaign.signal.SIGINT,
+                                                          campaign.signal.SIGTERM)}  # fmt: skip
+    try:
+        pair = {r.name: r for r in (short, long)}
+        assert campaign.train(pair, pair, lanes) == 0
+        assert campaign.train({alone.name: alone}, {alone.name: alone}, lanes) == 0
+    finally:
+        for sig, handler in handlers.items():
+            campaign.signal.signal(sig, handler)
+
+    def ranks(run: campaign.Run) -> list[str]:
+        return (tmp_path / run.dir / "ranks").read_text().split()
+
+    assert [len(ranks(r)) for r in (short, long, alone)] == [2, 20, 4]
+    if lanes == 1:
+        assert set(ranks(short) + ranks(long) + ranks(alone)) == {"1"}
+        return
+    assert ranks(short) == ["1", "1"] and ranks(alone) == ["2"] * 4
+    first_wide = ranks(long).index("2")  # side by side, then alone on both lanes
+    assert first_wide >= 1 and set(ranks(long)[:first_wide]) == {"1"}
+    assert set(ranks(long)[first_wide:]) == {"2"}
