@@ -1,0 +1,106 @@
+"""RESULTS.md's shipped-policy tables and the README's results tables quote weights/ and results/.
+
+They are written by hand (their "trained" column is prose), so a figure left from an older file,
+or a shipped policy missing from them, would go unseen: each quoted figure must be the one its
+files hold, at the precision the page prints, and every shipped policy must have its row.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = sorted(p.stem for p in (ROOT / "weights").glob("*.safetensors"))
+README_METHODS = {"SPSP": "spsp", "TRANSFER": "transfer", "SPSP-SKIP (variant)": "spsp-skip"}
+
+
+def table_rows(page: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip().strip("|").split("|")]
+            for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
+
+
+def records(name: str) -> tuple[dict, dict]:
+    """The policy file's training record and its evaluation's metrics."""
+    training = json.loads((ROOT / "weights" / f"{name}.json").read_text())["training"]
+    metrics = json.loads((ROOT / "results" / f"{name}.json").read_text())["metrics"]
+    return training, metrics
+
+
+def interval(metrics: dict, key: str, digits: int) -> str:
+    return f"{metrics[key]['mean']:.{digits}f} ± {metrics[key]['ci95']:.{digits}f}"
+
+
+def steps(training: dict) -> str:
+    """5.01M from scratch, +0.73M for a stage that starts from another policy."""
+    return ("+" if training["init_from"] else "") + f"{training['env_steps'] / 1e6:.2f}M"
+
+
+def shipped_rows() -> dict[str, list[str]]:
+    rows = {}
+    for row in table_rows((ROOT / "RESULTS.md").read_text()):
+        match = re.fullmatch(r"`weights/([a-z0-9-]+)`", row[0])
+        if match:
+            assert match[1] not in rows, f"two rows for {match[1]}"
+            rows[match[1]] = row
+    return rows
+
+
+def test_every_shipped_policy_has_its_row_in_results_md() -> None:
+    assert SHIPPED
+    assert sorted(shipped_rows()) == SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_results_md_row_quotes_the_policy_and_its_evaluation(name: str) -> None:
+    rows = shipped_rows()
+    assert name in rows, f"RESULTS.md has no row for weights/{name}"
+    row = rows[name]
+    training, metrics = records(name)
+    plus = "+" if training["init_from"] else ""
+    assert row[2:5] == [
+        steps(training),
+        f"{training['updates']:,}",
+        f"{plus}{training['wall_seconds'] / 60:.1f} min",
+    ], name
+    if "-wolves-" in name:
+        quoted = [interval(metrics, "Score", 3), interval(metrics, "S%", 1)]
+    else:
+        quoted = [interval(metrics, k, d) for k, d in (("S%", 1), ("MER", 2), ("MEL", 2))]
+    assert row[5:] == quoted, name
+
+
+def readme_cells() -> list[tuple[str, str]]:
+    """(policy name, cell) for every cell of the README's two results tables."""
+    cells, header = [], []
+    for row in table_rows((ROOT / "README.md").read_text()):
+        if row[0].startswith(("food,", "wolves,")):
+            header = row
+        elif row[0] in README_METHODS and header:
+            task = header[0].split(",")[0]
+            for column, cell in zip(header[1:], row[1:], strict=True):
+                size = re.match(r"n = (\d+)|\((\d+), (\d+)\)", column)
+                assert size, column
+                counts = size[1] if size[1] else f"{size[2]}-{size[3]}"
+                cells.append((f"{README_METHODS[row[0]]}-{task}-{counts}", cell))
+    return cells
+
+
+def test_the_readme_results_tables_quote_the_shipped_files() -> None:
+    cells = readme_cells()
+    assert len(cells) == 2 * 3 * 5  # two tasks, three methods, five sizes
+    for name, cell in cells:
+        if name not in SHIPPED:
+            assert cell == "training", f"{name}: {cell!r} but nothing is shipped"
+            continue
+        training, metrics = records(name)
+        if "-wolves-" in name:
+            value = f"{metrics['Score']['mean']:.3f} ({metrics['S%']['mean']:.1f})"
+        else:
+            value = f"{metrics['S%']['mean']:.1f} / {metrics['MEL']['mean']:.2f}"
+        assert cell.startswith(value), f"{name}: {cell!r}, its files say {value}"
+        budget = re.search(r"\(?(\+?[0-9.]+M)( env steps)?\)?$", cell)
+        assert budget and budget[1] == steps(training), f"{name}: {cell!r}"
