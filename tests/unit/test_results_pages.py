@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from spsp_policy.paper_tables import _with_ci as with_ci  # Table 1's 'mean ± ci'
+
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "weights").glob("*.safetensors"))
 README_METHODS = {"SPSP": "spsp", "TRANSFER": "transfer", "SPSP-SKIP (variant)": "spsp-skip"}
@@ -24,14 +26,9 @@ def table_rows(page: str) -> list[list[str]]:
 
 
 def records(name: str) -> tuple[dict, dict]:
-    """The policy file's training record and its evaluation's metrics."""
+    """The policy file's training record and its evaluation."""
     training = json.loads((ROOT / "weights" / f"{name}.json").read_text())["training"]
-    metrics = json.loads((ROOT / "results" / f"{name}.json").read_text())["metrics"]
-    return training, metrics
-
-
-def interval(metrics: dict, key: str, digits: int) -> str:
-    return f"{metrics[key]['mean']:.{digits}f} ± {metrics[key]['ci95']:.{digits}f}"
+    return training, json.loads((ROOT / "results" / f"{name}.json").read_text())
 
 
 def steps(training: dict) -> str:
@@ -59,7 +56,7 @@ def test_results_md_row_quotes_the_policy_and_its_evaluation(name: str) -> None:
     rows = shipped_rows()
     assert name in rows, f"RESULTS.md has no row for weights/{name}"
     row = rows[name]
-    training, metrics = records(name)
+    training, result = records(name)
     plus = "+" if training["init_from"] else ""
     assert row[2:5] == [
         steps(training),
@@ -67,9 +64,9 @@ def test_results_md_row_quotes_the_policy_and_its_evaluation(name: str) -> None:
         f"{plus}{training['wall_seconds'] / 60:.1f} min",
     ], name
     if "-wolves-" in name:
-        quoted = [interval(metrics, "Score", 3), interval(metrics, "S%", 1)]
+        quoted = [with_ci(result, "Score", 3), with_ci(result, "S%", 1)]
     else:
-        quoted = [interval(metrics, k, d) for k, d in (("S%", 1), ("MER", 2), ("MEL", 2))]
+        quoted = [with_ci(result, k, d) for k, d in (("S%", 1), ("MER", 2), ("MEL", 2))]
     assert row[5:] == quoted, name
 
 
@@ -96,7 +93,8 @@ def test_the_readme_results_tables_quote_the_shipped_files() -> None:
         if name not in SHIPPED:
             assert cell == "training", f"{name}: {cell!r} but nothing is shipped"
             continue
-        training, metrics = records(name)
+        training, result = records(name)
+        metrics = result["metrics"]
         if "-wolves-" in name:
             value = f"{metrics['Score']['mean']:.3f} ({metrics['S%']['mean']:.1f})"
         else:
