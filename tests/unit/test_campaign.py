@@ -116,14 +116,15 @@ def test_a_run_left_alone_goes_on_over_both_lanes(
 ) -> None:
     """With two lanes, the last run going must not leave a core idle: a run that starts alone
     starts on two ranks, and one whose partner finished is resumed on two after its update in
-    flight; every update is trained once, and none past the budget. One lane: one rank."""
+    flight; every update is trained once, and none past the budget. One lane: one rank. (The
+    short run's 6 updates leave the long one's process time to start and train on one rank.)"""
     trainer = tmp_path / "fake_trainer.py"
     trainer.write_text(FAKE_TRAINER)
     monkeypatch.setattr(campaign, "ROOT", tmp_path)
     monkeypatch.setattr(campaign, "TRAINER", (str(trainer),))
     monkeypatch.setattr(campaign, "POLL_S", 0.05)
     short, long = (campaign.Run(name, campaign.food("spsp", 3), updates)
-                   for name, updates in (("short", 2), ("long", 20)))  # fmt: skip
+                   for name, updates in (("short", 6), ("long", 24)))  # fmt: skip
     alone = campaign.Run("alone", campaign.food("spsp", 3), 4)
     handlers = {s: campaign.signal.getsignal(s) for s in (campaign.signal.SIGINT,
                                                           campaign.signal.SIGTERM)}  # fmt: skip
@@ -138,11 +139,11 @@ def test_a_run_left_alone_goes_on_over_both_lanes(
     def ranks(run: campaign.Run) -> list[str]:
         return (tmp_path / run.dir / "ranks").read_text().split()
 
-    assert [len(ranks(r)) for r in (short, long, alone)] == [2, 20, 4]
+    assert [len(ranks(r)) for r in (short, long, alone)] == [6, 24, 4]
     if lanes == 1:
         assert set(ranks(short) + ranks(long) + ranks(alone)) == {"1"}
         return
-    assert ranks(short) == ["1", "1"] and ranks(alone) == ["2"] * 4
+    assert ranks(short) == ["1"] * 6 and ranks(alone) == ["2"] * 4
     first_wide = ranks(long).index("2")  # side by side, then alone on both lanes
     assert first_wide >= 1 and set(ranks(long)[:first_wide]) == {"1"}
     assert set(ranks(long)[first_wide:]) == {"2"}
