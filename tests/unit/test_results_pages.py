@@ -2,7 +2,9 @@
 
 They are written by hand (their "trained" column is prose), so a figure left from an older file,
 or a shipped policy missing from them, would go unseen: each quoted figure must be the one its
-files hold, at the precision the page prints, and every shipped policy must have its row.
+files hold, at the precision the page prints, and every shipped policy must have its row. The
+touching-starts table is pasted from training/touching_starts.py; its Scores over every start
+are Table 1's cells, so they are checked against results/results.json.
 """
 
 from __future__ import annotations
@@ -102,3 +104,31 @@ def test_the_readme_results_tables_quote_the_shipped_files() -> None:
         assert cell.startswith(value), f"{name}: {cell!r}, its files say {value}"
         budget = re.search(r"\(?(\+?[0-9.]+M)( env steps)?\)?$", cell)
         assert budget and budget[1] == steps(training), f"{name}: {cell!r}"
+
+
+def touching_starts_rows() -> dict[tuple[str, int], list[str]]:
+    """RESULTS.md's table from training/touching_starts.py, by (policy, sheep)."""
+    rows = {}
+    for row in table_rows((ROOT / "RESULTS.md").read_text()):
+        if re.fullmatch(r"[a-z-]+-wolves-\d+-\d+", row[0]):
+            assert len(row) == 6, row
+            assert (row[0], int(row[1])) not in rows, f"two touching-starts rows for {row[:2]}"
+            rows[row[0], int(row[1])] = row
+    return rows
+
+
+def test_the_touching_starts_table_quotes_table_1() -> None:
+    """Its Scores over every start are Table 1's cells, for each shipped wolves policy."""
+    table1 = json.loads((ROOT / "results" / "results.json").read_text())["table1"]["wolves"]
+    rows = touching_starts_rows()
+    wanted = []
+    for name in (n for n in SHIPPED if "-wolves-" in n):
+        m = int(name.rsplit("-", 1)[1])
+        wanted += [(name, sheep) for sheep in sorted({max(1, m - 1), m})]
+    assert sorted(rows) == sorted(wanted)
+    for (name, sheep), row in rows.items():
+        cells = table1[name][f"m={sheep}"]
+        quoted = " / ".join(
+            f"{cells[b]['metrics']['Score']['mean']:.3f}" for b in ("mpe", "pymunk")
+        )
+        assert row[4] == quoted, f"{name} on {sheep} sheep: {row[4]!r}, Table 1 says {quoted}"
