@@ -12,6 +12,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy
+
 from spsp_ros import topics
 
 GUID_PREFIX_BYTES = 12
@@ -35,6 +38,23 @@ def unheard_topics(node: Any, topic_names: Iterable[str], listener: str) -> list
     ]
 
 
+def undelivered_latched_topics(node: Any) -> list[str]:
+    """The topics of `node`'s latched (transient local) publishers whose history some
+    subscription has not acknowledged yet, or that have a subscription in the graph that their
+    writer has not matched yet. A late reader gets a latched topic's history only after its
+    writer matches it and sends it; seeing the subscription in the graph is not enough: a
+    keep-last writer's next message (tick 1's states) would replace the one it has not sent."""
+    return [
+        pub.topic_name
+        for pub in node.publishers
+        if pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        and (
+            pub.get_subscription_count() < node.count_subscribers(pub.topic_name)
+            or not pub.wait_for_all_acked(Duration(seconds=0))  # a poll: it does not block
+        )
+    ]
+
+
 def own_topics(node: Any) -> list[str]:
     """The topics `node` itself publishes (its /rosout and /parameter_events included) or
     subscribes to (its inputs: the robots' commands, the bridge's pose topics), each once."""
@@ -47,7 +67,8 @@ def own_topics(node: Any) -> list[str]:
 class RecorderGate:
     """A world node's (sim, bridge) start-up wait for a recorder: tick 1 waits until the
     recorder node subscribes to the topics the node publishes and reads (the bridge's pose
-    inputs among them) and to the ready robots' semantic vectors, so the bag holds the run from
+    inputs among them) and to the ready robots' semantic vectors, and until every subscriber
+    has received the node's latched messages (tick 0's states), so the bag holds the run from
     its first tick (a latched topic keeps only its last few messages for a late reader, a
     best-effort pose none). An empty recorder name waits for nothing."""
 
@@ -69,16 +90,20 @@ class RecorderGate:
             topics.robot_topic(i, topics.SEMANTIC) for i in sorted(robots)
         ]  # the commands are among the node's inputs
         unheard = unheard_topics(self.node, wanted, self.recorder)
+        undelivered = [] if unheard else undelivered_latched_topics(self.node)
         log = self.node.get_logger()
-        if unheard and may_wait:
+        if (unheard or undelivered) and may_wait:
             if now >= self.next_log:
                 self.next_log = now + 5.0
-                log.info(f"waiting for {self.recorder} to subscribe to {len(unheard)} of "
-                         f"{len(wanted)} topics ({unheard[0]}, ...)")  # fmt: skip
+                if unheard:
+                    log.info(f"waiting for {self.recorder} to subscribe to {len(unheard)} of "
+                             f"{len(wanted)} topics ({unheard[0]}, ...)")  # fmt: skip
+                else:
+                    log.info(f"waiting until every subscriber has received {undelivered}")
             return True
-        if unheard:
-            log.warning(f"starting before {self.recorder} subscribed to {unheard}: the bag may "
-                        "miss their first messages")  # fmt: skip
+        if unheard or undelivered:
+            log.warning(f"starting before {self.recorder} subscribed to {unheard} and received "
+                        f"{undelivered}: the bag may miss their first messages")  # fmt: skip
         else:
             log.info(f"{self.recorder} subscribed to all {len(wanted)} topics")
         self.recorder = ""

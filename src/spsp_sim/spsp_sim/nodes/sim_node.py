@@ -20,8 +20,9 @@ robots still missing then are named and left out, and each joins at the tick aft
 reports ready (late starts are normal: a policy node takes seconds to load). With
 `wait_for_recorder` set to a recorder's node name (the launcher's `--record` sets
 `rosbag2_recorder`), tick 1 also waits, within the same `startup_timeout_s`, until that node
-subscribes to the sim's topics and to every ready robot's: a bag then holds the run from its
-first tick, however long the recorder takes to discover a hundred robots' topics.
+subscribes to the sim's topics and to every ready robot's, and has received tick 0's latched
+states: a bag then holds the run from its first tick, however long the recorder takes to
+discover a hundred robots' topics.
 
 A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
 in a row it is treated as gone (it leaves the world) and the rest carry on. A gone robot whose
