@@ -43,6 +43,11 @@ def score(records: list[EpisodeRecord], keep: np.ndarray) -> float:
     return float(np.mean([r.reward / max(r.length, 1) for r in kept]))
 
 
+def prey_counts(trained: int) -> list[int]:
+    """The prey counts each policy is shown with: its trained count and one fewer (at least 1)."""
+    return sorted({max(1, trained - 1), trained})
+
+
 def row(policy: Path, net: SwarmPolicy, spec: EvalSpec) -> str:
     task = spec.make_task(net.config.num_actions)
     mpe, starts = mpe_episodes_and_starts(net, spec)
@@ -70,8 +75,7 @@ def main(argv: list[str] | None = None) -> None:
     for policy in args.policies:
         net, record = load_policy(policy)
         trained = record["task"]  # the counts it was trained with
-        m = trained["n_sheep"]
-        for sheep in sorted({max(1, m - 1), m}):
+        for sheep in prey_counts(trained["n_sheep"]):
             spec = EvalSpec("wolves", trained["n_agents"], n_sheep=sheep,
                             n_obstacles=trained["n_obstacles"], episodes=args.episodes,
                             seed=args.seed)  # fmt: skip

@@ -11,9 +11,13 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 from pathlib import Path
 
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "training"))
+import touching_starts  # a script of training/, not a package
 
 from spsp_policy.paper_tables import _with_ci as with_ci  # Table 1's 'mean ± ci'
 
@@ -123,8 +127,8 @@ def test_the_touching_starts_table_quotes_table_1() -> None:
     rows = touching_starts_rows()
     wanted = []
     for name in (n for n in SHIPPED if "-wolves-" in n):
-        m = int(name.rsplit("-", 1)[1])
-        wanted += [(name, sheep) for sheep in sorted({max(1, m - 1), m})]
+        trained = json.loads((ROOT / "weights" / f"{name}.json").read_text())["task"]
+        wanted += [(name, sheep) for sheep in touching_starts.prey_counts(trained["n_sheep"])]
     assert sorted(rows) == sorted(wanted)
     for (name, sheep), row in rows.items():
         cells = table1[name][f"m={sheep}"]
