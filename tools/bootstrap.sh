@@ -94,7 +94,33 @@ if ((${#changed[@]})); then
   for pkg in "${!hashes[@]}"; do echo "${hashes[$pkg]}" > "$STAMPS/$pkg"; done
 fi
 
-# --- 3. the `ros2` command (tools/ros2lite) ---------------------------------------------------
+# --- 3. native libraries, built for this machine ---------------------------------------------
+# The Hungarian solver and the fused kernels (C through ctypes), compiled now rather than inside
+# a policy node's first tick (spsp_policy/prebuild.py). Skipped while their sources, this CPU,
+# the compiler and the cache location are the same and the built files are still there.
+native_stamp="$STAMPS/native"
+native_key="$( {
+  sha256sum src/spsp_sim/spsp_sim/{native.py,assignment.py,_assignment.c} \
+    src/spsp_policy/spsp_policy/{fused.py,_fused.c,prebuild.py}
+  grep -m1 -E '^(flags|Features)' /proc/cpuinfo || uname -m
+  printf '%s|' "${CC:-}" "$(command -v cc || true)" "${SPSP_CACHE_DIR:-}" \
+    "${XDG_CACHE_HOME:-}" "$HOME"
+} | sha256sum | cut -d' ' -f1)"
+native_current() {
+  [[ "$(head -n1 "$native_stamp" 2>/dev/null)" == "$native_key" ]] || return 1
+  local lib
+  while read -r lib; do [[ -f "$lib" ]] || return 1; done < <(tail -n +2 "$native_stamp")
+}
+if ! native_current; then
+  log "building native libraries for this machine"
+  if libs="$( (set +u; . install/setup.sh; "$VENV/bin/python" -m spsp_policy.prebuild) )"; then
+    { echo "$native_key"; [[ -z "$libs" ]] || echo "$libs"; } > "$native_stamp"
+  else
+    log "native libraries: prebuild failed (first use builds them, or falls back to PyTorch)"
+  fi
+fi
+
+# --- 4. the `ros2` command (tools/ros2lite) ---------------------------------------------------
 # $VENV/bin/ros2 runs `python -m ros2lite`, which hands over to a real ros2cli when one is
 # installed. Written atomically, and only when its text changes. It takes ros2lite from the
 # workspace env.sh activated (SPSP_ROOT), else the one holding the venv, else the last one that

@@ -63,9 +63,11 @@ class Swarm:
         self.logs: dict[str, str] = {}  # each process's output, once stopped
         self.weights, self.neighbour_timeout_s = weights, neighbour_timeout_s
         self.recorder = subprocess.Popen(
-            [sys.executable, str(RECORDER), str(ROBOTS), *map(str, late)], env=env,
-            stdout=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [sys.executable, str(RECORDER), str(ROBOTS), *map(str, late)],
+            env=env,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         assert json.loads(self.recorder.stdout.readline()) == {"ready": True}
         if processes is None:
             for i in range(ROBOTS):
@@ -74,27 +76,52 @@ class Swarm:
         else:
             for group in robot_groups(ROBOTS, processes):
                 self.procs[f"robots_{group[0]}-{group[-1]}"] = subprocess.Popen(
-                    [executable("spsp_policy", "policy_container"), "--ros-args", "-p",
-                     f"robot_ids:={group}", "-p", f"weights:={self.weights}",
-                     "-p", f"neighbour_timeout_s:={self.neighbour_timeout_s}"],
-                    env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                )  # fmt: skip
+                    [
+                        executable("spsp_policy", "policy_container"),
+                        "--ros-args",
+                        "-p",
+                        f"robot_ids:={group}",
+                        "-p",
+                        f"weights:={self.weights}",
+                        "-p",
+                        f"neighbour_timeout_s:={self.neighbour_timeout_s}",
+                    ],
+                    env=env,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                )
         # the sim starts once the recorder hears every robot, so it records from tick 1
         assert json.loads(self.recorder.stdout.readline()) == {"connected": True}
         params = {"n_agents": ROBOTS, "seed": seed, "episodes": episodes, **sim}
         sim_args = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
         self.procs["sim"] = subprocess.Popen(
-            [executable("spsp_sim", "sim_node"), "--ros-args", *sim_args], env=env,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [executable("spsp_sim", "sim_node"), "--ros-args", *sim_args],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
 
     def start_robot(self, i: int) -> None:
         self.procs[f"robot_{i}"] = subprocess.Popen(
-            [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
-             f"__ns:=/robot_{i}", "-p", f"robot_id:={i}", "-p", f"weights:={self.weights}",
-             "-p", f"neighbour_timeout_s:={self.neighbour_timeout_s}"],
-            env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [
+                executable("spsp_policy", "policy_node"),
+                "--ros-args",
+                "-r",
+                f"__ns:=/robot_{i}",
+                "-p",
+                f"robot_id:={i}",
+                "-p",
+                f"weights:={self.weights}",
+                "-p",
+                f"neighbour_timeout_s:={self.neighbour_timeout_s}",
+            ],
+            env=self.env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
 
     def wait_for_states(self, tick: int, timeout: float) -> bool:
         """Read the recorder until it has seen the states of `tick` or later; False on timeout."""
@@ -208,9 +235,14 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     # four episodes: the kill must land while the swarm still runs, and an untrained policy's
     # 50-tick episodes pass in well under a second each on an idle machine
     swarm = Swarm(
-        ros_env, weights, seed=1, episodes=4, neighbour_timeout_s=0.3, command_timeout_s=8.0,
+        ros_env,
+        weights,
+        seed=1,
+        episodes=4,
+        neighbour_timeout_s=0.3,
+        command_timeout_s=8.0,
         drop_after_missed=3,
-    )  # fmt: skip
+    )
     try:
         # let the swarm run a few ticks (a loaded machine may skip some: states keep only the last)
         assert swarm.wait_for_states(8, timeout=120)
@@ -225,6 +257,52 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     killed_at = max(t for t in actions if 2 in actions[t])  # a fast swarm may pass tick 20 first
     late = [tick for tick in actions if tick > killed_at]
     assert late and all(set(actions[t]) == {0, 1} for t in late)
+
+
+def test_with_every_robot_gone_the_sim_waits_and_then_stops_naming_them(
+    ros_env, tmp_path: Path
+) -> None:
+    """Lockstep never steps a world with no robot in play: it waits under the start-up rule,
+    goes on when a robot comes back, and stops with an error (exit 2) when none does."""
+    weights = policy_file(tmp_path, "spsp")
+    stats = tmp_path / "sim.json"
+    swarm = Swarm(
+        ros_env,
+        weights,
+        seed=1,
+        episodes=0,
+        neighbour_timeout_s=0.3,
+        command_timeout_s=1.0,
+        drop_after_missed=3,
+        startup_timeout_s=30.0,
+        stats_path=stats,
+    )
+    try:
+        assert swarm.wait_for_states(8, timeout=120)
+        for i in range(ROBOTS):
+            swarm.procs[f"robot_{i}"].send_signal(signal.SIGKILL)
+        time.sleep(6.0)  # dropped after 3 ticks of 1 s; the sim then waits for them
+        swarm.start_robot(0)
+        back = swarm.wait_for(lambda r: r.get("ids") == [0], timeout=120)
+        assert back is not None
+        swarm.wait_for_states(back["states"] + 5, timeout=120)
+        swarm.procs["robot_0"].send_signal(signal.SIGKILL)
+        log = swarm.wait_sim(timeout=180)
+        code = swarm.procs["sim"].returncode
+    finally:
+        _, states = swarm.stop()
+    assert code == 2, log
+    waiting = "no robot in play: waiting for robots [0, 1, 2] to report ready"
+    assert log.count(waiting) >= 2, log
+    assert "robots [0] back after" in log, log
+    assert "sim_node: error: no robot in play: robots [0, 1, 2] dropped out" in log, log
+    assert all(r["ids"] for r in states), [r for r in states if not r["ids"]][:3]
+    record = json.loads(stats.read_text())
+    assert record["out_of_play"] == [0, 1, 2], record
+    # the run ended at the tick its last robot dropped at: nothing was played after it
+    assert record["ticks"] == max(tick for tick, _ in record["drops"]), record
+    # robots 1 and 2 were out while robot 0 played on alone: those robot-ticks are counted
+    assert record["absent_robot_ticks"] >= 2 * 5, record
 
 
 def rejoin_tick(log: str, robot: int) -> int:
@@ -243,9 +321,16 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
     # a loaded machine), starts with 0 and 1, and takes 2 in
     # once its node (started only then) reports ready
     swarm = Swarm(
-        ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=15.0, mode=mode,
-        rate_hz=20.0, neighbour_timeout_s=0.5,
-    )  # fmt: skip
+        ros_env,
+        weights,
+        seed=1,
+        episodes=0,
+        late=(2,),
+        startup_timeout_s=15.0,
+        mode=mode,
+        rate_hz=20.0,
+        neighbour_timeout_s=0.5,
+    )
     try:
         running = swarm.wait_for(lambda r: r.get("states", 0) >= 3, timeout=120)
         assert running is not None and 2 not in running["ids"], running
@@ -271,9 +356,14 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
 def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path) -> None:
     weights = policy_file(tmp_path, "spsp")
     swarm = Swarm(
-        ros_env, weights, seed=1, episodes=0, neighbour_timeout_s=0.3, command_timeout_s=1.0,
+        ros_env,
+        weights,
+        seed=1,
+        episodes=0,
+        neighbour_timeout_s=0.3,
+        command_timeout_s=1.0,
         drop_after_missed=3,
-    )  # fmt: skip
+    )
     try:
         assert swarm.wait_for_states(8, timeout=120)
         swarm.procs["robot_2"].send_signal(signal.SIGKILL)
@@ -312,10 +402,27 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
     weights = policy_file(tmp_path, "spsp")
     bag = tmp_path / "bag"
     done = subprocess.run(
-        ["ros2", "run", "spsp_bringup", "swarm", "--robots", "100", "--processes", "2",
-         "--weights", str(weights), "--episodes", "1", "--record", str(bag)],
-        env=ros_env, capture_output=True, text=True, timeout=400,
-    )  # fmt: skip
+        [
+            "ros2",
+            "run",
+            "spsp_bringup",
+            "swarm",
+            "--robots",
+            "100",
+            "--processes",
+            "2",
+            "--weights",
+            str(weights),
+            "--episodes",
+            "1",
+            "--record",
+            str(bag),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-5000:]
     assert "all 100 robots ready" in out and "swarm: 1 episodes" in done.stdout, out[-5000:]
@@ -348,10 +455,14 @@ def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(
     weights = policy_file(tmp_path, "spsp")
     bag = tmp_path / "bag"
     done = subprocess.run(
-        _swarm_command(weights, "--mode", "realtime", "--rate-hz", "20", "--record", str(bag),
-                       *processes),
-        env=ros_env, capture_output=True, text=True, timeout=240,
-    )  # fmt: skip
+        _swarm_command(
+            weights, "--mode", "realtime", "--rate-hz", "20", "--record", str(bag), *processes
+        ),
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out
     assert "episode 1: S=" in done.stdout and "swarm: 1 episodes" in done.stdout
@@ -395,9 +506,12 @@ def test_launcher_refuses_weights_or_counts_that_cannot_work(
 ) -> None:
     weights = policy_file(tmp_path, "spsp")
     done = subprocess.run(
-        [*_swarm_command(weights), *extra], env=ros_env, capture_output=True, text=True,
+        [*_swarm_command(weights), *extra],
+        env=ros_env,
+        capture_output=True,
+        text=True,
         timeout=120,
-    )  # fmt: skip
+    )
     assert done.returncode == 2, done.stdout + done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("swarm: error: "), done.stderr
@@ -407,9 +521,19 @@ def test_launcher_refuses_weights_or_counts_that_cannot_work(
 def test_policy_node_refuses_a_negative_robot_id(ros_env, tmp_path: Path) -> None:
     weights = policy_file(tmp_path, "spsp")
     done = subprocess.run(
-        [executable("spsp_policy", "policy_node"), "--ros-args", "-p", "robot_id:=-3",
-         "-p", f"weights:={weights}"], env=ros_env, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            executable("spsp_policy", "policy_node"),
+            "--ros-args",
+            "-p",
+            "robot_id:=-3",
+            "-p",
+            f"weights:={weights}",
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2, done.stdout + done.stderr
     assert "policy_node: error: robot_id must be >= 0, got -3" in done.stdout, done.stdout
 
@@ -425,9 +549,19 @@ def test_policy_container_refuses_bad_robot_ids(
 ) -> None:
     weights = policy_file(tmp_path, "spsp")
     done = subprocess.run(
-        [executable("spsp_policy", "policy_container"), "--ros-args", "-p", f"robot_ids:={ids}",
-         "-p", f"weights:={weights}"], env=ros_env, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            executable("spsp_policy", "policy_container"),
+            "--ros-args",
+            "-p",
+            f"robot_ids:={ids}",
+            "-p",
+            f"weights:={weights}",
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2, done.stdout + done.stderr
     assert f"policy_container: error: {message}" in done.stdout, done.stdout
 
@@ -437,9 +571,10 @@ def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path:
     each such node says why in one line and exits 2, while robots 0 and 1 keep the swarm going."""
     weights = policy_file(tmp_path, "spsp")
     wolves = save_policy(
-        tmp_path / "wolves.safetensors", build_network(NetworkConfig(method="spsp", hidden=32)),
+        tmp_path / "wolves.safetensors",
+        build_network(NetworkConfig(method="spsp", hidden=32)),
         {"task": {"name": "wolves"}},
-    )  # fmt: skip
+    )
     swarm = Swarm(ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=15.0,
                   neighbour_timeout_s=0.5)  # fmt: skip
     bad: dict[str, subprocess.Popen] = {}
@@ -448,10 +583,21 @@ def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path:
         for name, robot, file in (("outside", 7, weights), ("taken", 1, weights),
                                   ("wolf", 2, wolves)):  # fmt: skip
             bad[name] = subprocess.Popen(
-                [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
-                 f"__ns:=/robot_{robot}", "-p", f"robot_id:={robot}", "-p", f"weights:={file}"],
-                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            )  # fmt: skip
+                [
+                    executable("spsp_policy", "policy_node"),
+                    "--ros-args",
+                    "-r",
+                    f"__ns:=/robot_{robot}",
+                    "-p",
+                    f"robot_id:={robot}",
+                    "-p",
+                    f"weights:={file}",
+                ],
+                env=ros_env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
         outputs = {name: proc.communicate(timeout=90)[0] for name, proc in bad.items()}
         codes = {name: proc.returncode for name, proc in bad.items()}
         later = swarm.wait_for(lambda r: r.get("states", 0) > 0, timeout=5)
@@ -489,3 +635,21 @@ def test_malformed_neighbour_vectors_are_recognised() -> None:
     assert "has 3 values" in vector_problem([0.0] * 3, 4)
     assert "NaN" in vector_problem([0.0, float("nan"), 0.0, 0.0], 4)
     assert "NaN or infinite" in vector_problem([float("inf")] * 4, 4)
+
+
+def test_the_launcher_fails_a_run_whose_dropped_robots_did_not_come_back(capsys) -> None:
+    from spsp_bringup.swarm import EpisodePrinter, out_of_play_problem
+
+    whole = {"out_of_play": [], "absent_robot_ticks": 12}  # robot 2 was out, then came back
+    assert out_of_play_problem(whole) is None and out_of_play_problem(None) is None
+    problem = out_of_play_problem({"out_of_play": [0, 3], "absent_robot_ticks": 240})
+    assert problem == (
+        "robots [0, 3] dropped out and did not come back (240 robot-ticks "
+        "played without their robot)"
+    )
+    printer = EpisodePrinter()
+    printer.results = [(1, True, -1.0, 15, 0), (2, False, -3.0, 50, 0)]
+    printer.summary(whole)
+    assert capsys.readouterr().out == (
+        "swarm: 2 episodes, S% 50.0, mean reward -2.000, 12 robot-ticks without their robot\n"
+    )

@@ -26,7 +26,7 @@ from spsp_sim.tasks import FoodCollection, Task, WolvesPredation, make_task
 ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.skipif(
-    fused._library() is None, reason="no working C compiler: the fused path is not in use"
+    fused.library() is None, reason="no working C compiler: the fused path is not in use"
 )
 
 # (rows, entities, features, hidden): one vector and more, tails, E = 0 and E = 1
@@ -149,7 +149,7 @@ def test_no_compiler_warns_once_and_uses_the_reference(
 ) -> None:
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("SPSP_CACHE_DIR", str(tmp_path))
-    fused._library.cache_clear()
+    fused.library.cache_clear()
     try:
         with pytest.warns(UserWarning, match="could not compile"):
             assert not fused.available(torch.zeros(()))
@@ -163,7 +163,7 @@ def test_no_compiler_warns_once_and_uses_the_reference(
         )
     finally:
         monkeypatch.undo()
-        fused._library.cache_clear()
+        fused.library.cache_clear()
     assert fused.available(torch.zeros(()))
 
 

@@ -13,9 +13,10 @@ real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`, in
 `LOCKSTEP_EXCHANGE`), and, with
 --record, `ros2 bag record -a`. A container's node is `policy_container_<first>_<last>` (of
 its robots' ids), where its `weights` can be set while the swarm runs. Episode results are
-printed as they come (from /swarm/episode). Ctrl-C (or the sim node finishing its episodes)
+printed as they come (from /swarm/episode); the summary says, from the sim's stats, how many
+robot-ticks were played without their robot. Ctrl-C (or the sim node finishing its episodes)
 stops every process with SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every
-child exited cleanly.
+child exited cleanly and no robot that dropped out was still out of play at the end.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "-p", f"seed:={args.seed}", "-p", f"mode:={args.mode}",
             "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
         ]  # fmt: skip
+        sim_params += ["-p", f"stats_path:={args.sim_stats}"]
         children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
     # the bridge's robots are real (or fake) ones: always real time
     realtime = args.mode == "realtime" or args.backend == "bridge"
@@ -228,6 +230,10 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         print(f"swarm: error: {problem}", file=sys.stderr)
         return 2
+    import tempfile
+
+    stats_dir = tempfile.TemporaryDirectory(prefix="spsp-swarm-")
+    args.sim_stats = Path(stats_dir.name) / "sim-stats.json"
     children = plan(args)
     import rclpy
 
@@ -272,9 +278,36 @@ def run(args: argparse.Namespace) -> int:
         print("\nswarm: stopping", file=sys.stderr)
     finally:
         stop_all(children)
-    episodes.summary()
+    stats = read_stats(args.sim_stats)
+    stats_dir.cleanup()
+    episodes.summary(stats)
     code = exit_code(children)
+    problem = None if interrupted else out_of_play_problem(stats)
+    if problem:
+        print(f"swarm: error: {problem}", file=sys.stderr)
+        code = code or 1
     return 130 if interrupted and code == 0 else code
+
+
+def out_of_play_problem(stats: dict | None) -> str | None:
+    """Why a run that ended on its own did not run its whole swarm, from the sim's stats: robots
+    that dropped out and were still out at the end. None if every robot played to the end."""
+    if not stats or not stats.get("out_of_play"):
+        return None
+    return (
+        f"robots {stats['out_of_play']} dropped out and did not come back "
+        f"({stats.get('absent_robot_ticks', 0)} robot-ticks played without their robot)"
+    )
+
+
+def read_stats(path: Path) -> dict | None:
+    """The sim's stats (written at its exit), or None: the bridge backend, or a sim that died."""
+    import json
+
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 class EpisodePrinter:
@@ -295,15 +328,18 @@ class EpisodePrinter:
             line += f" captures={msg.captures}"
         print(line, flush=True)
 
-    def summary(self) -> None:
+    def summary(self, stats: dict | None = None) -> None:
+        absent = ""
+        if stats is not None:
+            absent = f", {stats.get('absent_robot_ticks', 0)} robot-ticks without their robot"
         if not self.results:
-            print("swarm: no episode finished", flush=True)
+            print(f"swarm: no episode finished{absent}", flush=True)
             return
         wins = sum(r[1] for r in self.results)
         mean = sum(r[2] for r in self.results) / len(self.results)
         print(
             f"swarm: {len(self.results)} episodes, S% {100.0 * wins / len(self.results):.1f}, "
-            f"mean reward {mean:.3f}",
+            f"mean reward {mean:.3f}{absent}",
             flush=True,
         )
 
@@ -321,10 +357,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--record", type=Path, help="record every topic to this new bag folder")
     p.add_argument(
-        "--processes", type=int, metavar="P",
+        "--processes",
+        type=int,
+        metavar="P",
         help="robots split over P policy_container processes (default: one policy_node "
         "process per robot, as on real robots)",
-    )  # fmt: skip
+    )
     bridge = p.add_argument_group("robots (--backend bridge: the hardware bridge, not the sim)")
     bridge.add_argument("--backend", choices=["sim", "bridge"], default="sim")
     bridge.add_argument("--real-robots", action="store_true",

@@ -17,6 +17,7 @@ compares a swarm of nodes against it.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import torch
@@ -26,6 +27,7 @@ from spsp_policy.networks import SwarmPolicy
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.state import SwarmState
+from spsp_sim.tasks import make_task
 
 
 def vector_problem(values: list[float], size: int) -> str | None:
@@ -189,3 +191,32 @@ def swarm_rollout_actions(brains: dict[int, RobotBrain], state: SwarmState, slot
             for i, p in live.items()
         }
     return {i: brains[i].act(vectors[i])[0] for i in live}
+
+
+def warm_up(
+    net: SwarmPolicy,
+    task: dict,
+    learner_role: int,
+    observation_radius: float = C.OBSERVATION_RADIUS,
+    interaction_radius: float = C.INTERACTION_RADIUS,
+) -> float:
+    """Seconds one tick of the whole swarm took (observations, encode, every interaction
+    round, the heads) on a start layout of `task` (a policy record's `task`: name and sizes).
+
+    A policy node runs it before it reports ready: what loads on first use (the native
+    kernels, torch's first-call set-up) is paid here, not inside the first tick, where it once
+    took longer than the sim's command timeout.
+    """
+    started = time.monotonic()
+    sizes = {k: task[k] for k in ("n_sheep", "n_obstacles") if k in task}
+    layout = make_task(task.get("name", "food"), task.get("n_agents", 3), **sizes)
+    state = layout.sample(1, torch.Generator().manual_seed(0))
+    slot_ids = list(range(state.pos.shape[1]))
+    learners = [i for i in slot_ids[: state.num_learners] if int(state.role[0, i]) == learner_role]
+    brains = {
+        i: RobotBrain(net, i, learner_role, observation_radius, interaction_radius)
+        for i in learners
+    }
+    if brains:
+        swarm_rollout_actions(brains, state, slot_ids)
+    return time.monotonic() - started

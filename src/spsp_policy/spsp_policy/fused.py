@@ -51,7 +51,7 @@ def _flag_sets() -> list[list[str]]:
 
 
 @cache
-def _library() -> ctypes.CDLL | None:
+def library() -> ctypes.CDLL | None:
     """The compiled kernels, building them if needed; None (and one warning) when that fails."""
     # built for this CPU (-march=native): a library per set of flags
     lib, complaint = compile_library(_SOURCE, "fused", _flag_sets(), depends_on=cpu_flags())
@@ -84,7 +84,7 @@ def available(tensor: Tensor) -> bool:
     """Whether the fused kernels run for tensors like `tensor` (else: the plain PyTorch forms)."""
     if os.environ.get("SPSP_FUSED", "1") == "0" or tensor.device.type != "cpu":
         return False
-    return _library() is not None
+    return library() is not None
 
 
 def _ptr(t: Tensor | None) -> int | None:
@@ -111,9 +111,9 @@ class _EmbedAttend(torch.autograd.Function):
         pooled = features.new_empty(rows, hidden)
         lse = features.new_empty(rows)
         threads = max(1, min(torch.get_num_threads(), rows))
-        kernel = _library().spsp_embed_attend_forward_f32
+        kernel = library().spsp_embed_attend_forward_f32
         if features.dtype == torch.float64:
-            kernel = _library().spsp_embed_attend_forward_f64
+            kernel = library().spsp_embed_attend_forward_f64
         q_stride = hidden if query.dim() == 2 else 0
         failed = kernel(
             _ptr(features), _ptr(mask), _ptr(wt), _ptr(bias), _ptr(query), q_stride,
@@ -140,9 +140,9 @@ class _EmbedAttend(torch.autograd.Function):
             features.new_zeros(threads, hidden) if shared else features.new_empty(rows, hidden)
         )
         d_offset = features.new_empty(rows) if offset is not None else None
-        kernel = _library().spsp_embed_attend_backward_f32
+        kernel = library().spsp_embed_attend_backward_f32
         if features.dtype == torch.float64:
-            kernel = _library().spsp_embed_attend_backward_f64
+            kernel = library().spsp_embed_attend_backward_f64
         failed = kernel(
             _ptr(features), _ptr(mask), _ptr(wt), _ptr(bias), _ptr(query),
             0 if shared else hidden, _ptr(offset), ctx.slope, rows, entities, feats, hidden,
@@ -259,7 +259,7 @@ class _DecoderL1(torch.autograd.Function):
         d_brec = z.new_zeros(threads, feats) if grads else None
         suffix = "f64" if z.dtype == torch.float64 else "f32"
         w_hh_t = w_hh.transpose(1, 2).contiguous()  # held: the kernel reads it
-        failed = getattr(_library(), f"spsp_vae_l1_{suffix}")(
+        failed = getattr(library(), f"spsp_vae_l1_{suffix}")(
             _ptr(z), _ptr(target), _ptr(mask), _ptr(w_ih), _ptr(w_hh_t), _ptr(w_hh), _ptr(b),
             _ptr(w_rec),
             _ptr(b_rec), rows, steps, factors, hidden, feats, _ptr(loss), _ptr(dxg),

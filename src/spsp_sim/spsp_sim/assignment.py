@@ -22,7 +22,7 @@ _SOURCE = Path(__file__).with_name("_assignment.c")
 
 
 @cache
-def _library() -> ctypes.CDLL | None:
+def library() -> ctypes.CDLL | None:
     """The compiled solver, building it if needed; None when no C compiler works."""
     lib, complaint = compile_library(_SOURCE, "assignment", [["-O2"]])
     if lib is None:
@@ -72,7 +72,7 @@ def batched_assignment(
     row_ok = np.ascontiguousarray(row_ok, dtype=np.bool_)
     col_ok = np.ascontiguousarray(col_ok, dtype=np.bool_)
     batch, rows, cols = cost.shape
-    lib = _library() if use_c else None
+    lib = library() if use_c else None
     if lib is None:
         return _scipy_loop(cost, row_ok, col_ok)
     if row_potential is None:

@@ -1,14 +1,20 @@
-"""Small C libraries compiled with the system compiler on first use and cached.
+"""Small C libraries compiled with the system compiler and cached.
 
 The food reward's Hungarian solver (`assignment`) and the networks' fused kernels
-(`spsp_policy.fused`) are plain C called through ctypes: no torch headers, a second or two to
+(`spsp_policy.fused`) are plain C called through ctypes: no torch headers, a few seconds to
 build. Libraries are cached under $SPSP_CACHE_DIR (default ~/.cache/spsp), keyed on the source,
 the compiler, the platform, the flags and whatever else the caller says the build depends on.
+
+`tools/bootstrap.sh` builds them for the machine it runs on (`python -m spsp_policy.prebuild`),
+so that no policy node compiles inside its first tick. A cache that is empty or stale at run time
+(another CPU, another SPSP_CACHE_DIR) is filled on first use: processes that start at once take
+a lock per library, one compiles, the others wait for it and load its file.
 """
 
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import hashlib
 import os
 import platform
@@ -57,6 +63,21 @@ def _build(compiler: str, flags: Sequence[str], source: Path, target: Path) -> s
     return None
 
 
+def _build_once(compiler: str, flags: Sequence[str], source: Path, target: Path) -> str | None:
+    """`_build` under an exclusive lock on `target`'s lock file: of processes that find no
+    library at once, one compiles and the others wait, then find its file (no six compilers
+    on two cores). The lock goes with the process that holds it, whatever ends it."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with open(target.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if target.exists():  # built by the process that held the lock first
+                return None
+            return _build(compiler, flags, source, target)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def compile_library(
     source: Path, name: str, flag_sets: Sequence[Sequence[str]], depends_on: str = ""
 ) -> tuple[ctypes.CDLL | None, str | None]:
@@ -74,7 +95,7 @@ def compile_library(
         tag = hashlib.sha256(key + depends_on.encode()).hexdigest()[:16]
         target = cache_dir() / f"spsp_{name}_{tag}.so"
         if not target.exists():
-            complaint = _build(compiler, flags, source, target)
+            complaint = _build_once(compiler, flags, source, target)
             if complaint is not None:
                 continue
         try:

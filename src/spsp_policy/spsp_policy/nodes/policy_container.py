@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import BatchedBrains, vector_problem
+from spsp_policy.deployment import BatchedBrains, vector_problem, warm_up
 from spsp_policy.exchange import Vector
 from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.nodes.policy_node import (
@@ -77,6 +77,15 @@ class PolicyContainer(Node):
             self.net, ids, learner_role(record, params.role),
             float(params.observation_radius), float(params.interaction_radius),
         )  # fmt: skip
+        # the first tick's cost paid now, before any hosted robot reports ready
+        warm_s = warm_up(
+            self.net,
+            record.get("task", {}),
+            self.batch.brains[ids[0]].learner_role,
+            float(params.observation_radius),
+            float(params.interaction_radius),
+        )
+        self.get_logger().info(f"robots {ids}: warm-up tick {warm_s:.2f} s")
         self.parameters = [Parameter(n, value=getattr(params, n)) for n in POLICY_PARAMETERS]
         self.swapping = False  # setting the hosted robots' `weights` after a swap
         timeout = float(params.neighbour_timeout_s)

@@ -42,7 +42,7 @@ from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import BatchedBrains, RobotBrain
+from spsp_policy.deployment import BatchedBrains, RobotBrain, warm_up
 from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
 from spsp_policy.networks import SwarmPolicy
 from spsp_policy.nodes.cpu_account import CpuAccount
@@ -254,11 +254,21 @@ class PolicyNode(Node):
         if host is None:
             net, record = load_policy(params.weights)
             self.brain = RobotBrain(
-                net, self.robot_id, learner_role(record, params.role),
-                float(params.observation_radius), float(params.interaction_radius),
-            )  # fmt: skip
+                net,
+                self.robot_id,
+                learner_role(record, params.role),
+                float(params.observation_radius),
+                float(params.interaction_radius),
+            )
             self.weights = LiveWeights(self, params.weights, net, record, params.role,
                                        self.tick_in_progress)  # fmt: skip
+            self.warm_up_s = warm_up(
+                net,
+                record.get("task", {}),
+                self.brain.learner_role,
+                self.brain.observation_radius,
+                self.brain.interaction_radius,
+            )
         else:
             net, self.brain = host.net, host.batch.brains[self.robot_id]
             self.add_on_set_parameters_callback(self.refuse_hosted_weights)
@@ -296,10 +306,11 @@ class PolicyNode(Node):
             self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
         role_name = ROLE_NAMES[self.brain.learner_role]
         late = "takes the neighbour's previous one" if params.previous_vectors else "goes without"
+        warmed = f"; warm-up tick {self.warm_up_s:.2f} s" if host is None else ""
         self.get_logger().info(
             f"robot {self.robot_id}: {net.config.method} policy from {params.weights}, "
             f"role {role_name}; a round waits {self.timeout:g} s for a vector, then {late}"
-            + (" (in a container)" if host is not None else "")
+            + (" (in a container)" if host is not None else warmed)
         )
 
     def account(self, cpu: CpuAccount) -> None:
@@ -337,9 +348,11 @@ class PolicyNode(Node):
         for rid in robot_ids:
             if rid != self.robot_id and rid not in self.neighbour_subs:
                 self.neighbour_subs[rid] = self.create_subscription(
-                    SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
-                    self.on_semantic, qos.SEMANTIC,
-                )  # fmt: skip
+                    SemanticVector,
+                    topics.robot_topic(rid, topics.SEMANTIC),
+                    self.on_semantic,
+                    qos.SEMANTIC,
+                )
 
     def on_states(self, msg: RobotStateArray) -> None:
         reports = reports_from_message(msg)
@@ -524,8 +537,9 @@ class PolicyNode(Node):
         elif duplicate:  # the other came after this one: it steps down (above)
             self.get_logger().warning(
                 f"another node also publishes {self.command_pub.topic_name}: a duplicate "
-                "robot_id?", throttle_duration_sec=10.0,
-            )  # fmt: skip
+                "robot_id?",
+                throttle_duration_sec=10.0,
+            )
             return
         elif self.in_play or now - self.ready_at < JOIN_EVERY_S:
             return

@@ -27,6 +27,11 @@ discover a hundred robots' topics.
 A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
 in a row it is treated as gone (it leaves the world) and the rest carry on. A gone robot whose
 node reports ready again (restarted, or its link back) rejoins at the next tick, where it left.
+In lockstep the world never steps with no robot in play: when the last one is gone (or none was
+ready at the start-up timeout) the sim waits for them under the start-up rule (the same log
+lines, at most `startup_timeout_s`) and, if none reports ready by then, stops with an error that
+names them (exit 2). `stats_path` counts the robot-ticks played without their robot and lists
+the robots out of play at the end; the launcher's summary reports both.
 
 The states after an episode's last step, its outcome, are published (and so recorded) with
 `terminal = true` before the reset; no command answers them.
@@ -49,6 +54,7 @@ from spsp_ros.convert import entities_message, states_message
 from spsp_ros.endpoints import RecorderGate
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
+from spsp_sim.assignment import library as assignment_library
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.tasks import make_task
 
@@ -79,6 +85,7 @@ class SimNode(Node):
             self.task_name, p("n_agents").value, p("n_sheep").value, p("n_obstacles").value
         )
         self.world = PymunkSwarmWorld(self.task, seed=p("seed").value)
+        assignment_library()  # the food reward's solver loaded (or built) now, not in a tick
         self.n = self.world.state.num_learners
         self.timeout = float(p("command_timeout_s").value)
         self.drop_after = int(p("drop_after_missed").value)
@@ -97,6 +104,9 @@ class SimNode(Node):
         self.tick_latencies: list[float] = []  # states published -> last command received
         self.stale_commands = 0  # robot-ticks stepped without a command answering that tick
         self.drops: list[tuple[int, int]] = []  # (tick, robot) of each robot treated as gone
+        self.absent_robot_ticks = 0  # robot-ticks stepped with that robot out of play
+        self.waiting_since: float | None = None  # lockstep, no robot in play: since when
+        self.fatal: str | None = None  # the run cannot go on: exit 2 with this reason
         self.states_published = 0
         self.last_command_at = 0.0
         self.received_at: dict[int, float] = {}
@@ -112,9 +122,11 @@ class SimNode(Node):
         self.next_wait_log = time.monotonic() + 5.0
         for i in range(self.n):
             self.create_subscription(
-                ForceCommand, topics.robot_topic(i, topics.COMMAND),
-                lambda msg, i=i: self.on_command(i, msg), qos.COMMAND,
-            )  # fmt: skip
+                ForceCommand,
+                topics.robot_topic(i, topics.COMMAND),
+                lambda msg, i=i: self.on_command(i, msg),
+                qos.COMMAND,
+            )
 
         self.tick = 0
         self.sim_steps = 0  # across episodes, for /clock
@@ -143,11 +155,18 @@ class SimNode(Node):
         path = str(self.get_parameter("stats_path").value)
         if not path:
             return
-        stats = {"tick_latency_s": self.tick_latencies, "ticks": self.tick,
-                 "wall_s": time.monotonic() - self.first_tick_at,
-                 "steps": self.sim_steps, "stale_commands": self.stale_commands,
-                 "drops": self.drops, "states_published": self.states_published,
-                 "mode": self.mode}  # fmt: skip
+        stats = {
+            "tick_latency_s": self.tick_latencies,
+            "ticks": self.tick,
+            "wall_s": time.monotonic() - self.first_tick_at,
+            "steps": self.sim_steps,
+            "stale_commands": self.stale_commands,
+            "drops": self.drops,
+            "states_published": self.states_published,
+            "absent_robot_ticks": self.absent_robot_ticks,
+            "out_of_play": sorted(self.gone),
+            "mode": self.mode,
+        }
         with open(path, "w") as f:
             json.dump(stats, f)
 
@@ -223,7 +242,12 @@ class SimNode(Node):
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
             self.received_at[robot] = self.last_command_at = time.monotonic()
-        lockstep_running = self.mode == "lockstep" and self.tick > 0 and not self.finished
+        lockstep_running = (
+            self.mode == "lockstep"
+            and self.tick > 0
+            and not self.finished
+            and self.waiting_since is None
+        )
         if lockstep_running and all(i in self.commands for i in self.live_robots()):
             self.advance()
 
@@ -240,6 +264,30 @@ class SimNode(Node):
             self.world.restore_agent(robot)
             self.get_logger().info(f"robot {robot} rejoins at tick {self.tick + 1}")
         self.joining.clear()
+
+    def wait_for_robots(self) -> None:
+        """Lockstep with no robot in play: the start-up rule again. The robots that report
+        ready come back at a new tick (the world has not stepped since the last one); none by
+        `startup_timeout_s` ends the run."""
+        now = time.monotonic()
+        waited, gone = now - self.waiting_since, sorted(self.gone)
+        if self.joining:
+            self.get_logger().info(f"robots {sorted(self.joining)} back after {waited:.1f} s")
+            self.waiting_since = None
+            self.admit_joining()
+            self.tick += 1
+            self.publish_tick()
+        elif waited >= self.startup_timeout:
+            self.fatal = (
+                f"no robot in play: robots {gone} dropped out and none reported ready "
+                f"again within {waited:.1f} s (startup_timeout_s)"
+            )
+        elif now >= self.next_wait_log:
+            self.next_wait_log = now + 5.0
+            self.get_logger().info(
+                f"no robot in play: waiting for robots {gone} to report ready "
+                f"(0 of {self.n} ready after {waited:.0f} s)"
+            )
 
     def live_robots(self) -> list[int]:
         s = self.world.state  # one tensor op: this runs for every command of a tick
@@ -264,6 +312,12 @@ class SimNode(Node):
                 self.get_logger().info(f"all {self.n} robots ready after {waited:.1f} s")
             if self.recorder.pending(self.ready, now, waited < self.startup_timeout):
                 return
+            if missing and self.mode == "lockstep" and not self.ready:
+                self.fatal = (
+                    f"no robot reported ready within {waited:.1f} s "
+                    f"(startup_timeout_s): robots {missing}"
+                )
+                return
             if missing:
                 self.get_logger().warning(
                     f"starting without robots {missing}: not ready after {waited:.1f} s; each "
@@ -275,6 +329,9 @@ class SimNode(Node):
             self.first_tick_at = time.monotonic()
             self.in_play_since = dict.fromkeys(range(self.n), self.first_tick_at)
             self.publish_tick()
+            return
+        if self.waiting_since is not None:
+            self.wait_for_robots()
             return
         if self.mode == "lockstep":
             live = self.live_robots()
@@ -314,6 +371,11 @@ class SimNode(Node):
             if self.commands and all(i in self.commands for i in self.live_robots()):
                 self.tick_latencies.append(self.last_command_at - self.tick_started)
             self.commands.clear()
+            if not self.live_robots():  # nobody to step for: wait, as at start-up
+                self.waiting_since = self.next_wait_log = now
+                self.wait_for_robots()
+                return
+        self.absent_robot_ticks += len(self.gone)
         self.world.step(actions, forces)
         self.sim_steps += 1
         status = EpisodeStatus()
@@ -350,8 +412,10 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     with ros_node("sim_node", SimNode, (ValueError,), args) as (node, executor):
-        spin_until(executor, lambda: node.finished)
+        spin_until(executor, lambda: node.finished or node.fatal is not None)
         node.write_stats()
+        if node.fatal is not None:
+            raise ValueError(node.fatal)
         if node.finished:  # let the last status reach its subscribers
             end = time.monotonic() + 0.5
             spin_until(executor, lambda: time.monotonic() > end)
