@@ -20,17 +20,22 @@ ROOT = Path(__file__).resolve().parents[2]
 VENV = Path(os.environ.get("VIRTUAL_ENV", ROOT / ".venv"))
 
 
-def run_bootstrap(workspace: Path) -> list[str]:
-    """Runs the copy's bootstrap; returns the packages it said it rebuilt."""
+def bootstrap(workspace: Path, **env_vars: str) -> str:
+    """Runs the copy's bootstrap; returns what it logged."""
     env = {
         k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH")
     }
-    env["SPSP_VENV"] = str(VENV)
+    env.update(SPSP_VENV=str(VENV), **env_vars)
     done = subprocess.run(
         ["tools/bootstrap.sh"], cwd=workspace, env=env, capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr
-    match = re.search(r"colcon build: (.*) \(and what depends on them\)", done.stderr)
+    return done.stderr
+
+
+def run_bootstrap(workspace: Path) -> list[str]:
+    """Runs the copy's bootstrap; returns the packages it said it rebuilt."""
+    match = re.search(r"colcon build: (.*) \(and what depends on them\)", bootstrap(workspace))
     return sorted(match[1].split()) if match else []
 
 
@@ -59,6 +64,22 @@ def test_a_changed_package_is_rebuilt_alone(workspace: Path) -> None:
     setup_cfg.write_text(setup_cfg.read_text() + "\n# touched by the test\n")
     assert run_bootstrap(workspace) == ["spsp_bridge"]
     assert run_bootstrap(workspace) == []
+
+
+def test_the_native_libraries_are_built_into_an_empty_cache_once(
+    workspace: Path, tmp_path: Path
+) -> None:
+    """A new machine's cache is empty: the bootstrap fills it, so that no process compiles C
+    in the middle of a run; with nothing changed it does not look again."""
+    cache = tmp_path / "cache"
+    first = bootstrap(workspace, SPSP_CACHE_DIR=str(cache))
+    assert "building native libraries" in first, first
+    assert list(cache.glob("spsp_assignment_*.so")) and list(cache.glob("spsp_fused_*.so")), first
+    assert "building native libraries" not in bootstrap(workspace, SPSP_CACHE_DIR=str(cache))
+    for library in cache.glob("*.so"):  # a cache emptied since: filled again
+        library.unlink()
+    assert "building native libraries" in bootstrap(workspace, SPSP_CACHE_DIR=str(cache))
+    assert list(cache.glob("spsp_fused_*.so"))
 
 
 def bootstrap_venv(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
