@@ -2,6 +2,8 @@
 
 Device-agnostic, seeded and deterministic: the same seed and actions give the same episodes.
 Finished environments reset themselves; `step` reports the finished episodes' totals.
+With a `LatencyConfig` (spsp_sim.latency) the commands act late and the observations come from
+noisy poses with dropped neighbour links; without one (or an inactive one) nothing changes.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from spsp_sim.latency import Latency, LatencyConfig
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import physics_step
 from spsp_sim.tasks import REAL_TASK, StepOutcome, Task, TaskStage, mean_learner_reward
@@ -31,16 +34,25 @@ class StepResult:
 
 class BatchedSwarmEnv:
     """B environments of `task` on `device`, seeded with `seed`; episodes end when the task
-    says so (`Task.episode_done`: success or its time limit)."""
+    says so (`Task.episode_done`: success or its time limit). `latency`: command delay, dropped
+    links and pose noise (None or inactive: none, today's env exactly)."""
 
     def __init__(
-        self, task: Task, num_envs: int, device: torch.device | str = "cpu", seed: int = 0
+        self,
+        task: Task,
+        num_envs: int,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        latency: LatencyConfig | None = None,
     ) -> None:
         self.task, self.num_envs = task, num_envs
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.state = task.sample(num_envs, self.generator)
+        self.latency: Latency | None = None
+        if latency is not None and latency.active:
+            self.latency = Latency(latency, num_envs, self.state.num_learners, seed, self.device)
         self._zero_totals()
 
     def _zero_totals(self) -> None:
@@ -50,14 +62,22 @@ class BatchedSwarmEnv:
     def reset(self) -> Observation:
         self.state = self.task.sample(self.num_envs, self.generator)
         self._zero_totals()
+        if self.latency is not None:
+            self.latency.reset(torch.arange(self.num_envs, device=self.device))
         return self.observe()
 
     def observe(self) -> Observation:
+        if self.latency is not None:
+            return self.latency.observe(self.state)
         return build_observations(self.state)
 
     def step_physics(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepOutcome:
         """Advance every environment one step, without resetting finished ones."""
-        forces = self.task.action_forces(self.state, actions.to(self.device), stage)
+        actions = actions.to(self.device)
+        if self.latency is not None:
+            forces = self.latency.forces(self.task, self.state, actions, stage)
+        else:
+            forces = self.task.action_forces(self.state, actions, stage)
         physics_step(self.state, forces, self.task.obstacles_collide)
         self.state.step += 1
         outcome = self.task.outcome(self.state, stage)
@@ -85,5 +105,7 @@ class BatchedSwarmEnv:
             self.state.assign(envs, self.task.sample(len(envs), self.generator))
             self.episode_reward[envs] = 0.0
             self.episode_captures[envs] = 0
+            if self.latency is not None:
+                self.latency.reset(envs)
         result.observation = self.observe()
         return result

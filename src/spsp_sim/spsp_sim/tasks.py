@@ -126,10 +126,8 @@ class Task(ABC):
         """[B] bool: the episode ends after this step (solved, or out of time)."""
         return outcome.success | self.time_up(state.step)
 
-    def action_forces(
-        self, state: SwarmState, actions: Tensor, stage: TaskStage = REAL_TASK
-    ) -> Tensor:
-        """[B, N, 2] forces of the learners' discrete actions [B, n], plus the scripted ones."""
+    def check_actions(self, state: SwarmState, actions: Tensor) -> None:
+        """Refuse actions [B, n] of the wrong shape or outside the action set."""
         if actions.shape != (state.num_envs, state.num_learners):
             raise ValueError(
                 f"actions must have shape {(state.num_envs, state.num_learners)}, "
@@ -137,12 +135,22 @@ class Task(ABC):
             )
         if actions.numel() and (actions.min() < 0 or actions.max() >= self.num_actions):
             raise ValueError(f"actions must lie in [0, {self.num_actions}), got {actions}")
+
+    def learner_forces(self, state: SwarmState, actions: Tensor) -> Tensor:
+        """[B, n, 2] forces of the learners' discrete actions [B, n] (zero where not moving)."""
+        self.check_actions(state, actions)
         table = torch.tensor(C.ACTION_DIRECTIONS, dtype=state.pos.dtype, device=state.pos.device)
         n = state.num_learners
         learner = table[actions.long()] * state.accel[:, :n, None]
-        learner = torch.where(state.moving[:, :n, None], learner, 0.0)
+        return torch.where(state.moving[:, :n, None], learner, 0.0)
+
+    def action_forces(
+        self, state: SwarmState, actions: Tensor, stage: TaskStage = REAL_TASK
+    ) -> Tensor:
+        """[B, N, 2] forces of the learners' discrete actions [B, n], plus the scripted ones."""
+        learner = self.learner_forces(state, actions)
         forces = self.scripted_forces(state, stage)
-        forces[:, :n] = learner
+        forces[:, : state.num_learners] = learner
         return forces
 
     def _collision_counts(self, state: SwarmState) -> Tensor:
