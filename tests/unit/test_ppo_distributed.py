@@ -48,7 +48,8 @@ def flags(args: Args) -> list[str]:
         value = getattr(args, f.name)
         if value != f.default:
             text = str(value).lower() if isinstance(value, bool) else str(value)
-            out += ["--" + f.name.replace("_", "-"), text]
+            words = [str(x) for x in value] if isinstance(value, tuple) else [text]
+            out += ["--" + f.name.replace("_", "-"), *words]
     return out
 
 

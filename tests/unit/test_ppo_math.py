@@ -114,7 +114,7 @@ def test_help_lists_every_flag(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         entry = re.escape(f"{f.metadata['help']} (default: {f.default})")
-        assert re.search(rf"{flag} [A-Z_]+ {entry}", text), flag
+        assert re.search(rf"{flag}( [A-Z_]+)+ {entry}", text), flag  # MIN MAX: two
 
 
 def test_flags_parse_to_args() -> None:

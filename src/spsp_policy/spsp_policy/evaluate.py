@@ -12,10 +12,16 @@ Two backends play the episodes:
   `--workers` splits the episodes over processes. Each episode samples its actions from its own
   seeded stream, so the result depends on neither the batching nor the workers.
 
+`--delay D [D_MAX]` (ticks), `--drop-vectors P`, `--pose-noise STD` play the mpe episodes with
+a command delay, dropped neighbour links and noisy poses (spsp_sim.latency); the episodes start
+alike with and without them (their draws have a stream of their own).
+
     python -m spsp_policy.evaluate --policy weights/spsp-food-3.safetensors --task food --n 3 \\
         --episodes 500 --json results/spsp-food-3.json
     python -m spsp_policy.evaluate --policy weights/spsp-food-3.safetensors --task food --n 3 \\
         --episodes 500 --backend pymunk --workers 2
+    python -m spsp_policy.evaluate --policy weights/spsp-food-6.safetensors --task food --n 6 \\
+        --episodes 200 --delay 1
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import json
 import math
 import multiprocessing
 import time
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +39,11 @@ import numpy as np
 import torch
 
 from spsp_policy.networks import SwarmPolicy
-from spsp_policy.policy_io import PolicyFileError, load_policy
+from spsp_policy.policy_io import PolicyFileError, load_policy, trained_latency
 from spsp_policy.ppo import sample_actions
 from spsp_sim.batched_env import BatchedSwarmEnv
+from spsp_sim.latency import HELP as LATENCY_HELP
+from spsp_sim.latency import LatencyConfig
 from spsp_sim.metrics import EpisodeRecord, summarize
 from spsp_sim.observations import Observation
 from spsp_sim.pymunk_world import PymunkSwarmWorld
@@ -60,12 +68,38 @@ class EvalSpec:
     num_envs: int = 50
     greedy: bool = False  # argmax actions instead of sampling from the policy
     backend: str = "mpe"  # one of BACKENDS
+    # latency (spsp_sim.latency), mpe only; the defaults are none, and a spec's record omits them
+    delay_ticks: tuple[float, float] = (0.0, 0.0)
+    drop_vectors: float = 0.0
+    pose_noise: float = 0.0
+    velocity_noise: float = 0.0
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(
                 f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}"
             )
+        object.__setattr__(self, "delay_ticks", self.latency().delay_ticks)  # hashable
+        if self.latency().active and self.backend != "mpe":
+            raise ValueError("delay, dropped vectors and pose noise: the mpe backend only")
+
+    def latency(self) -> LatencyConfig:
+        return LatencyConfig(
+            tuple(self.delay_ticks), self.drop_vectors, self.pose_noise, self.velocity_noise
+        )
+
+    def record(self) -> dict[str, Any]:
+        """The spec as results record it; latency options only where given, so that the
+        records (and paper_tables' reuse keys) of evaluations without latency stay as they
+        were."""
+        record = asdict(self)
+        default = LatencyConfig()
+        for name, value in self.latency().record().items():
+            if getattr(self.latency(), name) == getattr(default, name):
+                del record[name]
+            else:
+                record[name] = value
+        return record
 
     def make_task(self, num_actions: int) -> Task:
         noop = num_actions == 5
@@ -103,7 +137,8 @@ def _run_mpe(
     if spec.episodes % num_envs:
         raise ValueError(f"episodes ({spec.episodes}) must be a multiple of num_envs ({num_envs})")
     quota = spec.episodes // num_envs
-    env = BatchedSwarmEnv(spec.make_task(net.config.num_actions), num_envs, seed=spec.seed)
+    task = spec.make_task(net.config.num_actions)
+    env = BatchedSwarmEnv(task, num_envs, seed=spec.seed, latency=spec.latency())
     sampler = torch.Generator().manual_seed(spec.seed)
     obs = env.reset()
     done_count = torch.zeros(num_envs, dtype=torch.long)
@@ -237,12 +272,14 @@ def evaluate(policy: Path | str, spec: EvalSpec, workers: int = 1) -> dict[str, 
         )
     episodes = run_episodes(net, spec, workers)
     metrics = summarize(episodes)
+    trained_with = trained_latency(record)
     return {
         "policy": str(policy),
         "method": net.config.method,
         "backend": spec.backend,
         "trained_on": trained,
-        "spec": spec.__dict__,
+        **({"trained_latency": trained_with.record()} if trained_with.active else {}),
+        "spec": spec.record(),
         "metrics": _json_safe(metrics),
         "captures_per_episode": sum(e.captures for e in episodes) / len(episodes),
     }
@@ -271,10 +308,46 @@ def format_metrics(result: dict[str, Any]) -> str:
     if spec["task"] == "wolves":
         head += f" m={spec['n_sheep']} l={spec['n_obstacles']}"
     head += f" ({spec.get('backend', 'mpe')})"
+    latency = LatencyConfig.from_record(spec)
+    if latency.active:
+        lo, hi = latency.delay_ticks
+        head += f", delay {lo:g}" + (f"-{hi:g}" if hi > lo else "")
+        head += f", drop {latency.drop_vectors:g}" if latency.drop_vectors else ""
+        head += f", pose noise {latency.pose_noise:g}" if latency.pose_noise else ""
+        head += f", velocity noise {latency.velocity_noise:g}" if latency.velocity_noise else ""
     if spec["task"] == "wolves":
         return f"{head}, {m['S%']['count']} episodes: {show('Score', 3)}, {show('S%', 1)}"
     shown = ", ".join([show("S%", 1), show("MER", 2), show("MEL", 2)])
     return f"{head}, {m['S%']['count']} episodes: {shown}"
+
+
+def add_latency_arguments(parser: argparse.ArgumentParser) -> None:
+    """--delay, --drop-vectors, --pose-noise, --velocity-noise (spsp_sim.latency): the episodes
+    played with a command delay, dropped neighbour links and noisy poses."""
+    parser.add_argument(
+        "--delay",
+        type=float,
+        nargs="+",
+        default=[0.0],
+        metavar="TICKS",
+        help="command delay in ticks: one value (fixed), or MIN MAX drawn per episode "
+        "(fractions split the step where the command arrives; default 0: none)",
+    )
+    for name in ("drop_vectors", "pose_noise", "velocity_noise"):
+        flag = "--" + name.replace("_", "-")
+        parser.add_argument(flag, type=float, default=0.0, help=LATENCY_HELP[name])
+
+
+def latency_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The EvalSpec fields of `add_latency_arguments`' flags."""
+    if len(args.delay) not in (1, 2):
+        raise SystemExit(f"error: --delay takes one value or MIN MAX, got {args.delay}")
+    return {
+        "delay_ticks": (args.delay[0], args.delay[-1]),
+        "drop_vectors": args.drop_vectors,
+        "pose_noise": args.pose_noise,
+        "velocity_noise": args.velocity_noise,
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -295,13 +368,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--workers", type=int, default=1, help="pymunk backend: processes (same result)"
     )
+    add_latency_arguments(parser)
     parser.add_argument("--json", type=Path, help="write the result here")
     args = parser.parse_args(argv)
     configure_simulation_process(1)
     spec = EvalSpec(
         task=args.task, n_agents=args.n, n_sheep=args.m, n_obstacles=args.l,
         episodes=args.episodes, seed=args.seed, num_envs=args.num_envs, greedy=args.greedy,
-        backend=args.backend,
+        backend=args.backend, **latency_options(args),
     )  # fmt: skip
     started = time.perf_counter()
     try:

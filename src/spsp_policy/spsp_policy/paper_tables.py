@@ -38,7 +38,7 @@ import shlex
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -48,7 +48,14 @@ import numpy as np
 import spsp_policy
 import spsp_sim
 from spsp_policy import pages
-from spsp_policy.evaluate import BACKENDS, EvalSpec, evaluate, format_metrics
+from spsp_policy.evaluate import (
+    BACKENDS,
+    EvalSpec,
+    add_latency_arguments,
+    evaluate,
+    format_metrics,
+    latency_options,
+)
 from spsp_policy.networks import METHODS
 from spsp_sim.runtime import configure_simulation_process
 
@@ -263,6 +270,7 @@ class Evaluator:
     workers: int = 1
     previous: dict[str, dict[str, Any]] = field(default_factory=dict)
     journal: Path | None = None
+    latency: dict[str, Any] = field(default_factory=dict)  # EvalSpec's latency fields
     cache: dict[tuple[Path, EvalSpec], dict[str, Any]] = field(default_factory=dict)
     code_sha256: str = field(default_factory=lambda: code_fingerprint())
     evaluated: int = 0
@@ -273,12 +281,12 @@ class Evaluator:
     ) -> dict[str, Any]:
         spec = EvalSpec(
             task, n, n_sheep=m, n_obstacles=OBSTACLES, episodes=self.episodes, seed=self.seed,
-            backend=backend,
+            backend=backend, **self.latency,
         )  # fmt: skip
         if (path, spec) in self.cache:
             return self.cache[(path, spec)]
         policy_sha256 = _file_sha256(path)
-        earlier = self.previous.get(_reuse_key(policy_sha256, asdict(spec), self.code_sha256))
+        earlier = self.previous.get(_reuse_key(policy_sha256, spec.record(), self.code_sha256))
         if earlier is not None and earlier.get("method") == method:
             result = dict(earlier, policy=str(path))
             self.reused += 1
@@ -617,9 +625,11 @@ def build(
     fresh: bool = False,
     page: Path | None = None,
     command: str = "python -m spsp_policy.paper_tables",
+    latency: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every shipped policy of Table 1 and Fig. 3; write the five files to `out`, and
     with `page`, the same tables into its `paper_tables` section (`spsp_policy.pages`).
+    `latency`: EvalSpec's latency fields (`evaluate.latency_options`) for every cell.
     Evaluations in `out`'s results.json are reused where nothing they depend on changed, unless
     `fresh`."""
     unknown_backends = [b for b in backends if b not in BACKENDS]
@@ -631,7 +641,12 @@ def build(
         journal.unlink(missing_ok=True)
     previous = {} if fresh else previous_results(out / "results.json") | journal_results(journal)
     out.mkdir(parents=True, exist_ok=True)
-    run = Evaluator(episodes, seed, workers, previous, journal)
+    latency = latency or {}
+    run = Evaluator(episodes, seed, workers, previous, journal, latency)
+    played_with = EvalSpec("food", 1, **latency).record()
+    with_latency = {k: v for k, v in played_with.items() if k in latency}
+    if with_latency and "pymunk" in backends:
+        raise ValueError("latency options play the mpe backend only: give --backends mpe")
     table = evaluate_table1(weights, methods, backends, run)
     fig3 = evaluate_fig3(weights, methods, run)
     grids = {method: fig3_grid(fig3, method) for method in methods}
@@ -644,6 +659,9 @@ def build(
         f"values. Policies from `{weights}`.",
         "",
     ]
+    if with_latency:
+        shown = ", ".join(f"{k} {v}" for k, v in with_latency.items())
+        head[2] += f" Every episode played with latency (spsp_sim.latency): {shown}."
     if unknown:
         head += ["Not a policy name of the paper's layout, not evaluated: " + ", ".join(unknown),
                  ""]  # fmt: skip
@@ -672,6 +690,7 @@ def build(
         "episodes": episodes,
         "seed": seed,
         "backends": list(backends),
+        **({"latency": with_latency} if with_latency else {}),
         "paper": PAPER_TABLE1,
         "table1": table,
         "fig3": fig3,
@@ -708,6 +727,7 @@ def main(argv: list[str] | None = None) -> None:
         "--page", type=Path, metavar="PATH",
         help="also write the tables into this markdown page's paper_tables section (RESULTS.md)",
     )  # fmt: skip
+    add_latency_arguments(parser)
     args = parser.parse_args(argv)
     command = shlex.join(
         ["python", "-m", "spsp_policy.paper_tables", *(sys.argv[1:] if argv is None else argv)]
@@ -716,7 +736,7 @@ def main(argv: list[str] | None = None) -> None:
     started = time.perf_counter()
     build(
         args.weights, args.out, args.episodes, args.seed, args.backends, args.workers, args.fresh,
-        args.page, command,
+        args.page, command, latency_options(args),
     )  # fmt: skip
     print((args.out / "table1.md").read_text())
     print((args.out / "fig3.md").read_text())

@@ -18,6 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
+from spsp_sim.latency import LatencyConfig
 
 FORMAT = "spsp-policy/1"
 
@@ -103,6 +104,14 @@ def load_policy(
     net.load_state_dict(tensors)
     net.eval()
     return net, record
+
+
+def trained_latency(record: dict[str, Any]) -> LatencyConfig:
+    """The command delay, dropped links and pose noise a policy was trained with, from its
+    record's training arguments; a file without them (trained before latency existed, or not
+    by the trainer) was trained with none."""
+    args = record.get("training", {}).get("args") or {}
+    return LatencyConfig.from_record(args)
 
 
 def finite_or_none(value: float) -> float | None:

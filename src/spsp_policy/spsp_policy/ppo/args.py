@@ -13,6 +13,8 @@ import torch
 
 from spsp_sim import tasks
 from spsp_sim.curriculum import Curriculum
+from spsp_sim.latency import HELP as LATENCY_HELP
+from spsp_sim.latency import LatencyConfig
 from spsp_sim.tasks import Task
 
 # The files of a run directory: the checkpoint (every argument and all the state a resume
@@ -90,6 +92,13 @@ class Args:
         0,
         "env steps, counted from this run's start, over which the curricula ramp to the real task",
     )
+    delay_ticks: tuple[float, float] = arg((0.0, 0.0), LATENCY_HELP["delay_ticks"])
+    drop_vectors: float = arg(0.0, LATENCY_HELP["drop_vectors"])
+    pose_noise: float = arg(0.0, LATENCY_HELP["pose_noise"])
+    velocity_noise: float = arg(0.0, LATENCY_HELP["velocity_noise"])
+    noop_action: bool = arg(
+        False, "a fifth, zero-force action beside the paper's four (a robot can hold still)"
+    )
     hidden: int = arg(128, "hidden size of the network")
     init_from: str | None = arg(None, "policy file to start from (curriculum by model reload)")
     run_dir: str = arg("runs/default", "where checkpoints, TensorBoard logs and the policy go")
@@ -133,6 +142,7 @@ class Args:
 
     def __post_init__(self) -> None:
         self.curriculum()  # refuses out-of-range values
+        self.delay_ticks = self.latency().delay_ticks  # a tuple of floats, from any sequence
         if self.task != "wolves" and self.prey_accel_start != 1.0:
             raise ValueError("prey_accel_start applies to the wolves task only")
         if self.shards < 0 or self.ranks < 0:
@@ -151,6 +161,12 @@ class Args:
             self.collision_penalty_start, self.prey_accel_start, self.curriculum_env_steps
         )
 
+    def latency(self) -> LatencyConfig:
+        """The latency the training environments run with (none by default)."""
+        return LatencyConfig(
+            tuple(self.delay_ticks), self.drop_vectors, self.pose_noise, self.velocity_noise
+        )
+
     @property
     def batch_env_steps(self) -> int:
         return self.num_envs * self.num_steps
@@ -161,7 +177,9 @@ class Args:
 
 
 def make_task(args: Args) -> Task:
-    return tasks.make_task(args.task, args.n_agents, args.n_sheep, args.n_obstacles)
+    return tasks.make_task(
+        args.task, args.n_agents, args.n_sheep, args.n_obstacles, noop_action=args.noop_action
+    )
 
 
 def task_record(args: Args) -> dict[str, Any]:
@@ -227,6 +245,14 @@ def build_parser() -> argparse.ArgumentParser:
         help_text = f"{f.metadata['help']} (default: {default})"
         if isinstance(default, bool):
             parser.add_argument(flag(f.name), type=_parse_bool, metavar="BOOL", help=help_text)
+        elif isinstance(default, tuple):  # delay_ticks: MIN MAX
+            parser.add_argument(
+                flag(f.name),
+                type=type(default[0]),
+                nargs=len(default),
+                metavar=("MIN", "MAX"),
+                help=help_text,
+            )
         else:
             kind = type(default) if default is not None else str
             parser.add_argument(flag(f.name), type=kind, help=help_text)

@@ -28,6 +28,7 @@ from spsp_policy import fused
 from spsp_policy.networks import PolicyOutput, SwarmPolicy, entity_sequence
 from spsp_policy.ppo.distributed import Dist
 from spsp_sim.batched_env import BatchedSwarmEnv
+from spsp_sim.latency import LatencyConfig
 from spsp_sim.observations import Observation
 from spsp_sim.tasks import Task
 
@@ -57,14 +58,23 @@ class Shard:
     discounted: Tensor  # [E, n] float64: the discounted return, for reward scaling
 
     @classmethod
-    def make(cls, task: Task, num_envs: int, index: int, count: int, seed: int, device) -> Shard:
+    def make(
+        cls,
+        task: Task,
+        num_envs: int,
+        index: int,
+        count: int,
+        seed: int,
+        device,
+        latency: LatencyConfig | None = None,
+    ) -> Shard:
         sampler = None
         env_seed = seed
         if count > 1:
             env_seed = stream_seed(seed, index, "env")
             sampler = torch.Generator(device=device)
             sampler.manual_seed(stream_seed(seed, index, "actions"))
-        env = BatchedSwarmEnv(task, num_envs // count, device, seed=env_seed)
+        env = BatchedSwarmEnv(task, num_envs // count, device, seed=env_seed, latency=latency)
         next_obs = env.reset()
         size, n = env.num_envs, env.state.num_learners
         done = torch.zeros(size, dtype=torch.bool, device=device)
@@ -73,7 +83,9 @@ class Shard:
 
     def state(self) -> dict[str, Any]:
         """The checkpoint's record of this shard, on the CPU (rank 0 writes every shard)."""
+        latency = {} if self.env.latency is None else {"latency": self.env.latency.state_dict()}
         return {
+            **latency,
             "env_state": {k: v.cpu() for k, v in self.env.state.tensors().items()},
             "env_totals": {
                 "reward": self.env.episode_reward.cpu(),
@@ -96,6 +108,8 @@ class Shard:
             self.sampler.set_state(state["sampler"].cpu())
         self.next_done = state["next_done"].to(device)
         self.discounted = state["discounted"].to(device)
+        if self.env.latency is not None:  # before observe: it draws the same noise again
+            self.env.latency.load_state_dict(state["latency"])
         self.next_obs = self.env.observe()
 
 

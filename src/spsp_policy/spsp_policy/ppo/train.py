@@ -95,7 +95,9 @@ class Trainer:
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
         self.shards = [
-            Shard.make(self.task, args.num_envs, k, args.shards, args.seed, self.device)
+            Shard.make(
+                self.task, args.num_envs, k, args.shards, args.seed, self.device, args.latency()
+            )
             for k in local_shards(args.shards, self.dist)
         ]
         self.return_rms = RunningMeanStd(self.device)

@@ -1,0 +1,104 @@
+"""Latency as a training option: the flags, an exact resume with it, the policy file's record of
+it, and evaluation with a delay (seeded, and without one as before)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from spsp_policy.evaluate import EvalSpec, evaluate, run_episodes
+from spsp_policy.networks import NetworkConfig, build_network
+from spsp_policy.policy_io import load_policy, save_policy, trained_latency
+from spsp_policy.ppo import Args, parse_args, train
+from spsp_sim.latency import LatencyConfig
+
+TINY = Args(
+    method="transfer",
+    task="food",
+    n_agents=2,
+    hidden=16,
+    num_envs=8,
+    num_steps=16,
+    num_minibatches=2,
+    update_epochs=2,
+    progress=False,
+    tensorboard=False,
+    checkpoint_every=1,
+    total_env_steps=3 * 8 * 16,
+)
+LATENT = replace(
+    TINY,
+    delay_ticks=(0.0, 2.0),
+    drop_vectors=0.2,
+    pose_noise=0.005,
+    velocity_noise=0.01,
+    noop_action=True,
+)
+LATENCY_FIELDS = ("delay_ticks", "drop_vectors", "pose_noise", "velocity_noise")
+
+
+def test_flags_parse_to_the_latency_fields() -> None:
+    argv = ["--delay-ticks", "0", "2", "--drop-vectors", "0.1", "--pose-noise", "0.005"]
+    args = parse_args([*argv, "--noop-action", "true"])
+    assert args.delay_ticks == (0.0, 2.0) and args.drop_vectors == 0.1
+    assert args.latency() == LatencyConfig((0.0, 2.0), 0.1, 0.005, 0.0)
+    assert args.noop_action and not Args().noop_action
+    assert not Args().latency().active
+    with pytest.raises(ValueError, match="delay_ticks"):
+        replace(TINY, delay_ticks=(1.0, 0.5))
+
+
+@pytest.mark.parametrize("shards", [1, 2])
+def test_training_with_latency_resumes_exactly(tmp_path: Path, shards: int) -> None:
+    args = replace(LATENT, shards=shards)
+    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    assert all(shard.env.latency is not None for shard in straight.shards)
+    train(replace(args, run_dir=str(tmp_path / "split"), stop_after_updates=1))
+    resumed = train(replace(args, run_dir=str(tmp_path / "split")))
+    for name, value in straight.net.state_dict().items():
+        assert torch.equal(value, resumed.net.state_dict()[name]), name
+    for a, b in zip(straight.shards, resumed.shards, strict=True):
+        assert torch.equal(a.env.latency.queue, b.env.latency.queue)
+        assert torch.equal(a.next_obs.adjacency, b.next_obs.adjacency)
+        assert torch.equal(a.next_obs.self_state, b.next_obs.self_state)
+
+
+def test_the_policy_file_records_what_it_was_trained_with(tmp_path: Path) -> None:
+    trainer = train(replace(LATENT, total_env_steps=8 * 16, run_dir=str(tmp_path)))
+    net, record = load_policy(tmp_path / "policy.safetensors")
+    assert trained_latency(record) == LATENT.latency()
+    assert net.config.num_actions == 5  # the zero-force action, trained beside the delay
+    assert trainer.task.num_actions == 5
+    result = evaluate(tmp_path / "policy.safetensors", EvalSpec("food", 2, episodes=4))
+    assert result["trained_latency"] == LATENT.latency().record()
+
+
+def test_a_file_without_latency_records_was_trained_without(tmp_path: Path) -> None:
+    net = build_network(NetworkConfig(method="spsp", hidden=16))
+    path = save_policy(tmp_path / "p.safetensors", net, {"task": {"name": "food", "n_agents": 3}})
+    _, record = load_policy(path)
+    assert trained_latency(record) == LatencyConfig() and not trained_latency(record).active
+    old = {"training": {"args": {"method": "spsp", "n_agents": 3}}}  # trained before latency
+    assert trained_latency(old) == LatencyConfig()
+    result = evaluate(path, EvalSpec("food", 3, episodes=4))
+    assert "trained_latency" not in result
+
+
+def test_evaluation_with_a_delay_is_seeded_and_without_one_unchanged() -> None:
+    net = build_network(NetworkConfig(method="transfer", hidden=16))
+    plain = EvalSpec("food", 3, episodes=20, num_envs=10, seed=5)
+    without = {k: v for k, v in plain.__dict__.items() if k not in LATENCY_FIELDS}
+    assert plain.record() == without  # as results recorded specs before latency
+    delayed = replace(plain, delay_ticks=(1.0, 1.0), pose_noise=0.005)
+    assert EvalSpec(**delayed.record()) == delayed  # results' specs read back
+    assert delayed.record()["delay_ticks"] == [1.0, 1.0]
+    torch.manual_seed(0)
+    first = run_episodes(net, delayed)
+    assert run_episodes(net, delayed) == first
+    assert run_episodes(net, replace(plain, delay_ticks=(0.0, 0.0))) == run_episodes(net, plain)
+    assert run_episodes(net, plain) != first
+    with pytest.raises(ValueError, match="mpe backend only"):
+        replace(plain, backend="pymunk", delay_ticks=(1.0, 1.0))
