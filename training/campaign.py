@@ -127,7 +127,27 @@ def plan() -> dict[str, Run]:
         runs.append(Run(f"{method}-wolves-15-5", wolves(method, 15, 5), 370,
                         after=f"{method}-wolves-12-4", ship_as=SAME))  # fmt: skip
     runs += variant_curriculum(VARIANT)
+    runs += latency_ablations()
     return {r.name: replace(r, ship_as=r.name) if r.ship_as == SAME else r for r in runs}
+
+
+# Issue 33, lever 2: does training under real-time conditions (a command delay of 0 to 2 ticks
+# per episode, a tenth of the neighbours' vectors lost, 5 mm pose noise on the 2 m arena) keep
+# the policy within 2 points of no delay, and does it need the zero-force action to settle on
+# its food? Both fine-tune the shipped spsp-skip n = 6 policy (the noop run grows its action
+# head by one, `ppo.train.load_weights_into`); evaluated with delay 0 and delay 1.
+LATENCY = ("--delay-ticks", "0", "2", "--drop-vectors", "0.1", "--pose-noise", "0.005")
+LATENCY_UPDATES = 120
+
+
+def latency_ablations() -> list[Run]:
+    base = (*food(VARIANT, 6), *LATENCY)
+    init = f"weights/{VARIANT}-food-6.safetensors"
+    return [
+        Run(f"latency-{VARIANT}-food-6", base, LATENCY_UPDATES, init=init),
+        Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
+            LATENCY_UPDATES, init=init),
+    ]  # fmt: skip
 
 
 # The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets

@@ -102,3 +102,29 @@ def test_evaluation_with_a_delay_is_seeded_and_without_one_unchanged() -> None:
     assert run_episodes(net, plain) != first
     with pytest.raises(ValueError, match="mpe backend only"):
         replace(plain, backend="pymunk", delay_ticks=(1.0, 1.0))
+
+
+def test_init_from_a_four_action_policy_adds_the_zero_force_action() -> None:
+    """--noop-action --init-from a shipped (four-action) policy: the moves' logits are the
+    loaded policy's, the new action starts near zero; any other difference is refused."""
+    from spsp_policy.networks import NetworkConfig, build_network
+    from spsp_policy.ppo.train import load_weights_into
+    from spsp_sim import constants as C
+    from spsp_sim.observations import build_observations
+    from spsp_sim.tasks import make_task
+
+    torch.manual_seed(0)
+    loaded = build_network(NetworkConfig.for_method("spsp-skip", hidden=32))
+    grown = build_network(
+        NetworkConfig.for_method("spsp-skip", hidden=32, num_actions=C.NUM_ACTIONS_WITH_NOOP)
+    )
+    load_weights_into(grown, loaded, "four.safetensors")
+    obs = build_observations(make_task("food", 4).sample(3, torch.Generator().manual_seed(1)))
+    with torch.no_grad():
+        before, after = loaded(obs).logits, grown(obs).logits
+    assert after.shape[-1] == C.NUM_ACTIONS_WITH_NOOP
+    torch.testing.assert_close(after[..., : C.NUM_ACTIONS], before, rtol=0, atol=0)
+    assert after[..., C.NUM_ACTIONS].abs().max() < before.abs().max()
+    other = build_network(NetworkConfig.for_method("spsp-skip", hidden=16))
+    with pytest.raises(ValueError, match="differs from this run's"):
+        load_weights_into(grown, other, "small.safetensors")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,7 @@ from spsp_policy.ppo.shards import (
     semantic_part,
     split_minibatch,
 )
+from spsp_sim import constants as C
 from spsp_sim.runtime import configure_simulation_process, native_bf16
 
 LOSS_TERMS = ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
@@ -86,12 +87,7 @@ class Trainer:
         self.init_record: dict[str, Any] | None = None
         if args.init_from:
             loaded, record = load_policy(args.init_from, expect_method=args.method)
-            if loaded.config != config:
-                raise ValueError(
-                    f"--init-from {args.init_from}: its network {loaded.config} differs from "
-                    f"this run's {config}"
-                )
-            self.net.load_state_dict(loaded.state_dict())
+            load_weights_into(self.net, loaded, args.init_from)
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
         self.shards = [
@@ -397,3 +393,26 @@ def main(argv: list[str] | None = None) -> None:
         _train_or_exit(args)
     else:
         launch(args, ranks)
+
+
+def load_weights_into(net: SwarmPolicy, loaded: SwarmPolicy, source: str) -> None:
+    """`loaded`'s weights into `net` (--init-from): the same network, or the same but for the
+    zero-force action (`--noop-action`) that `net` adds after the four moves. The new action's
+    actor row keeps its initial, near-zero weights, so the policy starts as `loaded`'s with a
+    fifth choice it has yet to learn to use."""
+    same_but_noop = replace(loaded.config, num_actions=C.NUM_ACTIONS_WITH_NOOP) == net.config
+    if loaded.config != net.config and not (
+        same_but_noop and loaded.config.num_actions == C.NUM_ACTIONS
+    ):
+        raise ValueError(
+            f"--init-from {source}: its network {loaded.config} differs from this run's "
+            f"{net.config}"
+        )
+    state = loaded.state_dict()
+    if loaded.config != net.config:
+        mine = net.state_dict()
+        for name in ("actor.weight", "actor.bias"):
+            grown = mine[name].clone()
+            grown[: C.NUM_ACTIONS] = state[name]
+            state[name] = grown
+    net.load_state_dict(state)
