@@ -9,6 +9,7 @@ import math
 import re
 import signal
 import subprocess
+import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -22,6 +23,8 @@ from scipy.optimize import linear_sum_assignment
 ROOT = Path(__file__).parents[2]
 WEIGHTS = ROOT / "weights" / "transfer-food-3.safetensors"
 SPSP_WEIGHTS = ROOT / "weights" / "spsp-food-3.safetensors"  # sends semantic vectors
+RECORD_COMMANDS = Path(__file__).with_name("record_commands.py")
+HELD_STATES = 200  # states published while the recorder is stopped: more than its buffers hold
 EPISODES = 6
 SUCCESS_DISTANCE = 0.1  # m: every matched sheep-food distance below it (the paper's rule)
 KIND_FOOD = 0  # StaticEntity.KIND_FOOD
@@ -131,11 +134,21 @@ def test_a_late_recorder_still_gets_the_whole_run(spawn, tmp_path: Path) -> None
             assert sent == list(range(1, last + 1)), (topic, robot, sent)
 
 
+def states_tick(line: str) -> int | None:
+    """The tick of a `record_commands.py` states line, else None."""
+    record = json.loads(line)
+    return record.get("states")
+
+
 def test_a_stalled_recorder_says_what_its_bag_misses(spawn, tmp_path: Path) -> None:
-    """A recorder paused for a second (as an overloaded machine might stall it) falls behind
-    the states' keep-last history: it warns of lost messages on /swarm/states, and the states
-    in the bag plus those it counts lost are exactly the states the sim published."""
+    """A recorder paused (as an overloaded machine might stall it) while the sim publishes far
+    more states than their keep-last history holds: it warns of lost messages on
+    /swarm/states, and the states in the bag plus those it counts lost are exactly the states
+    the sim published. The pause lasts until a second subscriber has seen those states, not a
+    fixed time, which a slow machine might fill with too few ticks."""
     bag, stats = tmp_path / "bag", tmp_path / "stats.json"
+    probe = spawn(sys.executable, str(RECORD_COMMANDS), "3")  # prints every states tick
+    probe.wait_for_line(lambda line: '"ready"' in line)
     recorder = spawn(str(ROS2), "bag", "record", "-a", "-o", str(bag))
     recorder.wait_for("err", lambda line: "Listening for topics" in line)
     sim = spawn(str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args", "-p", "n_agents:=3",
@@ -144,9 +157,12 @@ def test_a_stalled_recorder_says_what_its_bag_misses(spawn, tmp_path: Path) -> N
     robots = spawn(str(ROS2), "run", "spsp_policy", "policy_container", "--ros-args",
                    "-p", "robot_ids:=[0, 1, 2]", "-p", f"weights:={WEIGHTS}")  # fmt: skip
     sim.wait_for("err", lambda line: "rosbag2_recorder subscribed to all" in line, timeout=120)
-    time.sleep(0.5)
+    probe.wait_for_line(lambda line: (states_tick(line) or 0) > 1, timeout=120)
     recorder.popen.send_signal(signal.SIGSTOP)  # the lockstep swarm plays on meanwhile
-    time.sleep(1.0)
+    stopped_at = states_tick(probe.wait_for_line(lambda line: states_tick(line) is not None))
+    probe.wait_for_line(
+        lambda line: (states_tick(line) or 0) >= stopped_at + HELD_STATES, timeout=120
+    )
     recorder.popen.send_signal(signal.SIGCONT)
     time.sleep(1.0)
     assert sim.stop()[0] == 0
