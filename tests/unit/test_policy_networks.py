@@ -49,6 +49,7 @@ def _permute_entities(
         "non_agent": obs.non_agent[:, agent_perm][:, :, perm],
         "non_agent_mask": obs.non_agent_mask[:, agent_perm][:, :, perm],
         "adjacency": obs.adjacency[:, agent_perm][:, :, agent_perm],
+        "neighbours": obs.neighbours,  # all agents (dense): slot j stays agent j
         "agent_mask": obs.agent_mask[:, agent_perm],
     }
     return Observation(**fields)

@@ -8,6 +8,8 @@ neighbours' messages; it never sees their observations. Each tick it
 2. encodes it into its message (h_o for SPSP), which it publishes;
 3. for each interaction round, combines its own vector with those of the neighbours within
    D_I that answered in time (`interact`), publishing the result when another round follows;
+   with the policy's topological neighbourhoods (`NetworkConfig.neighbours_k` = K) these are
+   its K - 1 nearest, so a robot needs at most K - 1 vectors per round whatever the swarm's size;
 4. turns the final vector into an action.
 
 `swarm_rollout_actions` runs the same steps for every robot in one process; the ROS parity test
@@ -46,7 +48,7 @@ class Perception:
     observation: Observation  # batch of one, the whole learner set (rows: slots)
     slot: int  # this robot's agent slot
     slot_ids: list[int]  # robot id of every slot
-    neighbours: list[int]  # ids of the learners within D_I, this robot excluded, sorted
+    neighbours: list[int]  # ids of the learners it interacts with, this robot excluded, sorted
 
 
 def in_play(state: SwarmState, slot_ids: list[int], robot_id: int) -> bool:
@@ -61,8 +63,8 @@ def perception_of(
 ) -> Perception:
     """A robot's perception, from the observations of the whole learner set."""
     slot = slot_ids.index(robot_id)
-    row = obs.adjacency[0, slot, : state.num_learners]
-    neighbours = sorted(slot_ids[j] for j in row.nonzero().flatten().tolist() if j != slot)
+    linked = obs.neighbours[0, slot][obs.adjacency[0, slot]].tolist()  # learner slots
+    neighbours = sorted(slot_ids[j] for j in linked if j != slot)
     return Perception(obs, slot, slot_ids, neighbours)
 
 
@@ -89,7 +91,9 @@ class RobotBrain:
         """None when this robot is not among the live learners of `state`."""
         if not in_play(state, slot_ids, self.robot_id):
             return None
-        obs = build_observations(state, self.observation_radius, self.interaction_radius)
+        obs = build_observations(
+            state, self.observation_radius, self.interaction_radius, self.net.config.neighbours_k
+        )
         return perception_of(obs, state, slot_ids, self.robot_id)
 
     @torch.no_grad()
@@ -139,7 +143,9 @@ class BatchedBrains:
         live = [i for i in self.brains if in_play(state, slot_ids, i)]
         if not live:
             return dict.fromkeys(self.brains)
-        obs = build_observations(state, self.observation_radius, self.interaction_radius)
+        obs = build_observations(
+            state, self.observation_radius, self.interaction_radius, self.net.config.neighbours_k
+        )
         return {i: perception_of(obs, state, slot_ids, i) if i in live else None
                 for i in self.brains}  # fmt: skip
 

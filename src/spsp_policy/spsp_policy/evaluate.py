@@ -103,7 +103,8 @@ def _run_mpe(
     if spec.episodes % num_envs:
         raise ValueError(f"episodes ({spec.episodes}) must be a multiple of num_envs ({num_envs})")
     quota = spec.episodes // num_envs
-    env = BatchedSwarmEnv(spec.make_task(net.config.num_actions), num_envs, seed=spec.seed)
+    task, k = spec.make_task(net.config.num_actions), net.config.neighbours_k
+    env = BatchedSwarmEnv(task, num_envs, seed=spec.seed, neighbours_k=k)
     sampler = torch.Generator().manual_seed(spec.seed)
     obs = env.reset()
     done_count = torch.zeros(num_envs, dtype=torch.long)
@@ -194,7 +195,9 @@ def _play_pymunk(
     torch.set_num_threads(1)  # a worker process: one thread, as every simulation process
     task = spec.make_task(net.config.num_actions)
     pending = iter(starts)
-    worlds = [PymunkSwarmWorld(task) for _ in range(min(spec.num_envs, len(starts)))]
+    k = net.config.neighbours_k  # the policy's K: observations as it was trained with
+    count = min(spec.num_envs, len(starts))
+    worlds = [PymunkSwarmWorld(task, neighbours_k=k) for _ in range(count)]
     live: list[tuple[PymunkSwarmWorld, int, torch.Generator]] = []
 
     def begin(world: PymunkSwarmWorld) -> None:

@@ -7,6 +7,10 @@ Both read the same `Observation` and split the same way, so that a robot can run
                                                   # the neighbours' output of the previous round
     logits, value = net.heads(h)
 
+With topological neighbourhoods (`NetworkConfig.neighbours_k` = K) the observations hold K slots
+per group and K interaction slots (`spsp_sim.observations`), and the batched interaction gathers
+the K neighbours' vectors instead of attending over all n: O(n K) per sample, not O(n^2).
+
 SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three rounds of
 inter-agent attention with shared weights. One set of weights serves every agent and every
 swarm size: nothing depends on the number of entities.
@@ -28,9 +32,17 @@ from torch import Tensor, nn
 
 from spsp_policy import fused
 from spsp_sim import constants as C
-from spsp_sim.observations import Observation
+from spsp_sim.observations import Observation, slot_limit
 
 NEG_INF = -1e9  # masked attention score: finite, so that fully masked rows stay NaN-free
+
+
+def gather_rows(x: Tensor, index: Tensor) -> Tensor:
+    """x [B, n, D] at index [B, n, S] (rows of the same batch entry) -> [B, n, S, D]."""
+    batch, rows, slots = index.shape
+    offset = torch.arange(batch, device=index.device)[:, None, None] * x.shape[1]
+    flat = x.reshape(-1, x.shape[-1]).index_select(0, (index + offset).reshape(-1))
+    return flat.view(batch, rows, slots, x.shape[-1])
 
 
 def masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
@@ -95,6 +107,17 @@ class GraphAttention(nn.Module):
         wh = self.W(h)
         scores = F.leaky_relu(self.a_query(wh) + self.a_key(wh).transpose(-1, -2), 0.2)
         return F.relu(masked_softmax(scores, mask) @ wh + self._own_term(h))
+
+    def forward_gathered(self, h: Tensor, neighbours: Tensor, mask: Tensor) -> Tensor:
+        """Every node attends over its S neighbour slots: h [B, n, D], neighbours [B, n, S]
+        (node indices), mask [B, n, S] -> [B, n, out]. `forward_dense` on a sparse adjacency,
+        at O(n S) instead of O(n^2): each node is projected once, then gathered."""
+        wh = self.W(h)
+        key_scores = gather_rows(self.a_key(wh), neighbours).squeeze(-1)  # [B, n, S]
+        scores = F.leaky_relu(self.a_query(wh) + key_scores, 0.2)
+        alpha = masked_softmax(scores, mask)
+        pooled = (alpha.unsqueeze(-2) @ gather_rows(wh, neighbours)).squeeze(-2)
+        return F.relu(pooled + self._own_term(h))
 
 
 class HeterogeneousGAT(nn.Module):
@@ -189,8 +212,14 @@ class NetworkConfig:
     mixture_module: bool = True  # Z_m from HGAT_m and the mixture module (SPSP)
     semantic_skip: bool = False  # h_o also reads HGAT_m's output past the 2K factors (SPSP)
     rounds: int = 3  # inter-agent attention rounds (TRANSFER)
+    # K of the topological neighbourhoods the observations are built with (both methods; the
+    # parameters do not depend on it); 0: every entity in range, as files without it
+    neighbours_k: int = C.NEIGHBOURS_ALL
     self_features: int = C.SELF_FEATURES
     entity_features: int = C.ENTITY_FEATURES
+
+    def __post_init__(self) -> None:
+        slot_limit(self.neighbours_k)  # refuses a negative K
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -224,6 +253,12 @@ def init_orthogonal(net: nn.Module) -> None:
     nn.init.orthogonal_(net.critic.weight, 1.0)
 
 
+def dense_interaction(h: Tensor, adjacency: Tensor, neighbours: Tensor | None) -> bool:
+    """Whether the interaction slots are every agent in slot order (`Observation.dense`): the
+    dense [B, n, n] forms apply, exactly today's arithmetic for K = 0 or K >= n."""
+    return neighbours is None or adjacency.shape[-1] == h.shape[-2]
+
+
 class SwarmPolicy(nn.Module):
     """Common interface of both networks (see the module docstring)."""
 
@@ -243,20 +278,39 @@ class SwarmPolicy(nn.Module):
     def semantic_loss(self, obs: Observation, encoded: dict[str, Tensor]) -> Tensor:
         return encoded["message"].new_zeros(())
 
-    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
-        """All rounds for every agent at once: h [B, n, H], adjacency [B, n, n].
+    def interact_batched(
+        self, h: Tensor, adjacency: Tensor, neighbours: Tensor | None = None
+    ) -> Tensor:
+        """All rounds for every agent at once: h [B, n, H], adjacency [B, n, S] over the
+        interaction slots `neighbours` [B, n, S] (`Observation`); None, or S = n: slot j is
+        agent j (the dense form).
 
         Equal to calling `interact` per agent with its neighbours' h; the networks override it
-        with a dense form that projects each agent once.
+        with forms that project each agent once.
         """
         for round_ in range(self.interaction_rounds):
-            neighbours = h.unsqueeze(1).expand(-1, h.shape[1], -1, -1)  # [B, n(i), n(j), H]
-            h = self.interact(h, neighbours, adjacency, round_)
+            if dense_interaction(h, adjacency, neighbours):
+                keys = h.unsqueeze(1).expand(-1, h.shape[1], -1, -1)  # [B, n(i), n(j), H]
+            else:
+                keys = gather_rows(h, neighbours)  # [B, n, S, H]
+            h = self.interact(h, keys, adjacency, round_)
         return h
 
+    def check_slots(self, obs: Observation) -> None:
+        """Refuse observations with more slots than this network's K: they were built without
+        its topological neighbourhoods, and would give another policy than the one trained."""
+        k = slot_limit(self.config.neighbours_k)
+        widths = [e.shape[-2] for e, _ in obs.groups()] + [obs.adjacency.shape[-1]]
+        if k is not None and max(widths) > k:
+            raise ValueError(
+                f"observations with {max(widths)} slots for a network with neighbours_k = {k}: "
+                f"build them with neighbours_k={k}"
+            )
+
     def forward(self, obs: Observation, with_semantic_loss: bool = False) -> PolicyOutput:
+        self.check_slots(obs)
         encoded = self.encode(obs)
-        h = self.interact_batched(encoded["message"], obs.adjacency)
+        h = self.interact_batched(encoded["message"], obs.adjacency, obs.neighbours)
         logits, value = self.heads(h)
         loss = self.semantic_loss(obs, encoded) if with_semantic_loss else logits.new_zeros(())
         return PolicyOutput(logits, value, loss, encoded["message"])
@@ -322,8 +376,12 @@ class SPSPNetwork(SwarmPolicy):
     def interact(self, h: Tensor, neighbours: Tensor, mask: Tensor, round_: int) -> Tensor:
         return self.interaction(h, neighbours, mask)
 
-    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
-        return self.interaction.forward_dense(h, adjacency)
+    def interact_batched(
+        self, h: Tensor, adjacency: Tensor, neighbours: Tensor | None = None
+    ) -> Tensor:
+        if dense_interaction(h, adjacency, neighbours):
+            return self.interaction.forward_dense(h, adjacency)
+        return self.interaction.forward_gathered(h, neighbours, adjacency)
 
     def semantic_loss(self, obs: Observation, encoded: dict[str, Tensor]) -> Tensor:
         """L_ds = L1(o, o_hat) + beta * KL(q(Z_d | o) || N(0, I)), over the agents present."""
@@ -433,11 +491,21 @@ class TransferNetwork(SwarmPolicy):
         message = (alpha.unsqueeze(-2) @ self.agent_v(neighbours)).squeeze(-2)
         return self.update(torch.cat([h, message], dim=-1))
 
-    def interact_batched(self, h: Tensor, adjacency: Tensor) -> Tensor:
+    def interact_batched(
+        self, h: Tensor, adjacency: Tensor, neighbours: Tensor | None = None
+    ) -> Tensor:
         scale = 1.0 / math.sqrt(self.config.hidden)
+        dense = dense_interaction(h, adjacency, neighbours)
         for _ in range(self.interaction_rounds):
-            scores = self.agent_q(h) @ self.agent_k(h).transpose(-1, -2) * scale
-            message = masked_softmax(scores, adjacency) @ self.agent_v(h)
+            if dense:
+                scores = self.agent_q(h) @ self.agent_k(h).transpose(-1, -2) * scale
+                message = masked_softmax(scores, adjacency) @ self.agent_v(h)
+            else:  # the same attention over the S gathered slots: O(n S), not O(n^2)
+                keys = gather_rows(self.agent_k(h), neighbours)  # [B, n, S, H]
+                scores = (keys @ self.agent_q(h).unsqueeze(-1)).squeeze(-1) * scale
+                alpha = masked_softmax(scores, adjacency)
+                values = gather_rows(self.agent_v(h), neighbours)
+                message = (alpha.unsqueeze(-2) @ values).squeeze(-2)
             h = self.update(torch.cat([h, message], dim=-1))
         return h
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import physics_step
 from spsp_sim.tasks import REAL_TASK, StepOutcome, Task, TaskStage, mean_learner_reward
@@ -31,12 +32,19 @@ class StepResult:
 
 class BatchedSwarmEnv:
     """B environments of `task` on `device`, seeded with `seed`; episodes end when the task
-    says so (`Task.episode_done`: success or its time limit)."""
+    says so (`Task.episode_done`: success or its time limit). `neighbours_k`: the K of the
+    observations (the policy's `NetworkConfig.neighbours_k`; 0: every entity in range)."""
 
     def __init__(
-        self, task: Task, num_envs: int, device: torch.device | str = "cpu", seed: int = 0
+        self,
+        task: Task,
+        num_envs: int,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        neighbours_k: int = C.NEIGHBOURS_ALL,
     ) -> None:
         self.task, self.num_envs = task, num_envs
+        self.neighbours_k = neighbours_k
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -53,7 +61,7 @@ class BatchedSwarmEnv:
         return self.observe()
 
     def observe(self) -> Observation:
-        return build_observations(self.state)
+        return build_observations(self.state, neighbours_k=self.neighbours_k)
 
     def step_physics(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepOutcome:
         """Advance every environment one step, without resetting finished ones."""

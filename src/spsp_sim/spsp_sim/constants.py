@@ -20,6 +20,10 @@ ARENA_HALF_SIDE = 1.0  # m, the arena is the closed square [-1, 1]^2
 # --- perception ------------------------------------------------------------------------------
 OBSERVATION_RADIUS = 1.5  # D_O, m
 INTERACTION_RADIUS = 2.0  # D_I, m
+# K of the topological neighbourhoods: a robot perceives the K nearest entities of each group
+# and interacts with its K nearest robots (itself included in both). 0 means every one in range:
+# the paper's, and every policy file that records no K.
+NEIGHBOURS_ALL = 0
 
 # --- episodes --------------------------------------------------------------------------------
 MAX_EPISODE_STEPS = 50

@@ -5,6 +5,13 @@ relative to i: phi1 the homogeneous agents (i itself included), phi2 the other a
 for a wolf), phi3 the non-agents (food or obstacles). Groups are padded to their slot counts with
 masks. The interaction adjacency links learners within D_I = 2.0 (same role by construction:
 every learner has the learners' role).
+
+Topological neighbourhoods (`neighbours_k` = K > 0): each group keeps K slots, the K nearest
+visible entities (ties to the lower index; the observer itself always among its phi1 and its
+interaction slots), in slot order; the interaction keeps the K nearest learners within D_I as
+indices `neighbours` [B, n, K] into the learner slots. A group with at most K slots is passed as
+it is, so K >= n gives exactly the observations of K = 0 (all): the per-sample cost stops
+growing with n once n > K.
 """
 
 from __future__ import annotations
@@ -29,8 +36,18 @@ class Observation:
     heterogeneous_mask: Tensor  # [B, n, M2] bool
     non_agent: Tensor  # [B, n, L, ENTITY_FEATURES] phi3
     non_agent_mask: Tensor  # [B, n, L] bool
-    adjacency: Tensor  # [B, n, n] bool, learners within D_I (self included)
+    adjacency: Tensor  # [B, n, S] bool, interaction slot s holds a learner within D_I
+    neighbours: Tensor  # [B, n, S] long, the learner slot of interaction slot s
     agent_mask: Tensor  # [B, n] bool, learner slots that hold an agent
+
+    # S = n (every learner; K = 0 or K >= n): slot s is learner s, `adjacency` is the [B, n, n]
+    # matrix of learners within D_I (self included) and `neighbours` the identity; S = K < n:
+    # the K nearest learners within D_I, self included, in slot order.
+
+    @property
+    def dense(self) -> bool:
+        """Whether the interaction slots are every learner in slot order (S = n)."""
+        return self.adjacency.shape[-1] == self.adjacency.shape[-2]
 
     def groups(self) -> tuple[tuple[Tensor, Tensor], ...]:
         """(entities, mask) of phi1, phi2, phi3, in the order of constants.GROUPS."""
@@ -45,18 +62,51 @@ class Observation:
         return replace(self, **{f.name: fn(getattr(self, f.name)) for f in fields(self)})
 
 
+def slot_limit(neighbours_k: int | None) -> int | None:
+    """K as a slot count: None for all (K = 0 or None); refuses a negative K."""
+    if neighbours_k is not None and neighbours_k < 0:
+        raise ValueError(f"neighbours_k must be >= 0 (0: all), got {neighbours_k}")
+    return neighbours_k or None
+
+
+def nearest_slots(dist: Tensor, mask: Tensor, k: int, own: bool = False) -> Tensor:
+    """Indices [B, n, k] of the k nearest candidates of mask [B, n, M] (then unmasked ones, to
+    fill k), ordered by slot. A stable sort breaks ties by index, so the choice is deterministic
+    on every backend; `own` (M spans the observers, observer i is candidate i) puts the observer
+    first even when another one shares its position."""
+    key = dist.masked_fill(~mask, torch.inf)
+    if own:
+        key = key.clone()
+        key.diagonal(dim1=-2, dim2=-1).fill_(-1.0)
+    return key.sort(dim=-1, stable=True).indices[..., :k].sort(dim=-1).values
+
+
 def _entity_features(
-    observer: Tensor, entities: Tensor, dist: Tensor, visible_radius: float, mask: Tensor
+    observer: Tensor,
+    entities: Tensor,
+    dist: Tensor,
+    visible_radius: float,
+    mask: Tensor,
+    k: int | None = None,
+    own: bool = False,
 ) -> tuple[Tensor, Tensor]:
     """Features [B, n, M, 5] of M entities relative to n observers, zero where not visible.
 
     observer [B, n, 5] and entities [B, M, 5] are [x, y, vx, vy, flag] rows (the observer's flag
     0), so one broadcast subtraction gives relative position, relative velocity and the flag.
     `mask` [B, n, M] (both present) is narrowed to centre distances within `visible_radius`.
+    With k < M, only the k nearest visible entities of each observer fill its k slots
+    (`nearest_slots`, `own` as there): the features are computed for those alone.
     """
     if entities.shape[1] == 0:  # e.g. phi2 in food collection: skip the arithmetic
         return entities.new_zeros(*observer.shape[:2], 0, C.ENTITY_FEATURES), mask
     mask = mask & (dist <= visible_radius)
+    if k is not None and entities.shape[1] > k:
+        index = nearest_slots(dist, mask, k, own)  # [B, n, k]
+        mask = mask.gather(-1, index)
+        rows = index.flatten(1)[..., None].expand(-1, -1, entities.shape[-1])  # [B, n k, 5]
+        picked = entities.gather(1, rows).view(*index.shape, entities.shape[-1])
+        return (picked - observer[:, :, None, :]).mul_(mask[..., None]), mask
     features = (entities[:, None, :, :] - observer[:, :, None, :]).mul_(mask[..., None])
     return features, mask
 
@@ -65,8 +115,11 @@ def build_observations(
     state: SwarmState,
     observation_radius: float = C.OBSERVATION_RADIUS,
     interaction_radius: float = C.INTERACTION_RADIUS,
+    neighbours_k: int | None = C.NEIGHBOURS_ALL,
 ) -> Observation:
-    """Observations of every learner slot of every environment."""
+    """Observations of every learner slot of every environment; `neighbours_k`: K of the
+    topological neighbourhoods (0: every entity in range, see the module docstring)."""
+    k = slot_limit(neighbours_k)
     n = state.num_learners
     pos, vel = state.pos[:, :n], state.vel[:, :n]
     exists = state.exists[:, :n]
@@ -84,16 +137,23 @@ def build_observations(
     present = exists[:, :, None] & state.exists[:, None, :]
 
     # i sees itself at distance 0, so phi1 and the adjacency include it
+    learners = dist.agent_agent[:, :n, :n]
     homogeneous, homogeneous_mask = _entity_features(
-        observer, agents[:, :n], dist.agent_agent[:, :n, :n], observation_radius, present[..., :n]
+        observer, agents[:, :n], learners, observation_radius, present[..., :n], k, own=True
     )
-    adjacency = present[..., :n] & (dist.agent_agent[:, :n, :n] <= interaction_radius)
+    adjacency = present[..., :n] & (learners <= interaction_radius)
+    if k is not None and n > k:
+        neighbours = nearest_slots(learners, adjacency, k, own=True)
+        adjacency = adjacency.gather(-1, neighbours)
+    else:
+        neighbours = torch.arange(n, device=pos.device).expand(pos.shape[0], n, n)
+    others = dist.agent_agent[:, :n, n:]
     heterogeneous, heterogeneous_mask = _entity_features(
-        observer, agents[:, n:], dist.agent_agent[:, :n, n:], observation_radius, present[..., n:]
+        observer, agents[:, n:], others, observation_radius, present[..., n:], k
     )
     non_agent, non_agent_mask = _entity_features(
         observer, landmarks, dist.agent_landmark[:, :n], observation_radius,
-        exists[:, :, None] & state.landmark_exists[:, None, :],
+        exists[:, :, None] & state.landmark_exists[:, None, :], k,
     )  # fmt: skip
 
     return Observation(
@@ -105,5 +165,6 @@ def build_observations(
         non_agent=non_agent,
         non_agent_mask=non_agent_mask,
         adjacency=adjacency,
+        neighbours=neighbours,
         agent_mask=exists.clone(),  # not a view: resets write state.exists in place
     )

@@ -27,10 +27,12 @@ _WALL_THICKNESS = 0.5  # m, static boxes outside the arena
 
 
 class PymunkSwarmWorld:
-    """A single environment of `task`, integrated by pymunk."""
+    """A single environment of `task`, integrated by pymunk; `neighbours_k` as in
+    `BatchedSwarmEnv`."""
 
-    def __init__(self, task: Task, seed: int = 0) -> None:
+    def __init__(self, task: Task, seed: int = 0, neighbours_k: int = C.NEIGHBOURS_ALL) -> None:
         self.task = task
+        self.neighbours_k = neighbours_k
         self.generator = torch.Generator().manual_seed(seed)
         self.state: SwarmState
         self.reset()
@@ -98,7 +100,7 @@ class PymunkSwarmWorld:
         return self.observe()
 
     def observe(self) -> Observation:
-        return build_observations(self.state)
+        return build_observations(self.state, neighbours_k=self.neighbours_k)
 
     def remove_agent(self, i: int) -> None:
         """Agent slot `i` leaves the world (a robot that dropped out)."""

@@ -11,6 +11,7 @@ from typing import Any, TypeVar
 
 import torch
 
+from spsp_sim import constants as C
 from spsp_sim import tasks
 from spsp_sim.curriculum import Curriculum
 from spsp_sim.tasks import Task
@@ -91,6 +92,12 @@ class Args:
         "env steps, counted from this run's start, over which the curricula ramp to the real task",
     )
     hidden: int = arg(128, "hidden size of the network")
+    neighbours_k: int = arg(
+        C.NEIGHBOURS_ALL,
+        "topological neighbourhoods: each agent perceives the K nearest entities of each group "
+        "and interacts with its K nearest agents, itself included (0: all in range, the "
+        "paper's); saved in the policy file, which evaluation and deployment read it from",
+    )
     init_from: str | None = arg(None, "policy file to start from (curriculum by model reload)")
     run_dir: str = arg("runs/default", "where checkpoints, TensorBoard logs and the policy go")
     checkpoint_every: int = arg(

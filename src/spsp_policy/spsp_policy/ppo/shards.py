@@ -27,6 +27,7 @@ from torch import Tensor
 from spsp_policy import fused
 from spsp_policy.networks import PolicyOutput, SwarmPolicy, entity_sequence
 from spsp_policy.ppo.distributed import Dist
+from spsp_sim import constants as C
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.observations import Observation
 from spsp_sim.tasks import Task
@@ -57,14 +58,23 @@ class Shard:
     discounted: Tensor  # [E, n] float64: the discounted return, for reward scaling
 
     @classmethod
-    def make(cls, task: Task, num_envs: int, index: int, count: int, seed: int, device) -> Shard:
+    def make(
+        cls,
+        task: Task,
+        num_envs: int,
+        index: int,
+        count: int,
+        seed: int,
+        device,
+        neighbours_k: int = C.NEIGHBOURS_ALL,
+    ) -> Shard:
         sampler = None
         env_seed = seed
         if count > 1:
             env_seed = stream_seed(seed, index, "env")
             sampler = torch.Generator(device=device)
             sampler.manual_seed(stream_seed(seed, index, "actions"))
-        env = BatchedSwarmEnv(task, num_envs // count, device, seed=env_seed)
+        env = BatchedSwarmEnv(task, num_envs // count, device, env_seed, neighbours_k)
         next_obs = env.reset()
         size, n = env.num_envs, env.state.num_learners
         done = torch.zeros(size, dtype=torch.bool, device=device)
@@ -169,7 +179,7 @@ def epoch_norms(
 def forward_encoded(net: SwarmPolicy, obs: Observation) -> tuple[PolicyOutput, dict]:
     """net(obs) without the semantic loss, and the encoding that `semantic_part` needs."""
     encoded = net.encode(obs)
-    h = net.interact_batched(encoded["message"], obs.adjacency)
+    h = net.interact_batched(encoded["message"], obs.adjacency, obs.neighbours)
     logits, value = net.heads(h)
     return PolicyOutput(logits, value, logits.new_zeros(()), encoded["message"]), encoded
 

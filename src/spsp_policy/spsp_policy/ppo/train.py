@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -80,13 +80,17 @@ class Trainer:
         self.curriculum = args.curriculum()
         self.stage = self.curriculum.stage(0)
         config = NetworkConfig.for_method(
-            args.method, hidden=args.hidden, num_actions=self.task.num_actions
+            args.method,
+            hidden=args.hidden,
+            num_actions=self.task.num_actions,
+            neighbours_k=args.neighbours_k,
         )
         self.net = build_network(config).to(self.device)
         self.init_record: dict[str, Any] | None = None
         if args.init_from:
             loaded, record = load_policy(args.init_from, expect_method=args.method)
-            if loaded.config != config:
+            # K sets no parameter: a policy trained with another K (all) may start this run
+            if replace(loaded.config, neighbours_k=config.neighbours_k) != config:
                 raise ValueError(
                     f"--init-from {args.init_from}: its network {loaded.config} differs from "
                     f"this run's {config}"
@@ -94,9 +98,10 @@ class Trainer:
             self.net.load_state_dict(loaded.state_dict())
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
+        k = args.neighbours_k
         self.shards = [
-            Shard.make(self.task, args.num_envs, k, args.shards, args.seed, self.device)
-            for k in local_shards(args.shards, self.dist)
+            Shard.make(self.task, args.num_envs, s, args.shards, args.seed, self.device, k)
+            for s in local_shards(args.shards, self.dist)
         ]
         self.return_rms = RunningMeanStd(self.device)
         self.update = 0
