@@ -8,6 +8,7 @@ defaults. Each cell times `--updates` updates after one warm-up update.
     python bench/ppo_throughput.py --markdown docs/benchmarks.md   # also rewrite its section
     python bench/ppo_throughput.py --parallel   # seconds per update: ranks x threads
     python bench/ppo_throughput.py --precision  # float32 against bf16 autocast, this machine
+    python bench/ppo_throughput.py --neighbours-k 0 8 --sizes 12 24 48  # K = all against K = 8
 """
 
 from __future__ import annotations
@@ -37,14 +38,23 @@ TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machin
 
 
 def env_steps_per_s(
-    method: str, n: int, updates: int, threads: int, bf16: bool | None = None
+    method: str,
+    n: int,
+    updates: int,
+    threads: int,
+    bf16: bool | None = None,
+    neighbours_k: int = 0,
+    num_steps: int | None = None,
 ) -> float:
-    """bf16: None, the trainer's choice for this machine; True or False, forced."""
+    """bf16: None, the trainer's choice for this machine; True or False, forced. neighbours_k:
+    the topological neighbourhoods' K (0: all); num_steps: steps per environment per rollout
+    (None: the trainer's default)."""
     with tempfile.TemporaryDirectory() as run_dir:
         args = replace(
             Args(), method=method, n_agents=n, threads=threads, run_dir=run_dir,
             progress=False, tensorboard=False,
         )  # fmt: skip
+        args = replace(args, neighbours_k=neighbours_k, num_steps=num_steps or args.num_steps)
         trainer = Trainer(args)
         if bf16 is not None:
             trainer.bf16 = bf16
@@ -167,6 +177,34 @@ def measure_precision(args: argparse.Namespace) -> None:
     print(f"\n1-minute load average at the end: {_load()}")
 
 
+def measure_neighbours(args: argparse.Namespace) -> None:
+    """Env steps/s for each K of --neighbours-k, side by side: the cells of one network and n
+    run one after the other, so that they share the machine's state."""
+    num_steps = args.num_steps or Args().num_steps
+    ks = args.neighbours_k
+    names = ["all" if k == 0 else str(k) for k in ks]
+    print(
+        f"PPO env steps/s by K of the topological neighbourhoods, {Args().num_envs} envs x "
+        f"{num_steps} steps per update, {args.updates} timed update(s) after a warm-up one, "
+        f"{args.threads} thread(s)\n"
+    )
+    print(f"1-minute load average at the start: {_load()}\n")
+    ratios = " | ".join(f"K = {name} / K = {names[0]}" for name in names[1:])
+    head = " | ".join(f"K = {name}" for name in names)
+    print(f"| network | n | {head} | {ratios} |")
+    print("|---|---|" + "---|" * (2 * len(ks) - 1))
+    for method in args.methods:
+        for n in args.sizes:
+            rates = [
+                env_steps_per_s(method, n, args.updates, args.threads, None, k, num_steps)
+                for k in ks
+            ]
+            cells = " | ".join(f"{r:,.0f}" for r in rates)
+            gains = " | ".join(f"{r / rates[0]:.2f}x" for r in rates[1:])
+            print(f"| {method} | {n} | {cells} | {gains} |", flush=True)
+    print(f"\n1-minute load average at the end: {_load()}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
@@ -181,8 +219,26 @@ def main() -> None:
         "--precision", action="store_true",
         help="float32 against bfloat16 autocast, side by side (the --bf16 choice)",
     )  # fmt: skip
+    parser.add_argument(
+        "--neighbours-k",
+        type=int,
+        nargs="+",
+        metavar="K",
+        help="compare these K of the topological neighbourhoods (0: all), side by side",
+    )
+    parser.add_argument(
+        "--num-steps",
+        type=int,
+        default=None,
+        help="steps per environment per rollout with --neighbours-k (default: the trainer's)",
+    )
     report.add_markdown_option(parser)
     args = parser.parse_args()
+    if args.neighbours_k:
+        if args.markdown or args.parallel or args.precision:
+            parser.error("--neighbours-k prints its own table; give it alone")
+        measure_neighbours(args)
+        return
     if args.precision:
         if args.markdown:
             parser.error("--precision prints its table; it has no section to --markdown")
