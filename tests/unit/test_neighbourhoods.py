@@ -153,6 +153,14 @@ def test_k_nearest_slots_hand_checked_in_both_backends() -> None:
     assert torch.allclose(
         obs.homogeneous[0, 4, :, :2], torch.tensor([[-0.6, -0.9], [-0.9, -0.4], [0.0, 0.0]])
     )
+    # the tie at the edge: with K = 2, sheep 0 keeps itself and 1, the lower index of the tie
+    assert build_observations(state, neighbours_k=2).neighbours[0, 0].tolist() == [0, 1]
+    # a robot on top of another still has itself in its one slot (self is always linked)
+    stacked = state.clone()
+    stacked.pos[0, 1] = stacked.pos[0, 0]
+    alone = build_observations(stacked, neighbours_k=1)
+    assert alone.neighbours[0, :2, 0].tolist() == [0, 1]
+    assert not alone.homogeneous[0, :2, 0, :4].any() and alone.homogeneous_mask[0, :2].all()
     env = BatchedSwarmEnv(FoodCollection(5), num_envs=1, neighbours_k=3)
     env.state = state.clone()
     assert_same_observations(env.observe(), obs)
