@@ -207,6 +207,22 @@ def test_env_drops_only_interaction_links() -> None:
     assert 0.5 < obs.adjacency[~own & exact.adjacency].float().mean() < 0.7
 
 
+def test_dropped_links_keep_self_among_k_nearest_slots() -> None:
+    """With K nearest neighbours (issue 33, lever 1) a robot's own link is wherever its own
+    index sits among its K slots: never dropped; the others drop at about p."""
+    latency = LatencyConfig(drop_vectors=0.4)
+    env = BatchedSwarmEnv(FoodCollection(8), 64, seed=2, latency=latency, neighbours_k=3)
+    obs = env.observe()
+    exact = build_observations(env.state, neighbours_k=3)
+    assert obs.adjacency.shape == exact.adjacency.shape == (64, 8, 3)
+    assert torch.equal(obs.neighbours, exact.neighbours)
+    own = (exact.neighbours == torch.arange(8)[None, :, None]) & exact.adjacency
+    assert own.sum(-1).eq(1).all()  # every robot holds itself in one slot
+    assert obs.adjacency[own].all()
+    assert not (obs.adjacency & ~exact.adjacency).any()
+    assert 0.5 < obs.adjacency[~own & exact.adjacency].float().mean() < 0.7
+
+
 # --- noisy poses ---------------------------------------------------------------------------
 def test_pose_noise_changes_observations_not_the_true_state() -> None:
     task = FoodCollection(4)

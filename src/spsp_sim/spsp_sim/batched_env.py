@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from spsp_sim import constants as C
 from spsp_sim.latency import Latency, LatencyConfig
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import physics_step
@@ -35,7 +36,8 @@ class StepResult:
 class BatchedSwarmEnv:
     """B environments of `task` on `device`, seeded with `seed`; episodes end when the task
     says so (`Task.episode_done`: success or its time limit). `latency`: command delay, dropped
-    links and pose noise (None or inactive: none, today's env exactly)."""
+    links and pose noise (None or inactive: none, today's env exactly). `neighbours_k`: the K of
+    the observations (the policy's `NetworkConfig.neighbours_k`; 0: every entity in range)."""
 
     def __init__(
         self,
@@ -44,8 +46,10 @@ class BatchedSwarmEnv:
         device: torch.device | str = "cpu",
         seed: int = 0,
         latency: LatencyConfig | None = None,
+        neighbours_k: int = C.NEIGHBOURS_ALL,
     ) -> None:
         self.task, self.num_envs = task, num_envs
+        self.neighbours_k = neighbours_k
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -68,8 +72,8 @@ class BatchedSwarmEnv:
 
     def observe(self) -> Observation:
         if self.latency is not None:
-            return self.latency.observe(self.state)
-        return build_observations(self.state)
+            return self.latency.observe(self.state, self.neighbours_k)
+        return build_observations(self.state, neighbours_k=self.neighbours_k)
 
     def step_physics(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepOutcome:
         """Advance every environment one step, without resetting finished ones."""

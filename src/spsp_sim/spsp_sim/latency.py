@@ -41,6 +41,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.state import SwarmState
 from spsp_sim.tasks import REAL_TASK, Task, TaskStage
@@ -198,19 +199,20 @@ class Latency:
         forces[:, : state.num_learners] = learner
         return forces
 
-    def observe(self, state: SwarmState) -> Observation:
-        """The observations of `state` as the robots get them: from noisy poses, with links
-        dropped. The generator's state before the draws is kept, so that a checkpoint's
-        observation is drawn again alike on resume (`state_dict`)."""
+    def observe(self, state: SwarmState, neighbours_k: int = C.NEIGHBOURS_ALL) -> Observation:
+        """The observations of `state` (K nearest per group, `neighbours_k`) as the robots get
+        them: from noisy poses, with links dropped. The generator's state before the draws is
+        kept, so that a checkpoint's observation is drawn again alike on resume (`state_dict`)."""
         self._before_observation = self.generator.get_state()
         c = self.config
         seen = state
         if c.pose_noise > 0.0 or c.velocity_noise > 0.0:
             seen = noisy_view(state, c.pose_noise, c.velocity_noise, self.generator)
-        obs = build_observations(seen)
+        obs = build_observations(seen, neighbours_k=neighbours_k)
         if c.drop_vectors > 0.0:
-            n = obs.adjacency.shape[-1]
-            own = torch.eye(n, dtype=torch.bool, device=obs.adjacency.device)
+            # a robot's own slot among its interaction slots (the diagonal when dense)
+            learners = torch.arange(obs.neighbours.shape[1], device=obs.neighbours.device)
+            own = obs.neighbours == learners[None, :, None]
             obs = replace(
                 obs, adjacency=drop_links(obs.adjacency, c.drop_vectors, self.generator, own)
             )

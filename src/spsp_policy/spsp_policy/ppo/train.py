@@ -81,7 +81,10 @@ class Trainer:
         self.curriculum = args.curriculum()
         self.stage = self.curriculum.stage(0)
         config = NetworkConfig.for_method(
-            args.method, hidden=args.hidden, num_actions=self.task.num_actions
+            args.method,
+            hidden=args.hidden,
+            num_actions=self.task.num_actions,
+            neighbours_k=args.neighbours_k,
         )
         self.net = build_network(config).to(self.device)
         self.init_record: dict[str, Any] | None = None
@@ -90,11 +93,19 @@ class Trainer:
             load_weights_into(self.net, loaded, args.init_from)
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
+        k = args.neighbours_k
         self.shards = [
             Shard.make(
-                self.task, args.num_envs, k, args.shards, args.seed, self.device, args.latency()
+                self.task,
+                args.num_envs,
+                s,
+                args.shards,
+                args.seed,
+                self.device,
+                args.latency(),
+                k,
             )
-            for k in local_shards(args.shards, self.dist)
+            for s in local_shards(args.shards, self.dist)
         ]
         self.return_rms = RunningMeanStd(self.device)
         self.update = 0
@@ -396,20 +407,22 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def load_weights_into(net: SwarmPolicy, loaded: SwarmPolicy, source: str) -> None:
-    """`loaded`'s weights into `net` (--init-from): the same network, or the same but for the
-    zero-force action (`--noop-action`) that `net` adds after the four moves. The new action's
-    actor row keeps its initial, near-zero weights, so the policy starts as `loaded`'s with a
-    fifth choice it has yet to learn to use."""
-    same_but_noop = replace(loaded.config, num_actions=C.NUM_ACTIONS_WITH_NOOP) == net.config
-    if loaded.config != net.config and not (
-        same_but_noop and loaded.config.num_actions == C.NUM_ACTIONS
+    """`loaded`'s weights into `net` (--init-from): the same network, but for K (which sets no
+    parameter: a policy trained with all neighbours may start a K run) and for the zero-force
+    action (`--noop-action`) that `net` may add after the four moves. The new action's actor row
+    keeps its initial, near-zero weights, so the policy starts as `loaded`'s with a fifth
+    choice it has yet to learn to use."""
+    config = replace(loaded.config, neighbours_k=net.config.neighbours_k)
+    grows = config.num_actions == C.NUM_ACTIONS and net.config.num_actions > C.NUM_ACTIONS
+    if replace(config, num_actions=net.config.num_actions) != net.config or (
+        config.num_actions != net.config.num_actions and not grows
     ):
         raise ValueError(
             f"--init-from {source}: its network {loaded.config} differs from this run's "
             f"{net.config}"
         )
     state = loaded.state_dict()
-    if loaded.config != net.config:
+    if grows:
         mine = net.state_dict()
         for name in ("actor.weight", "actor.bias"):
             grown = mine[name].clone()
