@@ -5,7 +5,7 @@ SHELL := /bin/bash
 ENV := source env.sh &&
 PYTEST_ARGS ?=
 
-.PHONY: setup test lint format demo bench clean
+.PHONY: setup test check lint format demo bench clean
 
 setup:
 	@tools/bootstrap.sh
@@ -13,6 +13,14 @@ setup:
 ## test: ruff, then the whole pytest suite (unit and real-process ROS 2 tests)
 test: setup
 	@$(ENV) ruff check . && ruff format --check . && python -m pytest $(PYTEST_ARGS)
+
+## check: the edit loop's check (<= 3 min): ruff, the unit tier without its slow tests, and one
+## short swarm of real processes (the lockstep parity of a container against the in-process
+## rollout)
+CHECK_SWARM := "tests/ros/test_swarm.py::test_lockstep_swarm_matches_in_process_rollout[spsp-P=1]"
+check: setup
+	@$(ENV) ruff check . && ruff format --check . && \
+	  python -m pytest -q tests/unit -m "not slow" $(CHECK_SWARM) $(PYTEST_ARGS)
 
 lint: setup
 	@$(ENV) ruff check . && ruff format --check .

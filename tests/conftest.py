@@ -21,6 +21,19 @@ from pathlib import Path
 import pytest
 from process_leaks import processes_with
 
+TESTS = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Marks by tier, so that `-m "not ros"` (or `not workspace`) selects without a path: every
+    test under tests/ros/ is `ros` (real processes over DDS), under tests/workspace/ is
+    `workspace` (colcon builds of a copy). `slow` is set by the tests themselves."""
+    for item in items:
+        tier = Path(item.fspath).resolve().relative_to(TESTS).parts[0]
+        if tier in ("ros", "workspace"):
+            item.add_marker(getattr(pytest.mark, tier))
+
+
 # Domains 0-101 are safe for Fast DDS ports; 0 is the default a user's own nodes would be on.
 _DOMAIN_RANGE = range(60, 101)
 _LOCK_DIR = Path(tempfile.gettempdir()) / "spsp-test-domains"

@@ -1,11 +1,14 @@
-"""The shipped weights reproduce the shipped results: each results/<policy>.json re-evaluated.
+"""The shipped weights are the ones their results were evaluated from: each results/<policy>.json
+records the outcomes of its first 50 episodes played in float64 (`evaluate.fingerprint`), and
+each weights file must give them back exactly.
 
-RESULTS.md and the README quote these files. Evaluation runs in float32 with seeded sampling, so
-on the machine that shipped them the figures come back exactly; the test allows each metric its
-recorded 95% half-width, so a CPU whose float rounding flips a few sampled actions still passes
-(an AMD EPYC without AVX-512 solved 416 of transfer-wolves-12-4's 500 episodes, against 403
-where it shipped), while a damaged, swapped or retrained weights file, or a change to the
-evaluation, does not. MEL averages over the solved episodes, so its count follows S%.
+Evaluation is seeded, so this is an exact check, not a tolerance: a damaged, swapped or
+retrained weights file, or a change to the networks, the simulator or the evaluation that moves
+one episode's success, length or captures, fails it. float64 makes it exact on any CPU (in
+float32 another CPU's rounding flips a few sampled actions; the fused kernels and plain PyTorch,
+which sum in different orders, give the same float64 fingerprint). The 500-episode figures are
+paper_tables' to reproduce: `python -m spsp_policy.paper_tables --weights weights --out results
+--episodes 500` (RESULTS.md, "How to reproduce").
 """
 
 from __future__ import annotations
@@ -14,8 +17,10 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
-from spsp_policy.evaluate import EvalSpec, evaluate
+from spsp_policy.evaluate import EvalSpec, fingerprint
+from spsp_policy.policy_io import load_policy
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p for p in (ROOT / "results").glob("*.json") if p.name != "results.json")
@@ -27,20 +32,20 @@ def test_every_shipped_policy_has_its_result() -> None:
 
 
 @pytest.mark.parametrize("recorded", SHIPPED, ids=lambda p: p.stem)
-def test_shipped_result_reproduces(recorded: Path) -> None:
+def test_shipped_weights_give_their_results_first_episodes_back(recorded: Path) -> None:
     expected = json.loads(recorded.read_text())
     assert expected["policy"] == f"weights/{recorded.stem}.safetensors"
-    result = evaluate(ROOT / expected["policy"], EvalSpec(**expected["spec"]))
-    episodes = expected["spec"]["episodes"]
-    for key, want in expected["metrics"].items():
-        got = result["metrics"][key]
-        if want["count"] == episodes:
-            assert got["count"] == episodes, key
-        else:  # MEL: over the solved episodes, as many as S% says (checked below)
-            solved = round(result["metrics"]["S%"]["mean"] * episodes / 100)
-            assert got["count"] == solved, key
-        if want["mean"] is None:
-            assert got["mean"] is None, key
-            continue
-        tolerance = max(want["ci95"] or 0.0, 1e-6)
-        assert got["mean"] == pytest.approx(want["mean"], abs=tolerance), key
+    net, _ = load_policy(ROOT / expected["policy"])
+    spec = EvalSpec(**expected["spec"])
+    assert fingerprint(net, spec) == expected["fingerprint"]
+
+
+def test_a_changed_weight_changes_the_fingerprint() -> None:
+    """The check can fail: one row of a shipped policy's actor nudged by a tenth of its largest
+    weight (a policy a few updates of training away)."""
+    recorded = json.loads((ROOT / "results" / "spsp-food-6.json").read_text())
+    net, _ = load_policy(ROOT / recorded["policy"])
+    with torch.no_grad():
+        weight = net.actor.weight
+        weight[0] += 0.1 * weight.abs().max()
+    assert fingerprint(net, EvalSpec(**recorded["spec"])) != recorded["fingerprint"]

@@ -27,11 +27,13 @@ alike with and without them (their draws have a stream of their own).
 from __future__ import annotations
 
 import argparse
+import copy
+import hashlib
 import json
 import math
 import multiprocessing
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -284,7 +286,26 @@ def evaluate(policy: Path | str, spec: EvalSpec, workers: int = 1) -> dict[str, 
         "spec": spec.record(),
         "metrics": _json_safe(metrics),
         "captures_per_episode": sum(e.captures for e in episodes) / len(episodes),
+        "fingerprint": fingerprint(net, spec),
     }
+
+
+def fingerprint(net: SwarmPolicy, spec: EvalSpec) -> dict[str, Any]:
+    """The outcomes (success, length, captures) of the spec's first episodes, one per
+    environment, played in float64: what a weights file and the evaluation code give back
+    exactly, on any CPU. (In float32 another CPU's rounding flips a few sampled actions: an AMD
+    EPYC without AVX-512 solved 416 of transfer-wolves-12-4's 500 episodes where 403 shipped;
+    float64 moves the logits by ~1e-16, and no draw lands that close to a boundary.)"""
+    short = replace(spec, episodes=min(spec.num_envs, spec.episodes))
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    try:
+        episodes = run_episodes(copy.deepcopy(net).double(), short)
+    finally:
+        torch.set_default_dtype(previous)
+    outcomes = ";".join(f"{int(e.success)},{e.length},{e.captures}" for e in episodes)
+    digest = hashlib.sha256(outcomes.encode()).hexdigest()
+    return {"episodes": len(episodes), "dtype": "float64", "sha256": digest}
 
 
 def _json_safe(value: Any) -> Any:
