@@ -147,7 +147,26 @@ def latency_ablations() -> list[Run]:
         Run(f"latency-{VARIANT}-food-6", base, LATENCY_UPDATES, init=init),
         Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
             LATENCY_UPDATES, init=init),
+        Run(f"latency-{VARIANT}-food-6-seed2", (*base, "--seed", "2"), LATENCY_UPDATES,
+            init=init),
+        *rt_curriculum(),
     ]  # fmt: skip
+
+
+# The deployment method's food curriculum (issue 33): spsp-rt (spsp-skip on K = 8 nearest)
+# under the same latency, from the n = 6 latency run on to 12 -> 18 -> 24 -> 48; with K = 8 a
+# sample costs about the same at every n, so the budgets need not shrink as n grows.
+RT = "spsp-rt"
+RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
+
+
+def rt_curriculum() -> list[Run]:
+    runs, before = [], f"latency-{VARIANT}-food-6"
+    for n, updates in RT_UPDATES.items():
+        runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY), updates, after=before,
+                        ship_as=SAME))  # fmt: skip
+        before = runs[-1].name
+    return runs
 
 
 # The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets

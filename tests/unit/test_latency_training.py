@@ -128,3 +128,26 @@ def test_init_from_a_four_action_policy_adds_the_zero_force_action() -> None:
     other = build_network(NetworkConfig.for_method("spsp-skip", hidden=16))
     with pytest.raises(ValueError, match="differs from this run's"):
         load_weights_into(grown, other, "small.safetensors")
+
+
+def test_spsp_rt_is_spsp_skip_on_k_nearest_and_starts_from_its_weights() -> None:
+    """The deployment method: spsp-skip's network with K = 8; an spsp-skip policy (all
+    neighbours) starts an spsp-rt run with the same outputs wherever n <= K, and a network of
+    another kind is refused."""
+    from spsp_policy.networks import NetworkConfig, build_network
+    from spsp_policy.ppo.train import load_weights_into
+    from spsp_sim.observations import build_observations
+    from spsp_sim.tasks import make_task
+
+    torch.manual_seed(0)
+    skip = build_network(NetworkConfig.for_method("spsp-skip", hidden=32))
+    rt = build_network(NetworkConfig.for_method("spsp-rt", hidden=32))
+    assert rt.config.neighbours_k == 8 and rt.config.semantic_skip
+    load_weights_into(rt, skip, "skip.safetensors")
+    state = make_task("food", 6).sample(4, torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        dense = skip(build_observations(state)).logits
+        nearest = rt(build_observations(state, neighbours_k=8)).logits
+    assert torch.equal(dense, nearest)
+    with pytest.raises(ValueError, match="differs from this run's"):
+        load_weights_into(rt, build_network(NetworkConfig.for_method("spsp", hidden=32)), "x")

@@ -518,6 +518,9 @@ METHODS: dict[str, tuple[type[SwarmPolicy], dict[str, Any]]] = {
     "spsp-k32": (SPSPNetwork, {"factors": 32}),
     "spsp-skip": (SPSPNetwork, {"semantic_skip": True}),
     "spsp-nomix": (SPSPNetwork, {"mixture_module": False}),
+    # for real robots (issue 33): spsp-skip's network on K = 8 topological neighbourhoods, so a
+    # sample's cost and a robot's traffic stop growing with the swarm; trained under latency
+    "spsp-rt": (SPSPNetwork, {"semantic_skip": True, "neighbours_k": 8}),
 }
 
 

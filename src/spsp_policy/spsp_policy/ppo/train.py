@@ -89,11 +89,11 @@ class Trainer:
         self.net = build_network(config).to(self.device)
         self.init_record: dict[str, Any] | None = None
         if args.init_from:
-            loaded, record = load_policy(args.init_from, expect_method=args.method)
+            loaded, record = load_policy(args.init_from)  # a fitting network: load_weights_into
             load_weights_into(self.net, loaded, args.init_from)
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
-        k = args.neighbours_k
+        k = self.net.config.neighbours_k  # the method's own K (spsp-rt) or --neighbours-k
         self.shards = [
             Shard.make(
                 self.task,
@@ -408,11 +408,13 @@ def main(argv: list[str] | None = None) -> None:
 
 def load_weights_into(net: SwarmPolicy, loaded: SwarmPolicy, source: str) -> None:
     """`loaded`'s weights into `net` (--init-from): the same network, but for K (which sets no
-    parameter: a policy trained with all neighbours may start a K run) and for the zero-force
-    action (`--noop-action`) that `net` may add after the four moves. The new action's actor row
-    keeps its initial, near-zero weights, so the policy starts as `loaded`'s with a fifth
-    choice it has yet to learn to use."""
+    parameter: a policy trained with all neighbours may start a K run, spsp-skip's may start
+    spsp-rt's) and for the zero-force action (`--noop-action`) that `net` may add after the four
+    moves. The new action's actor row keeps its initial, near-zero weights, so the policy starts
+    as `loaded`'s with a fifth choice it has yet to learn to use."""
     config = replace(loaded.config, neighbours_k=net.config.neighbours_k)
+    if type(loaded) is type(net):  # a variant of the same network: its settings decide below
+        config = replace(config, method=net.config.method)
     grows = config.num_actions == C.NUM_ACTIONS and net.config.num_actions > C.NUM_ACTIONS
     if replace(config, num_actions=net.config.num_actions) != net.config or (
         config.num_actions != net.config.num_actions and not grows
