@@ -135,9 +135,14 @@ def plan() -> dict[str, Run]:
 # per episode, a tenth of the neighbours' vectors lost, 5 mm pose noise on the 2 m arena) keep
 # the policy within 2 points of no delay, and does it need the zero-force action to settle on
 # its food? Both fine-tune the shipped spsp-skip n = 6 policy (the noop run grows its action
-# head by one, `ppo.train.load_weights_into`); evaluated with delay 0 and delay 1.
+# head by one, `ppo.train.load_weights_into`); evaluated with delay 0 and delay 1. Measured
+# (1000 episodes, docs/training.md): a one-tick delay 64 -> 88-93%, two ticks stay near 0%,
+# and no delay loses up to 5 points; the noop action changes nothing beyond the intervals.
 LATENCY = ("--delay-ticks", "0", "2", "--drop-vectors", "0.1", "--pose-noise", "0.005")
 LATENCY_UPDATES = 120
+# So the runs after them train for delays up to one tick, what a 10 Hz robot has: the first
+# is lever 3's control, the same fine-tuning as the lever 2 run but for the range.
+LATENCY_1 = ("--delay-ticks", "0", "1", "--drop-vectors", "0.1", "--pose-noise", "0.005")
 
 
 def latency_ablations() -> list[Run]:
@@ -147,7 +152,7 @@ def latency_ablations() -> list[Run]:
         Run(f"latency-{VARIANT}-food-6", base, LATENCY_UPDATES, init=init),
         Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
             LATENCY_UPDATES, init=init),
-        Run(f"latency-{VARIANT}-food-6-seed2", (*base, "--seed", "2"), LATENCY_UPDATES,
+        Run(f"latency1-{VARIANT}-food-6", (*food(VARIANT, 6), *LATENCY_1), LATENCY_UPDATES,
             init=init),
         *rt_curriculum(),
     ]  # fmt: skip
@@ -163,7 +168,7 @@ RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
 def rt_curriculum() -> list[Run]:
     runs, before = [], f"latency-{VARIANT}-food-6"
     for n, updates in RT_UPDATES.items():
-        runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY), updates, after=before,
+        runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before,
                         ship_as=SAME))  # fmt: skip
         before = runs[-1].name
     return runs

@@ -22,7 +22,7 @@ from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
 from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
-from spsp_ros.convert import Landmark, RobotReport, reports_from_message, states_message
+from spsp_ros.convert import Landmark, reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.reports import assemble_state
@@ -619,22 +619,6 @@ def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path:
     recent = [set(ids) for t, ids in actions.items() if t > later["states"]]
     assert recent and all(ids <= {0, 1} for ids in recent), recent
     assert recent.count({0, 1}) >= len(recent) // 2, recent
-
-
-def test_nan_states_are_left_out_of_observations() -> None:
-    good = RobotReport(0, C.ROLE_SHEEP, True, 0.1, 0.2, 0.0, 0.0, 0.05)
-    bad = RobotReport(1, C.ROLE_SHEEP, True, float("nan"), 0.2, 0.0, 0.0, 0.05)
-    state, ids = assemble_state([good, bad], [], C.ROLE_SHEEP)
-    assert ids == [0] and state.num_learners == 1 and torch.isfinite(state.pos).all()
-
-
-def test_malformed_neighbour_vectors_are_recognised() -> None:
-    from spsp_policy.deployment import vector_problem
-
-    assert vector_problem([0.0] * 4, 4) is None
-    assert "has 3 values" in vector_problem([0.0] * 3, 4)
-    assert "NaN" in vector_problem([0.0, float("nan"), 0.0, 0.0], 4)
-    assert "NaN or infinite" in vector_problem([float("inf")] * 4, 4)
 
 
 def test_the_launcher_fails_a_run_whose_dropped_robots_did_not_come_back(capsys) -> None:

@@ -4,8 +4,9 @@ sends it. A good file drives the robot from the tick its node logs, tick by tick
 an in-process rollout that swaps there; a bad one, and every read-only parameter, is refused
 with the reason, and the old policy runs on untouched (the whole run keeps the actions of a
 rollout without a swap). Whole swarms switch, one process per robot, in containers, and through
-the launcher. Two tests without DDS traffic pin down the mid-tick case: a node in this process
-given a file in the middle of a tick's rounds, and `Exchange.use`."""
+the launcher. A test without DDS traffic pins down the mid-tick case: a node in this process
+given a file in the middle of a tick's rounds (`Exchange.use` alone: tests/unit/
+test_policy_exchange.py)."""
 
 from __future__ import annotations
 
@@ -321,34 +322,6 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         node.destroy_node()
     finally:
         rclpy.shutdown()
-
-
-def test_an_exchange_takes_a_new_brain_only_between_ticks() -> None:
-    """`Exchange.use` (no ROS): refused while a tick's rounds run; between ticks the
-    neighbours' vectors already in stay for the new network, unless it exchanges vectors of
-    another size (they would not stack with its own): those go, and later ones are refused."""
-    from spsp_policy.exchange import Command, Exchange, Refused, Vector
-    from spsp_policy.networks import NetworkConfig, build_network
-
-    world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=SEED)
-    msg = states_message(world.state, 1, Time())
-    state, ids = assemble_state(reports_from_message(msg), _landmarks(world), C.ROLE_SHEEP)
-    old, new = (RobotBrain(load_policy(w)[0], 1, C.ROLE_SHEEP) for w in (OLD, NEW))
-    small = RobotBrain(build_network(NetworkConfig(method="spsp", hidden=32)), 1, C.ROLE_SHEEP)
-    exchange = Exchange(old, timeout_s=60.0)
-    assert exchange.start(1, state, ids) and exchange.pending is not None
-    with pytest.raises(RuntimeError, match="finish"):
-        exchange.use(new)
-    assert any(isinstance(e, Command) for e in exchange.finish()) and exchange.pending is None
-    assert exchange.receive(2, 0, 0, [0.5] * 128) == []  # early, for the next tick
-    exchange.use(new)
-    assert exchange.brain is new and list(exchange.inbox) == [(2, 0, 0)]
-    exchange.use(small)
-    assert (exchange.size, exchange.inbox, exchange.stored) == (32, {}, {})
-    (refused,) = exchange.receive(2, 0, 2, [0.5] * 128)
-    assert isinstance(refused, Refused) and "this network exchanges 32" in refused.problem
-    vectors = [e for e in exchange.start(2, state, ids) if isinstance(e, Vector)]
-    assert vectors and vectors[0].values.shape == (32,)
 
 
 BAD = [

@@ -5,12 +5,13 @@ vectors are refused."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import pytest
 import torch
 
-from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions
+from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions, vector_problem
 from spsp_policy.exchange import STALE_TICKS, Command, Exchange, LeftOut, Refused, Vector
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_sim import constants as C
@@ -32,7 +33,10 @@ class Report:
     vx: float = 0.0
     vy: float = 0.0
     radius: float = C.FOOD_SHEEP.radius
-    finite: bool = True
+
+    @property
+    def finite(self) -> bool:  # as spsp_ros.convert.RobotReport's
+        return all(map(math.isfinite, (self.x, self.y, self.vx, self.vy, self.radius)))
 
 
 class FakeClock:
@@ -427,3 +431,43 @@ def test_without_previous_vectors_a_late_neighbour_is_left_out() -> None:
     ex.receive(2, 0, 1, one)
     clock.now += TIMEOUT + 0.01
     assert [e.missing for e in only(ex.check_deadline(), LeftOut)] == [[2]]
+
+
+def test_an_exchange_takes_a_new_brain_only_between_ticks() -> None:
+    """`Exchange.use`: refused while a tick's rounds run; between ticks the neighbours' vectors
+    already in stay for the new network, unless it exchanges vectors of another size (they would
+    not stack with its own): those go, and later ones are refused."""
+    state, slot_ids = world()
+    old, new = (RobotBrain(network(m), 0, C.ROLE_SHEEP, D_I, D_I) for m in ("transfer", "spsp"))
+    torch.manual_seed(4)
+    small_net = build_network(NetworkConfig(method="spsp", hidden=HIDDEN // 2))
+    small = RobotBrain(small_net, 0, C.ROLE_SHEEP, D_I, D_I)
+    ex = Exchange(old, timeout_s=60.0)
+    assert ex.start(1, state, slot_ids) and ex.pending is not None
+    with pytest.raises(RuntimeError, match="finish"):
+        ex.use(new)
+    assert only(ex.finish(), Command) and ex.pending is None
+    assert ex.receive(2, 0, 1, [0.5] * HIDDEN) == []  # early, for the next tick
+    ex.use(new)
+    assert ex.brain is new and list(ex.inbox) == [(2, 0, 1)]
+    ex.use(small)
+    assert (ex.size, ex.inbox, ex.stored) == (HIDDEN // 2, {}, {})
+    (refused,) = ex.receive(2, 0, 2, [0.5] * HIDDEN)
+    assert isinstance(refused, Refused) and f"this network exchanges {HIDDEN // 2}" in (
+        refused.problem
+    )
+    vectors = only(ex.start(2, state, slot_ids), Vector)
+    assert vectors and vectors[0].values.shape == (HIDDEN // 2,)
+
+
+def test_nan_states_are_left_out_of_observations() -> None:
+    bad = Report(1, float("nan"), 0.2)
+    state, ids = assemble_state([Report(0, 0.1, 0.2), bad], [], C.ROLE_SHEEP)
+    assert ids == [0] and state.num_learners == 1 and torch.isfinite(state.pos).all()
+
+
+def test_malformed_neighbour_vectors_are_recognised() -> None:
+    assert vector_problem([0.0] * 4, 4) is None
+    assert "has 3 values" in vector_problem([0.0] * 3, 4)
+    assert "NaN" in vector_problem([0.0, float("nan"), 0.0, 0.0], 4)
+    assert "NaN or infinite" in vector_problem([float("inf")] * 4, 4)
