@@ -39,11 +39,19 @@ _DOMAIN_RANGE = range(60, 101)
 _LOCK_DIR = Path(tempfile.gettempdir()) / "spsp-test-domains"
 
 
+def _last_used(domain: int) -> float:
+    lock = _LOCK_DIR / f"{domain}.lock"
+    return lock.stat().st_mtime if lock.exists() else 0.0
+
+
 @pytest.fixture
 def ros_domain_id() -> Iterator[int]:
-    """A ROS_DOMAIN_ID no other test on this machine holds, for the duration of one test."""
+    """A ROS_DOMAIN_ID no other test on this machine holds, for the duration of one test: of the
+    free ones, the one released longest ago. A process killed by the previous test on a domain
+    leaves its endpoints in the others' discovery until its lease runs out (Fast DDS: 20 s):
+    a test reusing that domain at once would see a phantom subscriber or a latched message."""
     _LOCK_DIR.mkdir(exist_ok=True)
-    for domain in _DOMAIN_RANGE:
+    for domain in sorted(_DOMAIN_RANGE, key=_last_used):
         handle = open(_LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the test
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -53,6 +61,7 @@ def ros_domain_id() -> Iterator[int]:
         try:
             yield domain
         finally:
+            os.utime(handle.fileno())  # released now: the last domain the next test takes
             fcntl.flock(handle, fcntl.LOCK_UN)
             handle.close()
         return

@@ -141,7 +141,8 @@ def plan() -> dict[str, Run]:
 LATENCY = ("--delay-ticks", "0", "2", "--drop-vectors", "0.1", "--pose-noise", "0.005")
 LATENCY_UPDATES = 120
 # So the runs after them train for delays up to one tick, what a 10 Hz robot has: the first
-# is lever 3's control, the same fine-tuning as the lever 2 run but for the range.
+# is lever 3's control, the same fine-tuning as the lever 2 run but for the range, and twice
+# as long (snapshots every 60 updates): does more training alone close the gap?
 LATENCY_1 = ("--delay-ticks", "0", "1", "--drop-vectors", "0.1", "--pose-noise", "0.005")
 
 
@@ -152,7 +153,7 @@ def latency_ablations() -> list[Run]:
         Run(f"latency-{VARIANT}-food-6", base, LATENCY_UPDATES, init=init),
         Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
             LATENCY_UPDATES, init=init),
-        Run(f"latency1-{VARIANT}-food-6", (*food(VARIANT, 6), *LATENCY_1), LATENCY_UPDATES,
+        Run(f"latency1-{VARIANT}-food-6", (*food(VARIANT, 6), *LATENCY_1), 2 * LATENCY_UPDATES,
             init=init),
         *rt_curriculum(),
     ]  # fmt: skip

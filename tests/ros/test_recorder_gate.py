@@ -108,12 +108,16 @@ def test_undelivered_latched_topics_on_a_real_node(ros_env: dict, monkeypatch) -
     contexts = [rclpy.Context(), rclpy.Context()]
     for context in contexts:
         rclpy.init(context=context)
+    nodes = []  # destroyed at the end whatever happens: a failure's traceback keeps them alive,
+    # and with them their latched message on this domain
     try:
         sim = rclpy.create_node("sim", context=contexts[0])
+        nodes.append(sim)
         publisher = sim.create_publisher(RobotStateArray, topics.STATES, qos.STATES)
         publisher.publish(RobotStateArray())
         assert undelivered_latched_topics(sim) == []  # nobody subscribes yet
         recorder = rclpy.create_node(RECORDER_NODE, context=contexts[1])
+        nodes.append(recorder)
         received: list[RobotStateArray] = []
         recorder.create_subscription(RobotStateArray, topics.STATES, received.append, qos.STATES)
         executor = SingleThreadedExecutor(context=contexts[1])
@@ -129,5 +133,7 @@ def test_undelivered_latched_topics_on_a_real_node(ros_env: dict, monkeypatch) -
             executor.spin_once(timeout_sec=0.05)
         assert len(received) == 1  # the latched message, sent to the late subscriber
     finally:
+        for node in nodes:
+            node.destroy_node()
         for context in contexts:
             rclpy.shutdown(context=context)

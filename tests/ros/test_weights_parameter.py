@@ -269,6 +269,7 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         monkeypatch.setenv(key, ros_env[key])
     args = ["-r", "__ns:=/robot_1", "-p", "robot_id:=1", "-p", f"weights:={OLD}"]
     rclpy.init(args=["--ros-args", *args, "-p", "neighbour_timeout_s:=60.0"])  # the node's own
+    node = None
     try:
         node = PolicyNode()
         published: list[tuple[int, int, torch.Tensor]] = []  # (tick, round, vector)
@@ -319,8 +320,9 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         node.on_states(states_message(world.state, 2, Time()))
         swapped, _ = tick_of(2, NEW)
         assert published and torch.equal(published[0][2], swapped[0][1])
-        node.destroy_node()
     finally:
+        if node is not None:  # a failure's traceback would keep it on this domain
+            node.destroy_node()
         rclpy.shutdown()
 
 
