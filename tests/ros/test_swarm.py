@@ -37,8 +37,9 @@ def executable(package: str, name: str) -> str:
 
 
 def policy_file(tmp_path: Path, method: str) -> Path:
+    """An untrained policy of `method` (spsp-rt: with its K and command memory)."""
     torch.manual_seed(5)
-    net = build_network(NetworkConfig(method=method, hidden=32))
+    net = build_network(NetworkConfig.for_method(method, hidden=32))
     return save_policy(tmp_path / f"{method}.safetensors", net, {"task": {"name": "food"}})
 
 
@@ -176,9 +177,11 @@ class Swarm:
 
 
 def reference_actions(weights: Path, seed: int, ticks: int) -> dict[int, dict[int, int]]:
-    """The same pymunk world and policy, every robot computed in this process."""
+    """The same pymunk world and policy, every robot computed in this process. With command
+    memory each robot's remembered commands are checked against the world's last actions."""
     net, _ = load_policy(weights)
-    world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=seed)
+    memory = net.config.command_memory
+    world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=seed, command_memory=memory)
     brains = {i: RobotBrain(net, i, C.ROLE_SHEEP) for i in range(ROBOTS)}
     from builtin_interfaces.msg import Time
 
@@ -187,7 +190,14 @@ def reference_actions(weights: Path, seed: int, ticks: int) -> dict[int, dict[in
         reports = reports_from_message(states_message(world.state, tick, Time()))
         landmarks = _landmarks(world)
         state, slot_ids = assemble_state(reports, landmarks, C.ROLE_SHEEP)
-        actions = swarm_rollout_actions(brains, state, slot_ids)
+        if memory:
+            remembered = world.observe().commands
+            for i, brain in brains.items():
+                slot = slot_ids.index(i)
+                seen = brain.perceive(state, slot_ids).observation.commands[0, slot]
+                assert torch.equal(seen, remembered[0, slot]), (tick, i)
+            assert tick == 1 or remembered.any()
+        actions = swarm_rollout_actions(brains, state, slot_ids, episode=1)
         out[tick] = actions
         world.step(torch.tensor([actions[i] for i in range(ROBOTS)]))
         if world.done:
@@ -208,12 +218,13 @@ def _landmarks(world: PymunkSwarmWorld):
 
 
 @pytest.mark.parametrize("processes", [None, 1, 2], ids=["P=N", "P=1", "P=2"])
-@pytest.mark.parametrize("method", ["spsp", "transfer"])
+@pytest.mark.parametrize("method", ["spsp", "transfer", "spsp-rt"])
 def test_lockstep_swarm_matches_in_process_rollout(
     ros_env, tmp_path: Path, method: str, processes: int | None
 ) -> None:
     """Tick by tick the actions of the robots computed alone: one process per robot (P = N),
-    all in one policy_container (batched), or split over two."""
+    all in one policy_container (batched), or split over two. spsp-rt remembers its last two
+    commands: the nodes' memories give the in-process rollout's actions too."""
     weights = policy_file(tmp_path, method)
     swarm = Swarm(ros_env, weights, seed=3, episodes=1, command_timeout_s=30.0,
                   processes=processes)  # fmt: skip

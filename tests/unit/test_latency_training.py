@@ -131,11 +131,13 @@ def test_init_from_a_four_action_policy_adds_the_zero_force_action() -> None:
 
 
 def test_spsp_rt_is_spsp_skip_on_k_nearest_and_starts_from_its_weights() -> None:
-    """The deployment method: spsp-skip's network with K = 8; an spsp-skip policy (all
-    neighbours) starts an spsp-rt run with the same outputs wherever n <= K, and a network of
-    another kind is refused."""
+    """The deployment method: spsp-skip's network with K = 8 and a command memory of 2; an
+    spsp-skip policy (all neighbours, no memory) starts an spsp-rt run with the same outputs
+    wherever n <= K, whatever the remembered commands, and a network of another kind is
+    refused."""
     from spsp_policy.networks import NetworkConfig, build_network
     from spsp_policy.ppo.train import load_weights_into
+    from spsp_sim import constants as C
     from spsp_sim.observations import build_observations
     from spsp_sim.tasks import make_task
 
@@ -143,11 +145,15 @@ def test_spsp_rt_is_spsp_skip_on_k_nearest_and_starts_from_its_weights() -> None
     skip = build_network(NetworkConfig.for_method("spsp-skip", hidden=32))
     rt = build_network(NetworkConfig.for_method("spsp-rt", hidden=32))
     assert rt.config.neighbours_k == 8 and rt.config.semantic_skip
+    assert rt.config.command_memory == 2
     load_weights_into(rt, skip, "skip.safetensors")
     state = make_task("food", 6).sample(4, torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(3)  # any commands, none sent included
+    commands = torch.randint(C.NO_COMMAND, C.NUM_ACTIONS, (4, 6, 2), generator=gen)
     with torch.no_grad():
-        dense = skip(build_observations(state)).logits
-        nearest = rt(build_observations(state, neighbours_k=8)).logits
-    assert torch.equal(dense, nearest)
+        dense = skip(build_observations(state))
+        nearest = rt(build_observations(state, neighbours_k=8, commands=commands))
+    assert nearest.logits.abs().sum() > 0 and (commands == C.NO_COMMAND).any()
+    assert torch.equal(dense.logits, nearest.logits) and torch.equal(dense.value, nearest.value)
     with pytest.raises(ValueError, match="differs from this run's"):
         load_weights_into(rt, build_network(NetworkConfig.for_method("spsp", hidden=32)), "x")

@@ -18,6 +18,19 @@ def small(method: str) -> NetworkConfig:
     return NetworkConfig.for_method(method, hidden=32)
 
 
+def observe(net, task, num_envs: int, seed: int) -> Observation:
+    """The env's observations as `net` reads them: with its command memory, after two steps
+    of random actions so that the commands are not all none (a net without memory: at reset)."""
+    env = BatchedSwarmEnv(task, num_envs=num_envs, seed=seed,
+                          command_memory=net.config.command_memory)  # fmt: skip
+    obs = env.observe()
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(2 if net.config.command_memory else 0):
+        shape = obs.agent_mask.shape
+        obs = env.step(torch.randint(0, task.num_actions, shape, generator=gen)).observation
+    return obs
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize(
     "task",
@@ -27,8 +40,7 @@ def small(method: str) -> NetworkConfig:
 def test_shapes_for_variable_counts(method: str, task) -> None:
     torch.manual_seed(0)
     net = build_network(small(method))
-    env = BatchedSwarmEnv(task, num_envs=16, seed=3)
-    obs = env.observe()
+    obs = observe(net, task, 16, 3)
     out = net(obs, with_semantic_loss=True)
     n = obs.agent_mask.shape[1]
     assert out.logits.shape == (16, n, 4) and out.value.shape == (16, n)
@@ -51,6 +63,7 @@ def _permute_entities(
         "adjacency": obs.adjacency[:, agent_perm][:, :, agent_perm],
         "neighbours": obs.neighbours,  # all agents (dense): slot j stays agent j
         "agent_mask": obs.agent_mask[:, agent_perm],
+        "commands": obs.commands[:, agent_perm],
     }
     return Observation(**fields)
 
@@ -59,7 +72,7 @@ def _permute_entities(
 def test_policy_is_invariant_to_permuting_neighbours(method: str) -> None:
     torch.manual_seed(1)
     net = build_network(small(method)).eval()
-    obs = BatchedSwarmEnv(FoodCollection(5), num_envs=8, seed=0).observe()
+    obs = observe(net, FoodCollection(5), 8, 0)
     perm, agent_perm = torch.tensor([3, 0, 4, 1, 2]), torch.tensor([2, 4, 0, 1, 3])
     base = net(obs)
     moved = net(_permute_entities(obs, perm, agent_perm))
@@ -73,7 +86,7 @@ def test_agents_that_see_each_other_can_act_differently(method: str) -> None:
     connected swarm gets one h_c and identical actions (what sank SPSP's first training run)."""
     torch.manual_seed(2)
     net = build_network(small(method)).eval()
-    obs = BatchedSwarmEnv(FoodCollection(3), num_envs=8, seed=4).observe()
+    obs = observe(net, FoodCollection(3), 8, 4)
     obs = Observation(**{**vars(obs), "adjacency": torch.ones_like(obs.adjacency)})
     with torch.no_grad():
         h = net.interact_batched(net.encode(obs)["message"], obs.adjacency)  # what heads read
@@ -85,7 +98,7 @@ def test_agents_that_see_each_other_can_act_differently(method: str) -> None:
 def test_masked_entities_do_not_matter(method: str) -> None:
     torch.manual_seed(2)
     net = build_network(small(method)).eval()
-    obs = BatchedSwarmEnv(FoodCollection(4), num_envs=4, seed=1).observe()
+    obs = observe(net, FoodCollection(4), 4, 1)
     obs.non_agent_mask[:, :, -1] = False
     noisy = obs.map(torch.clone)
     noisy.non_agent[:, :, -1] = torch.randn_like(noisy.non_agent[:, :, -1]) * 100
@@ -97,7 +110,7 @@ def test_distributed_rounds_equal_the_batched_forward(method: str) -> None:
     """What a robot computes from its neighbours' messages equals the batched forward."""
     torch.manual_seed(3)
     net = build_network(small(method)).eval()
-    obs = BatchedSwarmEnv(FoodCollection(4), num_envs=2, seed=2).observe()
+    obs = observe(net, FoodCollection(4), 2, 2)
     h = net.encode(obs)["message"]
     for round_ in range(net.interaction_rounds):
         nxt = torch.empty_like(h)

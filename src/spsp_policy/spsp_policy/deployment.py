@@ -4,7 +4,9 @@ A robot knows the swarm's states (from the simulator or the hardware bridge) and
 neighbours' messages; it never sees their observations. Each tick it
 
 1. builds its observation with `spsp_sim.observations.build_observations`, the function
-   training uses, from a `SwarmState` assembled from the robots' reported states;
+   training uses, from a `SwarmState` assembled from the robots' reported states and, for a
+   policy with command memory (`NetworkConfig.command_memory` = c), from the last c commands
+   it published itself this episode (`CommandMemory`), as the training env's queue holds them;
 2. encodes it into its message (h_o for SPSP), which it publishes;
 3. for each interaction round, combines its own vector with those of the neighbours within
    D_I that answered in time (`interact`), publishing the result when another round follows;
@@ -41,6 +43,58 @@ def vector_problem(values: list[float], size: int) -> str | None:
     if not math.isfinite(sum(values)):
         return "holds NaN or infinite values"
     return None
+
+
+class CommandMemory:
+    """A robot's own last `size` commands, newest first: what it published this episode.
+
+    The training env's observation holds each learner's last c actions (its command queue, reset
+    with the episode); a robot knows its own, so it keeps them: `remember` each command as it is
+    published, `begin` every tick with the states' episode (a new one clears them). In lockstep
+    without delay they are exactly the env's last actions."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.episode: int | None = None
+        self.commands: list[int] = []  # newest first, at most `size`
+
+    def begin(self, episode: int | None) -> None:
+        """A tick of `episode` is about to be perceived: a new episode forgets the commands
+        of the last (None: no episode information, nothing forgotten)."""
+        if episode is not None and episode != self.episode:
+            self.commands.clear()
+            self.episode = episode
+
+    def remember(self, action: int) -> None:
+        """`action` was published: it is now the newest."""
+        if self.size:
+            self.commands = [action, *self.commands][: self.size]
+
+    def take_over(self, other: CommandMemory) -> None:
+        """Go on from `other`'s commands (a new policy's brain: the robot's commands are the
+        same whatever network chose them)."""
+        self.episode = other.episode
+        self.commands = other.commands[: self.size]
+
+    def row(self) -> list[int]:
+        """The `size` commands, newest first, NO_COMMAND where none was sent yet."""
+        return self.commands + [C.NO_COMMAND] * (self.size - len(self.commands))
+
+
+def memory_commands(
+    state: SwarmState, slot_ids: list[int], memories: dict[int, CommandMemory], size: int
+) -> Tensor | None:
+    """[1, n, size] the learners' remembered commands, as `build_observations` takes them:
+    each robot of `memories` in its own slot, NO_COMMAND in the others' (which no robot here
+    encodes: a robot reads only its own row). None for a policy without memory."""
+    if size == 0:
+        return None
+    n = state.num_learners
+    commands = torch.full((1, n, size), C.NO_COMMAND, dtype=torch.long)
+    for robot_id, memory in memories.items():
+        if robot_id in slot_ids[:n]:
+            commands[0, slot_ids.index(robot_id)] = torch.tensor(memory.row(), dtype=torch.long)
+    return commands
 
 
 @dataclass
@@ -84,6 +138,7 @@ class RobotBrain:
         self.net = net.eval()
         self.robot_id, self.learner_role = robot_id, learner_role
         self.observation_radius, self.interaction_radius = observation_radius, interaction_radius
+        self.memory = CommandMemory(net.config.command_memory)
 
     @property
     def rounds(self) -> int:
@@ -93,8 +148,10 @@ class RobotBrain:
         """None when this robot is not among the live learners of `state`."""
         if not in_play(state, slot_ids, self.robot_id):
             return None
+        c = self.net.config
+        commands = memory_commands(state, slot_ids, {self.robot_id: self.memory}, c.command_memory)
         obs = build_observations(
-            state, self.observation_radius, self.interaction_radius, self.net.config.neighbours_k
+            state, self.observation_radius, self.interaction_radius, c.neighbours_k, commands
         )
         return perception_of(obs, state, slot_ids, self.robot_id)
 
@@ -145,8 +202,11 @@ class BatchedBrains:
         live = [i for i in self.brains if in_play(state, slot_ids, i)]
         if not live:
             return dict.fromkeys(self.brains)
+        c = self.net.config
+        memories = {i: self.brains[i].memory for i in live}
+        commands = memory_commands(state, slot_ids, memories, c.command_memory)
         obs = build_observations(
-            state, self.observation_radius, self.interaction_radius, self.net.config.neighbours_k
+            state, self.observation_radius, self.interaction_radius, c.neighbours_k, commands
         )
         return {i: perception_of(obs, state, slot_ids, i) if i in live else None
                 for i in self.brains}  # fmt: skip
@@ -184,8 +244,16 @@ class BatchedBrains:
         return list(zip(h.unbind(0), actions, strict=True))
 
 
-def swarm_rollout_actions(brains: dict[int, RobotBrain], state: SwarmState, slot_ids: list[int]):
-    """Every robot's action for one tick, computed in one process exactly as the nodes do."""
+def swarm_rollout_actions(
+    brains: dict[int, RobotBrain],
+    state: SwarmState,
+    slot_ids: list[int],
+    episode: int | None = None,
+) -> dict[int, int]:
+    """Every robot's action for one tick of `episode` (None: the episode of the last tick),
+    computed in one process exactly as the nodes do; each robot remembers its action."""
+    for brain in brains.values():
+        brain.memory.begin(episode)
     perceptions = {i: b.perceive(state, slot_ids) for i, b in brains.items()}
     live = {i: p for i, p in perceptions.items() if p is not None}
     vectors = {i: brains[i].encode(p)["message"] for i, p in live.items()}
@@ -196,7 +264,10 @@ def swarm_rollout_actions(brains: dict[int, RobotBrain], state: SwarmState, slot
             )
             for i, p in live.items()
         }
-    return {i: brains[i].act(vectors[i])[0] for i in live}
+    actions = {i: brains[i].act(vectors[i])[0] for i in live}
+    for i, action in actions.items():
+        brains[i].memory.remember(action)
+    return actions
 
 
 def warm_up(

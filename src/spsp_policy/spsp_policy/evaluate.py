@@ -140,7 +140,8 @@ def _run_mpe(
         raise ValueError(f"episodes ({spec.episodes}) must be a multiple of num_envs ({num_envs})")
     quota = spec.episodes // num_envs
     task, k = spec.make_task(net.config.num_actions), net.config.neighbours_k
-    env = BatchedSwarmEnv(task, num_envs, seed=spec.seed, latency=spec.latency(), neighbours_k=k)
+    env = BatchedSwarmEnv(task, num_envs, seed=spec.seed, latency=spec.latency(), neighbours_k=k,
+                          command_memory=net.config.command_memory)  # fmt: skip
     sampler = torch.Generator().manual_seed(spec.seed)
     obs = env.reset()
     done_count = torch.zeros(num_envs, dtype=torch.long)
@@ -231,9 +232,10 @@ def _play_pymunk(
     torch.set_num_threads(1)  # a worker process: one thread, as every simulation process
     task = spec.make_task(net.config.num_actions)
     pending = iter(starts)
-    k = net.config.neighbours_k  # the policy's K: observations as it was trained with
+    # the policy's K and command memory: observations as it was trained with
+    k, memory = net.config.neighbours_k, net.config.command_memory
     count = min(spec.num_envs, len(starts))
-    worlds = [PymunkSwarmWorld(task, neighbours_k=k) for _ in range(count)]
+    worlds = [PymunkSwarmWorld(task, neighbours_k=k, command_memory=memory) for _ in range(count)]
     live: list[tuple[PymunkSwarmWorld, int, torch.Generator]] = []
 
     def begin(world: PymunkSwarmWorld) -> None:

@@ -30,6 +30,11 @@ one process runs many robots (`spsp_policy.nodes.policy_container`); the robots'
 commands are the same as when each computes its own.
 
 `use` gives the exchange another robot brain (a new policy file) between two ticks.
+
+A policy with command memory reads the robot's own last commands: the exchange has its brain
+remember each tick's action as the `Command` is made (the caller publishes it), and `prepare`
+(at a tick's start, before the observation) finishes a tick still in progress, so its command
+is remembered before the next observation, and forgets the commands of an earlier episode.
 """
 
 from __future__ import annotations
@@ -158,10 +163,13 @@ class Exchange:
         """Whether `start` would take the states of `tick`: a new tick, not tick 0."""
         return tick != 0 and tick > self.last_tick
 
-    def start(self, tick: int, state: SwarmState, slot_ids: list[int]) -> list[Event]:
-        """A new tick's states: this robot's round-0 vector, and what follows from the vectors
-        that came early. Nothing for a tick `wants` refuses, nor when this robot is not among
-        the live robots of `state`.
+    def start(
+        self, tick: int, state: SwarmState, slot_ids: list[int], episode: int | None = None
+    ) -> list[Event]:
+        """A new tick's states (of `episode`, the states' episode; None: the last tick's):
+        this robot's round-0 vector, and what follows from the vectors that came early.
+        Nothing for a tick `wants` refuses, nor when this robot is not among the live robots
+        of `state`.
 
         A tick still in progress is finished first, without the vectors still missing: newer
         states are its deadline. Abandoning it instead starved a real-time robot whose rounds
@@ -170,7 +178,16 @@ class Exchange:
         merely ignored."""
         if not self.wants(tick):
             return []
-        return self.start_perceived(tick, self.brain.perceive(state, slot_ids))
+        events = self.prepare(episode)
+        return [*events, *self.start_perceived(tick, self.brain.perceive(state, slot_ids))]
+
+    def prepare(self, episode: int | None) -> list[Event]:
+        """Before a new tick's observation (of `episode`; None: the last tick's): the tick in
+        progress finished (`finish`), so that the command it publishes is among the remembered
+        ones, and the command memory of an earlier episode forgotten."""
+        events = self.finish()
+        self.brain.memory.begin(episode)
+        return events
 
     def start_perceived(
         self, tick: int, perception: Perception | None, encoded: dict[str, Tensor] | None = None
@@ -208,6 +225,7 @@ class Exchange:
         stack with its own, so they are dropped."""
         if self.pending is not None:
             raise RuntimeError("use() while a tick is in progress: finish() it first")
+        brain.memory.take_over(self.brain.memory)  # the robot's commands, whichever network
         self.brain, self.size = brain, brain.net.config.hidden
         self.inbox = {k: v for k, v in self.inbox.items() if v.shape[-1] == self.size}
         self.stored = {}
@@ -324,6 +342,7 @@ class Exchange:
             return [self._vector(p.tick, p.round, h)]
         if action is None:
             action, _ = self.brain.act(h)
+        self.brain.memory.remember(action)  # published by the caller, as the tick's command
         self.pending = None
         self.inbox = {k: v for k, v in self.inbox.items() if k[0] > p.tick}
         self.stored = {k: v for k, v in self.stored.items() if k[0] > p.tick}

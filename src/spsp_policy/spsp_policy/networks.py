@@ -11,6 +11,10 @@ With topological neighbourhoods (`NetworkConfig.neighbours_k` = K) the observati
 per group and K interaction slots (`spsp_sim.observations`), and the batched interaction gathers
 the K neighbours' vectors instead of attending over all n: O(n K) per sample, not O(n^2).
 
+With command memory (`NetworkConfig.command_memory` = c) the robot's own last c commands
+(`Observation.commands`, 2c numbers) enter beside its own state, in the first layer of its own
+state's encoder (`own_embedding`).
+
 SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three rounds of
 inter-agent attention with shared weights. One set of weights serves every agent and every
 swarm size: nothing depends on the number of entities.
@@ -43,6 +47,31 @@ def gather_rows(x: Tensor, index: Tensor) -> Tensor:
     offset = torch.arange(batch, device=index.device)[:, None, None] * x.shape[1]
     flat = x.reshape(-1, x.shape[-1]).index_select(0, (index + offset).reshape(-1))
     return flat.view(batch, rows, slots, x.shape[-1])
+
+
+COMMAND_LAYERS = ("embed_commands", "command_encoder")  # SPSP's HGATs', TRANSFER's
+
+
+def check_commands(obs: Observation, command_memory: int) -> None:
+    """Refuse observations whose command memory is not this network's: built with another c,
+    they would give another policy than the one trained (or none at all)."""
+    width = obs.commands.shape[-1]
+    if width != 2 * command_memory:
+        raise ValueError(
+            f"observations with {width // 2} remembered commands for a network with "
+            f"command_memory = {command_memory}: build them with the env's or brain's "
+            f"command_memory={command_memory}"
+        )
+
+
+def own_embedding(embed: nn.Sequential, commands: nn.Linear | None, obs: Observation) -> Tensor:
+    """ReLU(FC(own state)) of `embed` (Linear, ReLU); with command memory, the commands enter
+    the same first layer: ReLU(W_s s + b + W_c c), W_c the layer's columns for them. They are a
+    Linear of their own so that W_c = 0 adds exact zeros: a policy grown from one without
+    memory (`--init-from`) gives its logits to the last bit, whatever order a matmul sums in."""
+    if commands is None:
+        return embed(obs.self_state)
+    return F.relu(embed[0](obs.self_state) + commands(obs.commands))
 
 
 def masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
@@ -132,13 +161,22 @@ class HeterogeneousGAT(nn.Module):
     positions of three foods reach the policy as one average. SPSP's first run, on raw
     features, stayed at 0% success for 3.2M steps while TRANSFER (which embeds entities first)
     solved the task.
+
+    `command_memory` c: the agent's last c commands (2c numbers) enter its embedding beside its
+    own state (`own_embedding`); it needs `embed`, as the raw query shares W with the entities.
     """
 
-    def __init__(self, hidden: int, embed: bool = True) -> None:
+    def __init__(self, hidden: int, embed: bool = True, command_memory: int = 0) -> None:
         super().__init__()
+        if command_memory and not embed:
+            raise ValueError("command_memory needs entity_embedding: the commands enter the own "
+                             "state's embedding, which the raw HGAT has not")  # fmt: skip
         node = hidden if embed else C.ENTITY_FEATURES
         self.embed_self = (
             nn.Sequential(nn.Linear(C.SELF_FEATURES, hidden), nn.ReLU()) if embed else None
+        )
+        self.embed_commands = (
+            nn.Linear(2 * command_memory, hidden, bias=False) if command_memory else None
         )
         self.embed = nn.ModuleList(
             nn.Sequential(nn.Linear(C.ENTITY_FEATURES, hidden), nn.ReLU()) if embed
@@ -152,7 +190,10 @@ class HeterogeneousGAT(nn.Module):
     def forward(self, obs: Observation) -> Tensor:
         """-> [B, n, hidden]."""
         # without the embedding the query shares W with the entities: both have 5 features
-        query = self.embed_self(obs.self_state) if self.embed_self else obs.self_state
+        if self.embed_self is not None:
+            query = own_embedding(self.embed_self, self.embed_commands, obs)
+        else:
+            query = obs.self_state
         if self.embed_self is not None and fused.available(query):
             return self._forward_fused(obs, query)
         per_group, nonempty = [], []
@@ -217,9 +258,17 @@ class NetworkConfig:
     neighbours_k: int = C.NEIGHBOURS_ALL
     self_features: int = C.SELF_FEATURES
     entity_features: int = C.ENTITY_FEATURES
+    # c: the robot's own last c commands beside its own state (Observation.commands); 0: none,
+    # as files without it
+    command_memory: int = 0
 
     def __post_init__(self) -> None:
         slot_limit(self.neighbours_k)  # refuses a negative K
+        if self.command_memory < 0:
+            raise ValueError(f"command_memory must be >= 0 (0: none), got {self.command_memory}")
+        if self.command_memory and not self.entity_embedding:
+            raise ValueError("command_memory needs entity_embedding (the commands enter the own "
+                             "state's embedding)")  # fmt: skip
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -307,6 +356,16 @@ class SwarmPolicy(nn.Module):
                 f"build them with neighbours_k={k}"
             )
 
+    def command_weights(self) -> list[str]:
+        """The state-dict names of the weights that read the remembered commands (the command
+        columns of `own_embedding`'s first layers), for growing a policy's command memory
+        (`--init-from`)."""
+        return [
+            f"{name}.weight"
+            for name, module in self.named_modules()
+            if name.rpartition(".")[2] in COMMAND_LAYERS and isinstance(module, nn.Linear)
+        ]
+
     def forward(self, obs: Observation, with_semantic_loss: bool = False) -> PolicyOutput:
         self.check_slots(obs)
         encoded = self.encode(obs)
@@ -339,9 +398,10 @@ class SPSPNetwork(SwarmPolicy):
         h, k = config.hidden, config.factors
         # the order of the modules is the order of their initialization: kept, so that the
         # paper's network starts from the same parameters for the same seed
-        self.hgat_disentangled = HeterogeneousGAT(h, config.entity_embedding)
+        c = config.command_memory
+        self.hgat_disentangled = HeterogeneousGAT(h, config.entity_embedding, c)
         if config.mixture_module:
-            self.hgat_mixture = HeterogeneousGAT(h, config.entity_embedding)
+            self.hgat_mixture = HeterogeneousGAT(h, config.entity_embedding, c)
         self.mu = nn.Linear(h, k)
         self.logvar = nn.Linear(h, k)
         if config.mixture_module:
@@ -359,6 +419,7 @@ class SPSPNetwork(SwarmPolicy):
         init_orthogonal(self)
 
     def encode(self, obs: Observation) -> dict[str, Tensor]:
+        check_commands(obs, self.config.command_memory)
         h_d = self.hgat_disentangled(obs)
         mu, logvar = self.mu(h_d), self.logvar(h_d).clamp(-10.0, 10.0)
         encoded = {"z_disentangled": mu, "z_logvar": logvar}
@@ -431,6 +492,8 @@ class TransferNetwork(SwarmPolicy):
         self.interaction_rounds = config.rounds
         h = config.hidden
         self.agent_encoder = nn.Sequential(nn.Linear(config.self_features, h), nn.ReLU())
+        c = config.command_memory  # the last c commands beside the own state (own_embedding)
+        self.command_encoder = nn.Linear(2 * c, h, bias=False) if c else None
         self.entity_encoder = nn.Sequential(
             nn.Linear(config.entity_features + len(C.GROUPS), h), nn.ReLU()
         )
@@ -443,7 +506,8 @@ class TransferNetwork(SwarmPolicy):
         init_orthogonal(self)
 
     def encode(self, obs: Observation) -> dict[str, Tensor]:
-        agent = self.agent_encoder(obs.self_state)  # [B, n, H]
+        check_commands(obs, self.config.command_memory)
+        agent = own_embedding(self.agent_encoder, self.command_encoder, obs)  # [B, n, H]
         if fused.available(agent):
             return {"message": self.combine(torch.cat([agent, self._context(agent, obs)], -1))}
         tagged = []
@@ -519,8 +583,9 @@ METHODS: dict[str, tuple[type[SwarmPolicy], dict[str, Any]]] = {
     "spsp-skip": (SPSPNetwork, {"semantic_skip": True}),
     "spsp-nomix": (SPSPNetwork, {"mixture_module": False}),
     # for real robots (issue 33): spsp-skip's network on K = 8 topological neighbourhoods, so a
-    # sample's cost and a robot's traffic stop growing with the swarm; trained under latency
-    "spsp-rt": (SPSPNetwork, {"semantic_skip": True, "neighbours_k": 8}),
+    # sample's cost and a robot's traffic stop growing with the swarm; trained under latency,
+    # with its last 2 commands beside its own state (a delayed command still acts)
+    "spsp-rt": (SPSPNetwork, {"semantic_skip": True, "neighbours_k": 8, "command_memory": 2}),
 }
 
 

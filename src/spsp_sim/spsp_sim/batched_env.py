@@ -4,6 +4,9 @@ Device-agnostic, seeded and deterministic: the same seed and actions give the sa
 Finished environments reset themselves; `step` reports the finished episodes' totals.
 With a `LatencyConfig` (spsp_sim.latency) the commands act late and the observations come from
 noisy poses with dropped neighbour links; without one (or an inactive one) nothing changes.
+With `command_memory` c > 0 each learner's observation holds its own last c commands
+(`spsp_sim.observations`), from the latency's command queue or, without latency, from the env's
+own (`CommandQueue` both); c = 0 keeps none.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import torch
 from torch import Tensor
 
 from spsp_sim import constants as C
-from spsp_sim.latency import Latency, LatencyConfig
+from spsp_sim.latency import CommandQueue, Latency, LatencyConfig
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import physics_step
 from spsp_sim.tasks import REAL_TASK, StepOutcome, Task, TaskStage, mean_learner_reward
@@ -37,7 +40,9 @@ class BatchedSwarmEnv:
     """B environments of `task` on `device`, seeded with `seed`; episodes end when the task
     says so (`Task.episode_done`: success or its time limit). `latency`: command delay, dropped
     links and pose noise (None or inactive: none, today's env exactly). `neighbours_k`: the K of
-    the observations (the policy's `NetworkConfig.neighbours_k`; 0: every entity in range)."""
+    the observations (the policy's `NetworkConfig.neighbours_k`; 0: every entity in range).
+    `command_memory`: how many of its own last commands each learner observes (the policy's
+    `NetworkConfig.command_memory`; 0: none)."""
 
     def __init__(
         self,
@@ -47,16 +52,25 @@ class BatchedSwarmEnv:
         seed: int = 0,
         latency: LatencyConfig | None = None,
         neighbours_k: int = C.NEIGHBOURS_ALL,
+        command_memory: int = 0,
     ) -> None:
+        if command_memory < 0:
+            raise ValueError(f"command_memory must be >= 0, got {command_memory}")
         self.task, self.num_envs = task, num_envs
-        self.neighbours_k = neighbours_k
+        self.neighbours_k, self.command_memory = neighbours_k, command_memory
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.state = task.sample(num_envs, self.generator)
         self.latency: Latency | None = None
+        n = self.state.num_learners
+        # the learners' last commands, newest first: the latency's queue where there is one
+        self.commands: CommandQueue | None = None
         if latency is not None and latency.active:
-            self.latency = Latency(latency, num_envs, self.state.num_learners, seed, self.device)
+            self.latency = Latency(latency, num_envs, n, seed, self.device, command_memory)
+            self.commands = self.latency.commands
+        elif command_memory > 0:
+            self.commands = CommandQueue(num_envs, command_memory, n, self.device)
         self._zero_totals()
 
     def _zero_totals(self) -> None:
@@ -66,14 +80,27 @@ class BatchedSwarmEnv:
     def reset(self) -> Observation:
         self.state = self.task.sample(self.num_envs, self.generator)
         self._zero_totals()
-        if self.latency is not None:
-            self.latency.reset(torch.arange(self.num_envs, device=self.device))
+        self._reset_commands(torch.arange(self.num_envs, device=self.device))
         return self.observe()
 
-    def observe(self) -> Observation:
+    def _reset_commands(self, envs: Tensor) -> None:
+        """New episodes in `envs`: no command sent (and, with latency, fresh delays)."""
         if self.latency is not None:
-            return self.latency.observe(self.state, self.neighbours_k)
-        return build_observations(self.state, neighbours_k=self.neighbours_k)
+            self.latency.reset(envs)
+        elif self.commands is not None:
+            self.commands.reset(envs)
+
+    def recent_commands(self) -> Tensor | None:
+        """[B, n, c] each learner's last c commands, newest first; None without memory."""
+        if self.command_memory == 0 or self.commands is None:
+            return None
+        return self.commands.recent(self.command_memory)
+
+    def observe(self) -> Observation:
+        commands = self.recent_commands()
+        if self.latency is not None:
+            return self.latency.observe(self.state, self.neighbours_k, commands)
+        return build_observations(self.state, neighbours_k=self.neighbours_k, commands=commands)
 
     def step_physics(self, actions: Tensor, stage: TaskStage = REAL_TASK) -> StepOutcome:
         """Advance every environment one step, without resetting finished ones."""
@@ -82,6 +109,8 @@ class BatchedSwarmEnv:
             forces = self.latency.forces(self.task, self.state, actions, stage)
         else:
             forces = self.task.action_forces(self.state, actions, stage)
+            if self.commands is not None:
+                self.commands.push(actions)
         physics_step(self.state, forces, self.task.obstacles_collide)
         self.state.step += 1
         outcome = self.task.outcome(self.state, stage)
@@ -109,7 +138,6 @@ class BatchedSwarmEnv:
             self.state.assign(envs, self.task.sample(len(envs), self.generator))
             self.episode_reward[envs] = 0.0
             self.episode_captures[envs] = 0
-            if self.latency is not None:
-                self.latency.reset(envs)
+            self._reset_commands(envs)
         result.observation = self.observe()
         return result

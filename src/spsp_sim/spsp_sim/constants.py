@@ -63,6 +63,8 @@ CATCH_REWARD = 10.0  # to every wolf, per sheep caught
 ACTION_DIRECTIONS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (0.0, 0.0))
 NUM_ACTIONS = 4
 NUM_ACTIONS_WITH_NOOP = 5
+# a command slot without a command (none sent yet this episode, or none arrived): no force
+NO_COMMAND = -1
 
 # --- observation layout (the networks' input shapes come from here) ------------------------
 SELF_FEATURES = 5  # own [x, y, vx, vy, alive], arena frame

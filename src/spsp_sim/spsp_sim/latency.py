@@ -29,6 +29,9 @@ inactive and the env then runs exactly today's code (bit for bit).
 
 Random draws come from the env's own latency generator, seeded from the env's seed, so the
 episodes' layouts are those of the undelayed env with the same seed.
+
+The command queue (`CommandQueue`) is also the robots' command memory (the observations' last
+c commands, `spsp_sim.observations`): one queue, deep enough for both.
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ from spsp_sim.observations import Observation, build_observations
 from spsp_sim.state import SwarmState
 from spsp_sim.tasks import REAL_TASK, Task, TaskStage
 
-NO_COMMAND = -1  # a queue slot no command has reached: zero force
+NO_COMMAND = C.NO_COMMAND  # a queue slot no command has reached: zero force
 
 HELP = {
     "delay_ticks": "command delay in ticks, MIN MAX: drawn per episode, uniform (fractions "
@@ -141,26 +144,61 @@ def noisy_view(
     return replace(state, pos=pos, vel=vel, _distances=None)
 
 
+class CommandQueue:
+    """Every learner's last `depth` commands, newest first: [B, depth, n] action indices,
+    NO_COMMAND where none was sent yet this episode. The delayed commands act from it, and the
+    observations' command memory reads its newest c (`recent`)."""
+
+    def __init__(self, num_envs: int, depth: int, num_learners: int, device) -> None:
+        self.queue = torch.full(
+            (num_envs, depth, num_learners), NO_COMMAND, dtype=torch.long, device=device
+        )
+
+    def reset(self, envs: Tensor) -> None:
+        """New episodes in `envs`: no command sent."""
+        self.queue[envs] = NO_COMMAND
+
+    def push(self, actions: Tensor) -> None:
+        """This tick's actions [B, n], now the newest."""
+        self.queue = torch.cat([actions[:, None].long(), self.queue[:, :-1]], dim=1)
+
+    def recent(self, count: int) -> Tensor:
+        """[B, n, count] each learner's last `count` commands, newest first."""
+        if count > self.queue.shape[1]:
+            raise ValueError(f"{count} commands asked of a queue of {self.queue.shape[1]}")
+        return self.queue[:, :count].transpose(1, 2)
+
+
 class Latency:
-    """One env's latency: its options, random stream, per-episode delays and command queue."""
+    """One env's latency: its options, random stream, per-episode delays and command queue
+    (at least `memory` deep: the command memory's commands come from it too)."""
 
     def __init__(
-        self, config: LatencyConfig, num_envs: int, num_learners: int, seed: int, device
+        self,
+        config: LatencyConfig,
+        num_envs: int,
+        num_learners: int,
+        seed: int,
+        device,
+        memory: int = 0,
     ) -> None:
         self.config = config
         self.generator = torch.Generator(device=device)
         self.generator.manual_seed(latency_seed(seed))
         self.depth = math.floor(config.delay_ticks[1]) + 2  # a_j back to a_{j-m-1}
-        self.queue = torch.full(
-            (num_envs, self.depth, num_learners), NO_COMMAND, dtype=torch.long, device=device
-        )
+        self.commands = CommandQueue(num_envs, max(self.depth, memory), num_learners, device)
         self.delay = torch.zeros(num_envs, dtype=torch.float64, device=device)
         self._before_observation = self.generator.get_state()
         self.reset(torch.arange(num_envs, device=device))
 
+    @property
+    def queue(self) -> Tensor:
+        """[B, depth, n] the commands, newest first (`CommandQueue`)."""
+        return self.commands.queue
+
     def reset(self, envs: Tensor) -> None:
         """New episodes in `envs`: no command pending, a fresh delay each."""
-        self.queue[envs] = NO_COMMAND
+        self.commands.reset(envs)
         lo, hi = self.config.delay_ticks
         if hi > lo:
             draw = torch.rand(
@@ -174,12 +212,13 @@ class Latency:
         """Queue this tick's actions [B, n]; the commands that act in this step: the one that
         acts for the end of the step [B, n], the one before it [B, n] and the fraction of the
         step the one before still acts for [B] (0: a whole step of the newer)."""
-        self.queue = torch.cat([actions[:, None].long(), self.queue[:, :-1]], dim=1)
+        self.commands.push(actions)
+        queue = self.queue
         whole = self.delay.floor()
         fraction = self.delay - whole
-        index = whole.long()[:, None, None].expand(-1, 1, self.queue.shape[-1])
-        newer = self.queue.gather(1, index).squeeze(1)
-        older = self.queue.gather(1, index + 1).squeeze(1)
+        index = whole.long()[:, None, None].expand(-1, 1, queue.shape[-1])
+        newer = queue.gather(1, index).squeeze(1)
+        older = queue.gather(1, index + 1).squeeze(1)
         return newer, older, fraction
 
     def forces(
@@ -199,16 +238,22 @@ class Latency:
         forces[:, : state.num_learners] = learner
         return forces
 
-    def observe(self, state: SwarmState, neighbours_k: int = C.NEIGHBOURS_ALL) -> Observation:
-        """The observations of `state` (K nearest per group, `neighbours_k`) as the robots get
-        them: from noisy poses, with links dropped. The generator's state before the draws is
-        kept, so that a checkpoint's observation is drawn again alike on resume (`state_dict`)."""
+    def observe(
+        self,
+        state: SwarmState,
+        neighbours_k: int = C.NEIGHBOURS_ALL,
+        commands: Tensor | None = None,
+    ) -> Observation:
+        """The observations of `state` (K nearest per group, `neighbours_k`; `commands` the
+        command memory's, as `build_observations` takes them) as the robots get them: from
+        noisy poses, with links dropped. The generator's state before the draws is kept, so
+        that a checkpoint's observation is drawn again alike on resume (`state_dict`)."""
         self._before_observation = self.generator.get_state()
         c = self.config
         seen = state
         if c.pose_noise > 0.0 or c.velocity_noise > 0.0:
             seen = noisy_view(state, c.pose_noise, c.velocity_noise, self.generator)
-        obs = build_observations(seen, neighbours_k=neighbours_k)
+        obs = build_observations(seen, neighbours_k=neighbours_k, commands=commands)
         if c.drop_vectors > 0.0:
             # a robot's own slot among its interaction slots (the diagonal when dense)
             learners = torch.arange(obs.neighbours.shape[1], device=obs.neighbours.device)
@@ -229,7 +274,7 @@ class Latency:
     def load_state_dict(self, saved: dict[str, Tensor]) -> None:
         """Restore; the env's next `observe` then draws the checkpoint's observation again."""
         self.generator.set_state(saved["generator"].cpu())
-        self.queue = saved["queue"].to(self.queue.device)
+        self.commands.queue = saved["queue"].to(self.queue.device)
         self.delay = saved["delay"].to(self.delay.device)
 
 

@@ -12,6 +12,13 @@ interaction slots), in slot order; the interaction keeps the K nearest learners 
 indices `neighbours` [B, n, K] into the learner slots. A group with at most K slots is passed as
 it is, so K >= n gives exactly the observations of K = 0 (all): the per-sample cost stops
 growing with n once n > K.
+
+Command memory (`commands`, c > 0): a robot's own last c commands, newest first, as the unit
+direction of each one's force (`spsp_sim.tasks.command_directions`; zero for the no-op and
+where no command was sent yet this episode). With a command delay the commands still in flight
+decide the next motion, so positions and velocities alone are not Markov; a robot knows what
+it published, so it can be given them. The training env keeps them in its command queue
+(`spsp_sim.latency.CommandQueue`), a policy node remembers its own (`spsp_policy.deployment`).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from torch import Tensor
 
 from spsp_sim import constants as C
 from spsp_sim.state import SwarmState
+from spsp_sim.tasks import command_directions
 
 
 @dataclass
@@ -39,10 +47,17 @@ class Observation:
     adjacency: Tensor  # [B, n, S] bool, interaction slot s holds a learner within D_I
     neighbours: Tensor  # [B, n, S] long, the learner slot of interaction slot s
     agent_mask: Tensor  # [B, n] bool, learner slots that hold an agent
+    # [B, n, 2c] the direction of each learner's last c commands, newest first (x, y each);
+    # [B, n, 0] without command memory (None: filled so)
+    commands: Tensor = None  # type: ignore[assignment]
 
     # S = n (every learner; K = 0 or K >= n): slot s is learner s, `adjacency` is the [B, n, n]
     # matrix of learners within D_I (self included) and `neighbours` the identity; S = K < n:
     # the K nearest learners within D_I, self included, in slot order.
+
+    def __post_init__(self) -> None:
+        if self.commands is None:
+            self.commands = self.self_state.new_zeros(*self.self_state.shape[:-1], 0)
 
     @property
     def dense(self) -> bool:
@@ -116,9 +131,12 @@ def build_observations(
     observation_radius: float = C.OBSERVATION_RADIUS,
     interaction_radius: float = C.INTERACTION_RADIUS,
     neighbours_k: int | None = C.NEIGHBOURS_ALL,
+    commands: Tensor | None = None,
 ) -> Observation:
     """Observations of every learner slot of every environment; `neighbours_k`: K of the
-    topological neighbourhoods (0: every entity in range, see the module docstring)."""
+    topological neighbourhoods (0: every entity in range, see the module docstring);
+    `commands` [B, n, c]: each learner's last c actions, newest first (NO_COMMAND: none sent),
+    for the command memory (None: none, c = 0)."""
     k = slot_limit(neighbours_k)
     n = state.num_learners
     pos, vel = state.pos[:, :n], state.vel[:, :n]
@@ -157,6 +175,7 @@ def build_observations(
     )  # fmt: skip
 
     return Observation(
+        commands=command_features(commands, exists, dtype),
         self_state=self_state,
         homogeneous=homogeneous,
         homogeneous_mask=homogeneous_mask,
@@ -168,3 +187,16 @@ def build_observations(
         neighbours=neighbours,
         agent_mask=exists.clone(),  # not a view: resets write state.exists in place
     )
+
+
+def command_features(commands: Tensor | None, exists: Tensor, dtype: torch.dtype) -> Tensor:
+    """[B, n, 2c] the command memory's features of `commands` [B, n, c] (newest first): each
+    command's force direction, zero in slots that hold no agent, as the own state is."""
+    if commands is None:
+        return exists.new_zeros(*exists.shape, 0, dtype=dtype)
+    if commands.shape[:2] != exists.shape:
+        raise ValueError(
+            f"commands of shape {tuple(commands.shape)} for {tuple(exists.shape)} learner slots"
+        )
+    directions = command_directions(commands, dtype) * exists[..., None, None]
+    return directions.flatten(-2)

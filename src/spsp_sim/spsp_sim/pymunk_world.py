@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from spsp_sim import constants as C
+from spsp_sim.latency import CommandQueue
 from spsp_sim.observations import Observation, build_observations
 from spsp_sim.physics import next_velocity
 from spsp_sim.state import SwarmState
@@ -27,14 +28,23 @@ _WALL_THICKNESS = 0.5  # m, static boxes outside the arena
 
 
 class PymunkSwarmWorld:
-    """A single environment of `task`, integrated by pymunk; `neighbours_k` as in
-    `BatchedSwarmEnv`."""
+    """A single environment of `task`, integrated by pymunk; `neighbours_k` and
+    `command_memory` as in `BatchedSwarmEnv`."""
 
-    def __init__(self, task: Task, seed: int = 0, neighbours_k: int = C.NEIGHBOURS_ALL) -> None:
+    def __init__(
+        self,
+        task: Task,
+        seed: int = 0,
+        neighbours_k: int = C.NEIGHBOURS_ALL,
+        command_memory: int = 0,
+    ) -> None:
+        if command_memory < 0:
+            raise ValueError(f"command_memory must be >= 0, got {command_memory}")
         self.task = task
-        self.neighbours_k = neighbours_k
+        self.neighbours_k, self.command_memory = neighbours_k, command_memory
         self.generator = torch.Generator().manual_seed(seed)
         self.state: SwarmState
+        self.commands: CommandQueue | None = None
         self.reset()
 
     # --- state <-> pymunk ------------------------------------------------------------------
@@ -97,10 +107,16 @@ class PymunkSwarmWorld:
         self.success = self.done = False
         self.step_reward = 0.0
         self._build_space()
+        if self.command_memory:  # the episode's learners have sent nothing yet
+            n = self.state.num_learners
+            self.commands = CommandQueue(1, self.command_memory, n, self.state.pos.device)
         return self.observe()
 
     def observe(self) -> Observation:
-        return build_observations(self.state, neighbours_k=self.neighbours_k)
+        commands = None
+        if self.commands is not None:
+            commands = self.commands.recent(self.command_memory)
+        return build_observations(self.state, neighbours_k=self.neighbours_k, commands=commands)
 
     def remove_agent(self, i: int) -> None:
         """Agent slot `i` leaves the world (a robot that dropped out)."""
@@ -122,12 +138,15 @@ class PymunkSwarmWorld:
 
         actions: [n] discrete action indices of the learner slots; -1 marks a slot whose force
         comes from `forces` [n, 2] instead (a continuous command, or zero for a robot whose
-        command did not arrive).
+        command did not arrive); the command memory holds NO_COMMAND for such a slot, which no
+        discrete action commanded.
         """
         actions = actions.reshape(-1).long()
         n = self.state.num_learners
         forces_all = self.task.action_forces(self.state, actions.clamp_min(0).reshape(1, -1))[0]
         custom = actions < 0
+        if self.commands is not None:
+            self.commands.push(torch.where(custom, C.NO_COMMAND, actions).reshape(1, -1))
         if custom.any():
             given = forces if forces is not None else torch.zeros(n, 2)
             given = torch.where(self.state.moving[0, :n, None], given.reshape(n, 2), 0.0)

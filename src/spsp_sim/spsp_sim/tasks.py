@@ -61,6 +61,23 @@ class StepOutcome:
     caught: Tensor  # [B, N - n] bool, scripted agents caught during this step
 
 
+def action_table(dtype: torch.dtype, device: torch.device | str) -> Tensor:
+    """[A, 2] the unit force of each discrete action (zero for the no-op), as every task maps
+    its actions to forces: the learner's acceleration times its row."""
+    return torch.tensor(C.ACTION_DIRECTIONS, dtype=dtype, device=device)
+
+
+def command_directions(commands: Tensor, dtype: torch.dtype = torch.float32) -> Tensor:
+    """[..., 2] the direction of each command's force (`action_table`'s row over its length):
+    what a robot's command memory holds of it. Zero for the no-op and for NO_COMMAND (no
+    command sent yet)."""
+    table = action_table(torch.float64, commands.device)
+    length = table.norm(dim=-1, keepdim=True)
+    unit = torch.where(length > 0, table / length.clamp_min(1e-12), 0.0).to(dtype)
+    sent = commands != C.NO_COMMAND
+    return torch.where(sent[..., None], unit[commands.long().clamp_min(0)], 0.0)
+
+
 def mean_learner_reward(state: SwarmState, reward: Tensor) -> Tensor:
     """[B] the mean reward over the learners present (the paper's per-step reward): the one
     definition the batched env, the pymunk world, the sim node and the bridge report."""
@@ -139,7 +156,7 @@ class Task(ABC):
     def learner_forces(self, state: SwarmState, actions: Tensor) -> Tensor:
         """[B, n, 2] forces of the learners' discrete actions [B, n] (zero where not moving)."""
         self.check_actions(state, actions)
-        table = torch.tensor(C.ACTION_DIRECTIONS, dtype=state.pos.dtype, device=state.pos.device)
+        table = action_table(state.pos.dtype, state.pos.device)
         n = state.num_learners
         learner = table[actions.long()] * state.accel[:, :n, None]
         return torch.where(state.moving[:, :n, None], learner, 0.0)

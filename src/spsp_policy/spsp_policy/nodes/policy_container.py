@@ -163,6 +163,8 @@ class PolicyContainer(Node):
         swap = self.weights.take()
         if swap is not None:
             self.swap_policy(msg.tick, swap)
+        for robot in acting:  # a tick in progress finished, an old episode's commands forgotten
+            robot.dispatch(robot.exchange.prepare(msg.episode))
         state, slot_ids = assemble_state(reports, self.landmarks, self.batch_role)
         perceptions = self.batch.perceive(state, slot_ids)
         perceived = {r.robot_id: perceptions[r.robot_id] for r in acting

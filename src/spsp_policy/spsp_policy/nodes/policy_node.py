@@ -12,6 +12,10 @@ round, with a throttled warning; the node never waits longer than that per round
 itself (inbox, rounds, deadlines) is `spsp_policy.exchange.Exchange`, without ROS: this node
 converts the messages to and from its plain values and wires it to topics and a timer.
 
+A policy with command memory (`NetworkConfig.command_memory`, spsp-rt's) also observes the
+robot's own last commands: the node remembers each action it publishes, newest first, and
+forgets them when the states' `episode` changes (`spsp_policy.deployment.CommandMemory`).
+
 Before the first tick it reports ready (a tick-0 command) once it hears every other robot's
 semantic topic, so that a lockstep run starts with the whole swarm connected.
 
@@ -368,7 +372,7 @@ class PolicyNode(Node):
         swap = self.weights.take() if self.weights is not None else None
         if swap is not None:
             self.swap_policy(msg.tick, swap)
-        self.dispatch(self.exchange.start(msg.tick, state, slot_ids))
+        self.dispatch(self.exchange.start(msg.tick, state, slot_ids, msg.episode))
 
     def swap_policy(self, tick: int, swap: PolicySwap) -> None:
         """Run the new policy from `tick` on. A tick still in progress (real time: newer

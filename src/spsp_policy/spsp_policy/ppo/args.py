@@ -107,6 +107,13 @@ class Args:
         "and interacts with its K nearest agents, itself included (0: all in range, the "
         "paper's); saved in the policy file, which evaluation and deployment read it from",
     )
+    command_memory: int = arg(
+        0,
+        "command memory: each agent also observes its own last C commands (the force "
+        "direction of each, newest first; none before its first), which a command delay "
+        "leaves in flight (0: none, the paper's; spsp-rt: 2, fixed by the method); saved in "
+        "the policy file, which evaluation and deployment read it from",
+    )
     init_from: str | None = arg(None, "policy file to start from (curriculum by model reload)")
     run_dir: str = arg("runs/default", "where checkpoints, TensorBoard logs and the policy go")
     checkpoint_every: int = arg(

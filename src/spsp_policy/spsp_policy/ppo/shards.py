@@ -69,6 +69,7 @@ class Shard:
         device,
         latency: LatencyConfig | None = None,
         neighbours_k: int = C.NEIGHBOURS_ALL,
+        command_memory: int = 0,
     ) -> Shard:
         sampler = None
         env_seed = seed
@@ -83,6 +84,7 @@ class Shard:
             seed=env_seed,
             latency=latency,
             neighbours_k=neighbours_k,
+            command_memory=command_memory,
         )
         next_obs = env.reset()
         size, n = env.num_envs, env.state.num_learners
@@ -93,6 +95,8 @@ class Shard:
     def state(self) -> dict[str, Any]:
         """The checkpoint's record of this shard, on the CPU (rank 0 writes every shard)."""
         latency = {} if self.env.latency is None else {"latency": self.env.latency.state_dict()}
+        if self.env.latency is None and self.env.commands is not None:  # else in the latency's
+            latency["commands"] = self.env.commands.queue.cpu()
         return {
             **latency,
             "env_state": {k: v.cpu() for k, v in self.env.state.tensors().items()},
@@ -119,6 +123,8 @@ class Shard:
         self.discounted = state["discounted"].to(device)
         if self.env.latency is not None:  # before observe: it draws the same noise again
             self.env.latency.load_state_dict(state["latency"])
+        elif self.env.commands is not None:  # the command memory's last commands
+            self.env.commands.queue = state["commands"].to(device)
         self.next_obs = self.env.observe()
 
 

@@ -85,6 +85,7 @@ class Trainer:
             hidden=args.hidden,
             num_actions=self.task.num_actions,
             neighbours_k=args.neighbours_k,
+            command_memory=args.command_memory,
         )
         self.net = build_network(config).to(self.device)
         self.init_record: dict[str, Any] | None = None
@@ -94,6 +95,7 @@ class Trainer:
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
         k = self.net.config.neighbours_k  # the method's own K (spsp-rt) or --neighbours-k
+        memory = self.net.config.command_memory  # the method's (spsp-rt) or --command-memory
         self.shards = [
             Shard.make(
                 self.task,
@@ -104,6 +106,7 @@ class Trainer:
                 self.device,
                 args.latency(),
                 k,
+                memory,
             )
             for s in local_shards(args.shards, self.dist)
         ]
@@ -409,25 +412,37 @@ def main(argv: list[str] | None = None) -> None:
 def load_weights_into(net: SwarmPolicy, loaded: SwarmPolicy, source: str) -> None:
     """`loaded`'s weights into `net` (--init-from): the same network, but for K (which sets no
     parameter: a policy trained with all neighbours may start a K run, spsp-skip's may start
-    spsp-rt's) and for the zero-force action (`--noop-action`) that `net` may add after the four
-    moves. The new action's actor row keeps its initial, near-zero weights, so the policy starts
-    as `loaded`'s with a fifth choice it has yet to learn to use."""
+    spsp-rt's), for the zero-force action (`--noop-action`) that `net` may add after the four
+    moves, and for a longer command memory (`--command-memory`, spsp-rt's 2 from spsp-skip's
+    none). The new action's actor row keeps its initial, near-zero weights, so the policy starts
+    as `loaded`'s with a fifth choice it has yet to learn to use; the weights of the commands
+    `loaded` did not remember start at zero, so the policy starts as `loaded`'s exactly (the
+    same logits, whatever the commands), and learns to read them."""
+    memory = net.config.command_memory
     config = replace(loaded.config, neighbours_k=net.config.neighbours_k)
     if type(loaded) is type(net):  # a variant of the same network: its settings decide below
         config = replace(config, method=net.config.method)
     grows = config.num_actions == C.NUM_ACTIONS and net.config.num_actions > C.NUM_ACTIONS
-    if replace(config, num_actions=net.config.num_actions) != net.config or (
-        config.num_actions != net.config.num_actions and not grows
+    remembers = config.command_memory <= memory
+    if (
+        replace(config, num_actions=net.config.num_actions, command_memory=memory) != net.config
+        or (config.num_actions != net.config.num_actions and not grows)
+        or not remembers
     ):
         raise ValueError(
             f"--init-from {source}: its network {loaded.config} differs from this run's "
             f"{net.config}"
         )
     state = loaded.state_dict()
+    mine = net.state_dict()
     if grows:
-        mine = net.state_dict()
         for name in ("actor.weight", "actor.bias"):
             grown = mine[name].clone()
             grown[: C.NUM_ACTIONS] = state[name]
             state[name] = grown
+    for name in net.command_weights():  # the older commands' columns, newest first: zero
+        grown = torch.zeros_like(mine[name])
+        if name in state:
+            grown[:, : state[name].shape[1]] = state[name]
+        state[name] = grown
     net.load_state_dict(state)
