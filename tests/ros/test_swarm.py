@@ -36,11 +36,23 @@ def executable(package: str, name: str) -> str:
     return str(Path(get_package_prefix(package)) / "lib" / package / name)
 
 
-def policy_file(tmp_path: Path, method: str) -> Path:
-    """An untrained policy of `method` (spsp-rt: with its K and command memory)."""
+# the test policies by name: a method, or one with command memory the method has not. An
+# untrained SPSP takes one action whatever it sees, its remembered commands included; an
+# untrained TRANSFER's actions turn on them (the parity test checks that they do)
+POLICIES = {
+    "spsp": ("spsp", {}),
+    "transfer": ("transfer", {}),
+    "spsp-rt": ("spsp-rt", {}),  # K = 8, command memory 2
+    "transfer-memory": ("transfer", {"command_memory": 2}),
+}
+
+
+def policy_file(tmp_path: Path, name: str) -> Path:
+    """An untrained policy of POLICIES (a method's name: that method's)."""
+    method, fields = POLICIES.get(name, (name, {}))
     torch.manual_seed(5)
-    net = build_network(NetworkConfig.for_method(method, hidden=32))
-    return save_policy(tmp_path / f"{method}.safetensors", net, {"task": {"name": "food"}})
+    net = build_network(NetworkConfig.for_method(method, hidden=32, **fields))
+    return save_policy(tmp_path / f"{name}.safetensors", net, {"task": {"name": "food"}})
 
 
 class Swarm:
@@ -176,33 +188,48 @@ class Swarm:
         return dict(actions), states
 
 
-def reference_actions(weights: Path, seed: int, ticks: int) -> dict[int, dict[int, int]]:
-    """The same pymunk world and policy, every robot computed in this process. With command
-    memory each robot's remembered commands are checked against the world's last actions."""
+def reference_actions(
+    weights: Path, seed: int, ticks: int, episodes: int = 1
+) -> tuple[dict[int, dict[int, int]], int]:
+    """The same pymunk world and policy over `episodes` episodes of at most `ticks` ticks, every
+    robot computed in this process, ticks numbered as the sim does (an episode's terminal
+    states take a tick that no command answers); and how many robot-ticks' actions the robots'
+    remembered commands decided (robots that forgot them would differ there). Each robot's
+    remembered commands are checked against the world's last actions."""
     net, _ = load_policy(weights)
     memory = net.config.command_memory
     world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=seed, command_memory=memory)
     brains = {i: RobotBrain(net, i, C.ROLE_SHEEP) for i in range(ROBOTS)}
     from builtin_interfaces.msg import Time
 
-    out = {}
-    for tick in range(1, ticks + 1):
-        reports = reports_from_message(states_message(world.state, tick, Time()))
-        landmarks = _landmarks(world)
-        state, slot_ids = assemble_state(reports, landmarks, C.ROLE_SHEEP)
-        if memory:
-            remembered = world.observe().commands
-            for i, brain in brains.items():
-                slot = slot_ids.index(i)
-                seen = brain.perceive(state, slot_ids).observation.commands[0, slot]
-                assert torch.equal(seen, remembered[0, slot]), (tick, i)
-            assert tick == 1 or remembered.any()
-        actions = swarm_rollout_actions(brains, state, slot_ids, episode=1)
-        out[tick] = actions
-        world.step(torch.tensor([actions[i] for i in range(ROBOTS)]))
-        if world.done:
-            break
-    return out
+    out, decided, tick = {}, 0, 0
+    for episode in range(1, episodes + 1):
+        for step in range(ticks):
+            tick += 1
+            reports = reports_from_message(states_message(world.state, tick, Time(), episode))
+            landmarks = _landmarks(world)
+            state, slot_ids = assemble_state(reports, landmarks, C.ROLE_SHEEP)
+            if memory:
+                remembered = world.observe().commands
+                for i, brain in brains.items():
+                    slot = slot_ids.index(i)
+                    brain.memory.begin(episode)
+                    seen = brain.perceive(state, slot_ids).observation.commands[0, slot]
+                    assert torch.equal(seen, remembered[0, slot]), (tick, i)
+                assert remembered.any() == (step > 0)
+                forgetful = {i: RobotBrain(net, i, C.ROLE_SHEEP) for i in range(ROBOTS)}
+                without = swarm_rollout_actions(forgetful, state, slot_ids)
+            actions = swarm_rollout_actions(brains, state, slot_ids, episode)
+            if memory:
+                decided += sum(actions[i] != without[i] for i in actions)
+            out[tick] = actions
+            world.step(torch.tensor([actions[i] for i in range(ROBOTS)]))
+            if world.done:
+                break
+        assert world.done
+        tick += 1  # the terminal states
+        world.reset()
+    return out, decided
 
 
 def _landmarks(world: PymunkSwarmWorld):
@@ -218,23 +245,27 @@ def _landmarks(world: PymunkSwarmWorld):
 
 
 @pytest.mark.parametrize("processes", [None, 1, 2], ids=["P=N", "P=1", "P=2"])
-@pytest.mark.parametrize("method", ["spsp", "transfer", "spsp-rt"])
+@pytest.mark.parametrize("policy", list(POLICIES))
 def test_lockstep_swarm_matches_in_process_rollout(
-    ros_env, tmp_path: Path, method: str, processes: int | None
+    ros_env, tmp_path: Path, policy: str, processes: int | None
 ) -> None:
     """Tick by tick the actions of the robots computed alone: one process per robot (P = N),
-    all in one policy_container (batched), or split over two. spsp-rt remembers its last two
-    commands: the nodes' memories give the in-process rollout's actions too."""
-    weights = policy_file(tmp_path, method)
-    swarm = Swarm(ros_env, weights, seed=3, episodes=1, command_timeout_s=30.0,
+    all in one policy_container (batched), or split over two. spsp-rt and transfer-memory
+    remember their last two commands, over two episodes: the nodes' memories give the
+    in-process rollout's actions too, where transfer-memory's commands decide some of them."""
+    weights = policy_file(tmp_path, policy)
+    # with command memory a second episode: its robots start with none remembered
+    episodes = 2 if load_policy(weights)[0].config.command_memory else 1
+    swarm = Swarm(ros_env, weights, seed=3, episodes=episodes, command_timeout_s=30.0,
                   processes=processes)  # fmt: skip
     try:
         log = swarm.wait_sim(timeout=240)
     finally:
         actions, _ = swarm.stop()
-    assert "episode 1:" in log, log
-    expected = reference_actions(weights, seed=3, ticks=C.MAX_EPISODE_STEPS)
+    assert f"episode {episodes}:" in log, log
+    expected, decided = reference_actions(weights, 3, C.MAX_EPISODE_STEPS, episodes)
     assert len(expected) >= 10
+    assert decided > 0 or policy != "transfer-memory"
     assert sorted(actions) == sorted(expected)
     for tick, per_robot in expected.items():
         assert actions[tick] == per_robot, f"tick {tick}"

@@ -171,11 +171,16 @@ def test_init_from_a_policy_without_memory_gives_its_logits(method: str) -> None
         assert torch.equal(want.logits, got.logits) and torch.equal(want.value, got.value)
         with pytest.raises(ValueError, match="differs from this run's"):
             load_weights_into(source, grown, "longer.safetensors")
-    # a trained column is read: the commands matter once their weights are not zero
+    # every layer that reads the commands is used: each one's weights alone move the logits
+    obs = build_observations(state, commands=commands[..., :3])
     with torch.no_grad():
-        grown.state_dict()[grown.command_weights()[0]].normal_()
-        moved = grown(build_observations(state, commands=commands[..., :3])).logits
-    assert not torch.equal(moved, got.logits)
+        for name in grown.command_weights():
+            grown.get_parameter(name).zero_()
+        blind = grown(obs).logits
+        for name in grown.command_weights():
+            grown.get_parameter(name).normal_()
+            assert not torch.equal(grown(obs).logits, blind), name
+            grown.get_parameter(name).zero_()
 
 
 def test_networks_refuse_observations_of_another_memory_and_configs_without_a_self_encoder(
@@ -216,13 +221,15 @@ def test_the_policy_file_and_training_carry_c(tmp_path: Path) -> None:
         assert len(run_episodes(net.eval(), spec)) == 2
 
 
-def test_robots_remember_what_they_published_as_the_env_does() -> None:
+@pytest.mark.parametrize("method", ["spsp-rt", "transfer"])
+def test_robots_remember_what_they_published_as_the_env_does(method: str) -> None:
     """In lockstep without delay a robot's remembered commands are the env's last actions: the
-    brains' observations (alone and batched) are the env's, a new episode forgets them, and a
-    new policy's brain goes on with them."""
+    brains' observations (alone and batched) are the env's, and so are their actions; a new
+    episode forgets them, and a new policy's brain goes on with them."""
     torch.manual_seed(4)
     n, c = 4, 2
-    net = build_network(NetworkConfig.for_method("spsp-rt", hidden=32, num_actions=5)).eval()
+    config = NetworkConfig.for_method(method, hidden=32, num_actions=5, command_memory=c)
+    net = build_network(config).eval()
     task = FoodCollection(n, noop_action=True)
     env = BatchedSwarmEnv(task, num_envs=1, seed=6, command_memory=c, neighbours_k=8)
     slot_ids = list(range(10, 10 + n))

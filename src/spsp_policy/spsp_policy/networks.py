@@ -12,8 +12,8 @@ per group and K interaction slots (`spsp_sim.observations`), and the batched int
 the K neighbours' vectors instead of attending over all n: O(n K) per sample, not O(n^2).
 
 With command memory (`NetworkConfig.command_memory` = c) the robot's own last c commands
-(`Observation.commands`, 2c numbers) enter beside its own state, in the first layer of its own
-state's encoder (`own_embedding`).
+(`Observation.commands`, 2c numbers) enter beside its own state, in the layers that read it
+(`own_embedding`): SPSP's HGAT embedding and output layer, TRANSFER's agent encoder.
 
 SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three rounds of
 inter-agent attention with shared weights. One set of weights serves every agent and every
@@ -49,7 +49,8 @@ def gather_rows(x: Tensor, index: Tensor) -> Tensor:
     return flat.view(batch, rows, slots, x.shape[-1])
 
 
-COMMAND_LAYERS = ("embed_commands", "command_encoder")  # SPSP's HGATs', TRANSFER's
+# the layers that read the commands: SPSP's HGATs' two (embedding, output), TRANSFER's one
+COMMAND_LAYERS = ("embed_commands", "out_commands", "command_encoder")
 
 
 def check_commands(obs: Observation, command_memory: int) -> None:
@@ -162,8 +163,11 @@ class HeterogeneousGAT(nn.Module):
     features, stayed at 0% success for 3.2M steps while TRANSFER (which embeds entities first)
     solved the task.
 
-    `command_memory` c: the agent's last c commands (2c numbers) enter its embedding beside its
-    own state (`own_embedding`); it needs `embed`, as the raw query shares W with the entities.
+    `command_memory` c: the agent's last c commands (2c numbers) go wherever its own state goes:
+    into its embedding, the GATs' query (`own_embedding`; it needs `embed`, as the raw query
+    shares W with the entities), and into the output FC([h_e, own state, commands]), the layer
+    through which the own state reaches h_o (the query's share of a score is the same for every
+    entity, so it moves the attention little).
     """
 
     def __init__(self, hidden: int, embed: bool = True, command_memory: int = 0) -> None:
@@ -186,6 +190,10 @@ class HeterogeneousGAT(nn.Module):
         self.individual = nn.ModuleList(GraphAttention(node, hidden) for _ in C.GROUPS)
         self.group_score = nn.Linear(hidden, 1)
         self.out = nn.Linear(hidden + C.SELF_FEATURES, hidden)
+        # the output layer's columns for the commands, beside the own state's (own_embedding)
+        self.out_commands = (
+            nn.Linear(2 * command_memory, hidden, bias=False) if command_memory else None
+        )
 
     def forward(self, obs: Observation) -> Tensor:
         """-> [B, n, hidden]."""
@@ -208,7 +216,14 @@ class HeterogeneousGAT(nn.Module):
         h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
         beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
         h_e = (beta.unsqueeze(-2) @ h).squeeze(-2)
-        return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
+        return self._output(h_e, obs)
+
+    def _output(self, h_e: Tensor, obs: Observation) -> Tensor:
+        """ReLU(FC([h_e, own state])), the commands beside the own state (`own_embedding`)."""
+        pre = self.out(torch.cat([h_e, obs.self_state], dim=-1))
+        if self.out_commands is not None:
+            pre = pre + self.out_commands(obs.commands)
+        return F.relu(pre)
 
     def _forward_fused(self, obs: Observation, query: Tensor) -> Tensor:
         """`forward` with the fused entity attention, and the group-level attention as a sum of
@@ -229,7 +244,7 @@ class HeterogeneousGAT(nn.Module):
             h_e = beta[..., 0, None] * h_m[0]
             for m in range(1, len(h_m)):
                 h_e = h_e + beta[..., m, None] * h_m[m]
-        return F.relu(self.out(torch.cat([h_e, obs.self_state], dim=-1)))
+        return self._output(h_e, obs)
 
 
 def entity_sequence(obs: Observation) -> tuple[Tensor, Tensor]:
@@ -358,8 +373,8 @@ class SwarmPolicy(nn.Module):
 
     def command_weights(self) -> list[str]:
         """The state-dict names of the weights that read the remembered commands (the command
-        columns of `own_embedding`'s first layers), for growing a policy's command memory
-        (`--init-from`)."""
+        columns of the layers that read the own state, COMMAND_LAYERS), for growing a policy's
+        command memory (`--init-from`)."""
         return [
             f"{name}.weight"
             for name, module in self.named_modules()
