@@ -142,7 +142,9 @@ LATENCY = ("--delay-ticks", "0", "2", "--drop-vectors", "0.1", "--pose-noise", "
 LATENCY_UPDATES = 120
 # So the runs after them train for delays up to one tick, what a 10 Hz robot has: the first
 # is lever 3's control, the same fine-tuning as the lever 2 run but for the range, and twice
-# as long (snapshots every 60 updates): does more training alone close the gap?
+# as long (snapshots every 60 updates): does more training alone close the gap? Lever 3: the
+# same with the robot's last two commands in its observation (command memory; the commands
+# still in flight are what makes a delayed step non-Markov).
 LATENCY_1 = ("--delay-ticks", "0", "1", "--drop-vectors", "0.1", "--pose-noise", "0.005")
 
 
@@ -154,6 +156,9 @@ def latency_ablations() -> list[Run]:
         Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
             LATENCY_UPDATES, init=init),
         Run(f"latency1-{VARIANT}-food-6", (*food(VARIANT, 6), *LATENCY_1), 2 * LATENCY_UPDATES,
+            init=init),
+        Run(f"latency1-memory-{VARIANT}-food-6",
+            (*food(VARIANT, 6), *LATENCY_1, "--command-memory", "2"), 2 * LATENCY_UPDATES,
             init=init),
         *rt_curriculum(),
     ]  # fmt: skip
