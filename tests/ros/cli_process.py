@@ -12,7 +12,8 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import IO
 
@@ -111,3 +112,16 @@ def ros2(
     return subprocess.run(
         [str(ROS2), *args], env=env, input=stdin, capture_output=True, text=True, timeout=timeout
     )
+
+
+AT_ONCE = 4  # `ros2_each`'s commands in flight: each mostly waits on its own discovery
+
+
+def ros2_each(
+    env: dict[str, str], commands: Sequence[Sequence[str]], timeout: float = STEP_TIMEOUT_S
+) -> list[subprocess.CompletedProcess]:
+    """Independent `ros2` commands (each its own process and participant), AT_ONCE at a time,
+    their results in the order given: a test repeating a verb N times waits N / AT_ONCE
+    discoveries instead of N."""
+    with ThreadPoolExecutor(AT_ONCE) as pool:
+        return list(pool.map(lambda args: ros2(env, *args, timeout=timeout), commands))

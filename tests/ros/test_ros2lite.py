@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from cli_process import ROOT, ROS2, STEP_TIMEOUT_S, Process, ros2
+from cli_process import ROOT, ROS2, STEP_TIMEOUT_S, Process, ros2, ros2_each
 from msg_samples import message_to_dict, sample_message, spsp_message_types
 from ros2lite import graph
 from ros2lite.yaml_format import echo_text, message_to_yaml
@@ -142,9 +142,11 @@ def test_echo_once_on_a_transient_local_topic_returns_every_time(
     topic = "/ros2lite_test/semantic"
     peer(spawn, "latched", topic)
     expected = message_to_dict(sample_message(SemanticVector))
-    for i in range(TRIES):
-        typed = ("spsp_msgs/msg/SemanticVector",) if i % 2 else ()  # both ways of asking
-        done = ros2(ros_env, "topic", "echo", "--once", topic, *typed, timeout=30)
+    typed = ("spsp_msgs/msg/SemanticVector",)  # both ways of asking: with and without a type
+    commands = [
+        ("topic", "echo", "--once", topic, *(typed if i % 2 else ())) for i in range(TRIES)
+    ]
+    for i, done in enumerate(ros2_each(ros_env, commands, timeout=30)):
         assert done.returncode == 0, (i, done.stderr)
         assert done.stdout.endswith("\n---\n"), (i, done.stdout)  # no warning line first
         assert done.stdout.count("---\n") == 1
@@ -214,8 +216,7 @@ def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
                   str(weights), "--episodes", "0", "--mode", "realtime")  # fmt: skip
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
     expected = swarm_topics(6)
-    for i in range(TRIES):
-        done = ros2(ros_env, "topic", "list", timeout=30)
+    for i, done in enumerate(ros2_each(ros_env, [("topic", "list")] * TRIES, timeout=30)):
         assert done.returncode == 0, done.stderr
         missing = expected - set(done.stdout.split())
         assert not missing, f"listing {i + 1} of {TRIES} missed {sorted(missing)}"
