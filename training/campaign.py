@@ -164,15 +164,16 @@ def latency_ablations() -> list[Run]:
     ]  # fmt: skip
 
 
-# The deployment method's food curriculum (issue 33): spsp-rt (spsp-skip on K = 8 nearest)
-# under the same latency, from the n = 6 latency run on to 12 -> 18 -> 24 -> 48; with K = 8 a
-# sample costs about the same at every n, so the budgets need not shrink as n grows.
+# The deployment method's food curriculum (issue 33): spsp-rt (spsp-skip on K = 8 nearest, with
+# a command memory of 2) under delays up to a tick, from lever 3's n = 6 run on to 12 -> 18 ->
+# 24 -> 48; with K = 8 a sample costs about the same at every n, so the budgets need not shrink
+# as n grows.
 RT = "spsp-rt"
 RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
 
 
 def rt_curriculum() -> list[Run]:
-    runs, before = [], f"latency-{VARIANT}-food-6"
+    runs, before = [], f"latency1-memory-{VARIANT}-food-6"
     for n, updates in RT_UPDATES.items():
         runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before,
                         ship_as=SAME))  # fmt: skip
