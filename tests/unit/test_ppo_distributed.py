@@ -33,6 +33,9 @@ from spsp_policy.ppo.shards import (
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.tasks import make_task
 
+# one worker runs the whole file under `pytest -n`: its tests share module fixtures (two-rank runs)
+pytestmark = pytest.mark.xdist_group("test_ppo_distributed")
+
 TINY = Args(
     method="transfer", task="food", n_agents=2, hidden=16, num_envs=4, num_steps=8,
     num_minibatches=2, update_epochs=2, total_env_steps=2 * 4 * 8, progress=False,

@@ -16,6 +16,9 @@ from pathlib import Path
 
 import pytest
 
+# one worker runs the whole file under `pytest -n`: its tests share one copy of the workspace
+pytestmark = pytest.mark.xdist_group("test_bootstrap")
+
 ROOT = Path(__file__).resolve().parents[2]
 VENV = Path(os.environ.get("VIRTUAL_ENV", ROOT / ".venv"))
 
