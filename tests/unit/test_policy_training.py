@@ -35,6 +35,7 @@ def mean_episode_reward(net, seed: int = 7) -> float:
     return sum(e.reward for e in episodes) / len(episodes)
 
 
+@pytest.mark.slow  # a real training, some 15 s
 def test_short_training_beats_a_random_policy(tmp_path: Path) -> None:
     # one sheep, one food: learnable in a few dozen updates
     args = replace(

@@ -88,6 +88,7 @@ def assert_same_run(got: dict, expected: dict) -> None:
 
 
 # (a) ------------------------------------------------------------------------------------------
+@pytest.mark.slow  # two torchrun ranks: process start-up, gloo
 def test_two_ranks_train_what_one_rank_does(tmp_path: Path) -> None:
     """TRANSFER on wolves: 2 shards on 2 ranks (torchrun) = the same 2 shards on 1 rank."""
     args = replace(TINY, task="wolves", shards=2)
@@ -106,6 +107,7 @@ def spsp_two_ranks(tmp_path_factory: pytest.TempPathFactory) -> tuple[Args, Path
     return args, root / "two"
 
 
+@pytest.mark.slow  # two torchrun ranks: process start-up, gloo
 def test_two_ranks_train_what_one_rank_does_spsp(spsp_two_ranks, tmp_path: Path) -> None:
     """With the semantic loss: its noise and its L1 and KL counts are global too. shards=0
     took one per rank, so the 1-rank run names the 2 shards."""
@@ -117,6 +119,7 @@ def test_two_ranks_train_what_one_rank_does_spsp(spsp_two_ranks, tmp_path: Path)
 
 
 # (b) ------------------------------------------------------------------------------------------
+@pytest.mark.slow  # two torchrun ranks: process start-up, gloo
 def test_a_two_rank_checkpoint_resumes_on_one_rank(spsp_two_ranks, tmp_path: Path) -> None:
     """Update 3 on 1 rank (--resume, in this process) = update 3 on 2 ranks (the launcher)."""
     _, two = spsp_two_ranks
