@@ -15,6 +15,7 @@ import rclpy
 from msg_samples import message_to_dict, sample_message, spsp_message_types
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from spin import spin
 
 QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -35,7 +36,7 @@ def publish() -> int:
         pub.publish(sample_message(cls))
     print("published", flush=True)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-        rclpy.spin(node)
+        spin(node)
     return 0
 
 

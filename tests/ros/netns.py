@@ -497,6 +497,7 @@ def record(path: Path, robots: int) -> None:
     progress as the base station saw it."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from spin import spin
 
     from spsp_msgs.msg import ForceCommand, RobotStateArray
     from spsp_ros import qos, topics
@@ -520,7 +521,7 @@ def record(path: Path, robots: int) -> None:
             node.create_subscription(ForceCommand, topic, on_command, qos.COMMAND)
         print(json.dumps({"ready": True}), flush=True)
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-            rclpy.spin(node)
+            spin(node)
     rclpy.try_shutdown()
 
 

@@ -9,6 +9,7 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from spin import spin
 
 from spsp_msgs.msg import ForceCommand, RobotStateArray
 from spsp_ros import topics
@@ -54,7 +55,7 @@ def main() -> None:
 
     node.create_timer(0.05, check_connected)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-        rclpy.spin(node)
+        spin(node)
     rclpy.try_shutdown()
 
 

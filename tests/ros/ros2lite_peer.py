@@ -22,6 +22,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from spin import spin
 from std_msgs.msg import String
 
 from spsp_msgs.msg import SemanticVector
@@ -100,7 +101,7 @@ def main() -> int:
             node, *sys.argv[2:]
         )
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-            rclpy.spin(node)
+            spin(node)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -62,7 +62,8 @@ for _ in range(2):
     )
 print("ready", flush=True)
 with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-    rclpy.spin(node)
+    while rclpy.ok():  # not rclpy.spin: it can lose a SIGINT (tests/ros/spin.py)
+        rclpy.spin_once(node, timeout_sec=0.1)
 """
 
 
