@@ -173,12 +173,32 @@ RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
 
 
 def rt_curriculum() -> list[Run]:
-    runs, before = [], f"latency1-memory-{VARIANT}-food-6"
-    for n, updates in RT_UPDATES.items():
-        runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before,
-                        ship_as=SAME))  # fmt: skip
+    # n = 12 from lever 3's n = 6 run reached 81.0% without delay and 78.6% with one tick at
+    # its budget (500 episodes), below the shipped spsp-skip-food-12's 100% without delay; that
+    # policy loaded as spsp-rt (K = 8, its command weights zero) keeps 96.7% without delay and
+    # has 0.7% with one: the n = 12 stage again from it, and the curriculum on from there.
+    runs = [
+        Run(
+            f"{RT}-food-12",
+            (*food(RT, 12), *LATENCY_1),
+            RT_UPDATES[12],
+            after=f"latency1-memory-{VARIANT}-food-6",
+        ),
+        Run(
+            f"{RT}-food-12-from12",
+            (*food(RT, 12), *LATENCY_1),
+            RT_UPDATES[12],
+            init=f"weights/{VARIANT}-food-12.safetensors",
+            ship_as=f"{RT}-food-12",
+        ),
+    ]
+    before = runs[-1].name
+    for n, updates in list(RT_UPDATES.items())[1:]:
+        runs.append(
+            Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before, ship_as=SAME)
+        )
         before = runs[-1].name
-    return runs
+    return runs  # fmt: skip
 
 
 # The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets
