@@ -10,13 +10,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from training_runs import straight_and_resumed
 
 from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.exchange import Command, Exchange
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import config_path, load_policy, save_policy
-from spsp_policy.ppo import Args, Trainer, parse_args, train
+from spsp_policy.ppo import Args, Trainer, parse_args
 from spsp_policy.ppo.train import load_weights_into
 from spsp_sim import constants as C
 from spsp_sim.batched_env import BatchedSwarmEnv
@@ -127,13 +128,9 @@ def test_training_with_command_memory_resumes_exactly(
     """The env's last commands are in the checkpoint (the latency's queue, or the env's own):
     stopped after an update mid-episode and resumed, the run is the uninterrupted one."""
     args = replace(TINY, shards=shards, delay_ticks=delay)
-    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    straight, resumed = straight_and_resumed(args, tmp_path)
     assert all(s.env.command_memory == 2 for s in straight.shards)
     assert any(s.next_obs.commands.any() for s in straight.shards)
-    train(replace(args, run_dir=str(tmp_path / "split"), stop_after_updates=1))
-    resumed = train(replace(args, run_dir=str(tmp_path / "split")))
-    for name, value in straight.net.state_dict().items():
-        assert torch.equal(value, resumed.net.state_dict()[name]), name
     for a, b in zip(straight.shards, resumed.shards, strict=True):
         assert torch.equal(a.env.commands.queue, b.env.commands.queue)
         assert torch.equal(a.next_obs.commands, b.next_obs.commands)

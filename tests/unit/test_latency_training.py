@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from training_runs import straight_and_resumed
 
 from spsp_policy.evaluate import EvalSpec, evaluate, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
@@ -54,12 +55,8 @@ def test_flags_parse_to_the_latency_fields() -> None:
 @pytest.mark.parametrize("shards", [1, 2])
 def test_training_with_latency_resumes_exactly(tmp_path: Path, shards: int) -> None:
     args = replace(LATENT, shards=shards)
-    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    straight, resumed = straight_and_resumed(args, tmp_path)
     assert all(shard.env.latency is not None for shard in straight.shards)
-    train(replace(args, run_dir=str(tmp_path / "split"), stop_after_updates=1))
-    resumed = train(replace(args, run_dir=str(tmp_path / "split")))
-    for name, value in straight.net.state_dict().items():
-        assert torch.equal(value, resumed.net.state_dict()[name]), name
     for a, b in zip(straight.shards, resumed.shards, strict=True):
         assert torch.equal(a.env.latency.queue, b.env.latency.queue)
         assert torch.equal(a.next_obs.adjacency, b.next_obs.adjacency)

@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 import torch
 from safetensors.torch import save_file
+from training_runs import straight_and_resumed
 
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
@@ -172,14 +173,9 @@ def test_curriculum_ramps_to_the_real_task_and_resumes_exactly(tmp_path: Path) -
         TINY, task="wolves", n_agents=2, total_env_steps=4 * 8 * 16, collision_penalty_start=0.0,
         prey_accel_start=0.2, curriculum_env_steps=2 * 8 * 16,
     )  # fmt: skip
-    straight = train(replace(args, run_dir=str(tmp_path / "straight")))
+    straight, _ = straight_and_resumed(args, tmp_path)
     ramp = [(h["collision_penalty"], h["prey_accel_scale"]) for h in straight.history]
     assert ramp == [(0.0, 0.2), (0.5, 0.6), (1.0, 1.0), (1.0, 1.0)]
-    train(replace(args, run_dir=str(tmp_path / "split"), stop_after_updates=1))
-    resumed = train(replace(args, run_dir=str(tmp_path / "split")))
-    resumed_state = resumed.net.state_dict()
-    for name, value in straight.net.state_dict().items():
-        assert torch.equal(value, resumed_state[name]), name
 
 
 @pytest.mark.parametrize(
