@@ -12,11 +12,12 @@ setup:
 
 ## test: ruff, then the whole pytest suite (unit and real-process ROS 2 tests), TEST_WORKERS
 ## tests at a time (pytest-xdist; most of them wait on DDS discovery and process start-up, and
-## each takes its own ROS_DOMAIN_ID); a file marked xdist_group stays on one worker
+## each takes its own ROS_DOMAIN_ID); a file marked xdist_group stays on one worker; the tests
+## are handed out longest first (their times: tests/durations.json, `PYTEST_ARGS=--record-durations`)
 TEST_WORKERS ?= 3
 test: setup
 	@$(ENV) ruff check . && ruff format --check . && \
-	  python -m pytest -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
+	  python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder $(PYTEST_ARGS)
 
 ## check: the edit loop's check (<= 3 min): ruff, the unit tier without its slow tests, and one
 ## short swarm of real processes (the lockstep parity of a container against the in-process

@@ -18,20 +18,59 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import durations
 import pytest
 from process_leaks import processes_with
 
 TESTS = Path(__file__).resolve().parent
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--record-durations",
+        action="store_true",
+        help="write each test's seconds (set-up, call, teardown) into tests/durations.json, "
+        "the order in which `-n` hands tests out (longest first)",
+    )
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Marks by tier, so that `-m "not ros"` (or `not workspace`) selects without a path: every
     test under tests/ros/ is `ros` (real processes over DDS), under tests/workspace/ is
-    `workspace` (colcon builds of a copy). `slow` is set by the tests themselves."""
+    `workspace` (colcon builds of a copy). `slow` is set by the tests themselves.
+
+    On a pytest-xdist worker (whose collection the scheduler hands out in order) the tests are
+    also put longest first (tests/durations.py); a run without `-n` keeps the files' order."""
     for item in items:
         tier = Path(item.fspath).resolve().relative_to(TESTS).parts[0]
         if tier in ("ros", "workspace"):
             item.add_marker(getattr(pytest.mark, tier))
+    if hasattr(config, "workerinput"):
+        tests = [(item.nodeid, _group(item)) for item in items]
+        order = durations.longest_first(tests, durations.load())
+        items[:] = [items[index] for index in order]
+
+
+def _group(item: pytest.Item) -> str | None:
+    """The item's xdist group, named as xdist's worker names it (`xdist.remote`)."""
+    names = sorted(
+        str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+        for mark in item.iter_markers("xdist_group")
+    )
+    return "_".join(names) if names else None
+
+
+_measured: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    _measured[report.nodeid] = _measured.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    config = session.config
+    if config.getoption("--record-durations") and not hasattr(config, "workerinput"):
+        durations.save(_measured)  # the controller: it has every worker's reports
 
 
 # Domains 0-101 are safe for Fast DDS ports; 0 is the default a user's own nodes would be on.

@@ -146,7 +146,7 @@ def test_echo_once_on_a_transient_local_topic_returns_every_time(
     commands = [
         ("topic", "echo", "--once", topic, *(typed if i % 2 else ())) for i in range(TRIES)
     ]
-    for i, done in enumerate(ros2_each(ros_env, commands, timeout=30)):
+    for i, done in enumerate(ros2_each(ros_env, commands, timeout=60)):
         assert done.returncode == 0, (i, done.stderr)
         assert done.stdout.endswith("\n---\n"), (i, done.stdout)  # no warning line first
         assert done.stdout.count("---\n") == 1
@@ -216,7 +216,9 @@ def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
                   str(weights), "--episodes", "0", "--mode", "realtime")  # fmt: skip
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
     expected = swarm_topics(6)
-    for i, done in enumerate(ros2_each(ros_env, [("topic", "list")] * TRIES, timeout=30)):
+    # 60 s guards against a hang only: a listing settles within 7 s of its start, but with both
+    # cores taken (a test under artificial load beside it, under `-n`) one took 30 s
+    for i, done in enumerate(ros2_each(ros_env, [("topic", "list")] * TRIES, timeout=60)):
         assert done.returncode == 0, done.stderr
         missing = expected - set(done.stdout.split())
         assert not missing, f"listing {i + 1} of {TRIES} missed {sorted(missing)}"

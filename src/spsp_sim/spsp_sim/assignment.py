@@ -14,7 +14,6 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from spsp_sim.native import NO_COMPILER, compile_library
 
@@ -45,6 +44,10 @@ def library() -> ctypes.CDLL | None:
 
 
 def _scipy_loop(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, ...]:
+    # imported here: scipy.optimize costs every process that imports the tasks ~0.5 s of start-up
+    # (each robot's policy node, the sim, the bridge), and only this fallback uses it
+    from scipy.optimize import linear_sum_assignment
+
     mean, worst = np.zeros(len(cost)), np.zeros(len(cost))
     for b in range(len(cost)):
         c = cost[b][np.ix_(rows[b], cols[b])]
