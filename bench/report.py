@@ -8,7 +8,8 @@ Every benchmark script owns one section of the page, between two marker comments
 
 Run with `--markdown PATH` (what `make bench` passes), a script tees what it prints and, once
 it has finished without an error, replaces its own section with the new output
-(`spsp_policy.pages`: the latest run only; the text outside the markers stays byte for byte).
+(`spsp_policy.reports.pages`: the latest run only; the text outside the markers stays byte for
+byte).
 
 The machine line says what the figures depend on: the CPU model and core count, torch's version
 and thread count, and the other load: the 1-minute load average when the run started, and the
@@ -31,7 +32,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from spsp_policy import pages
+from spsp_policy.reports import pages
 
 ROOT = Path(__file__).resolve().parents[1]
 _NAME = re.compile(r"[a-z0-9_]+")

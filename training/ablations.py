@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from spsp_policy.evaluate import EvalSpec, evaluate
-from spsp_policy.progress import plot_curves
+from spsp_policy.reports.progress import plot_curves
 from spsp_sim.runtime import configure_simulation_process
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

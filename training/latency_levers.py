@@ -80,7 +80,7 @@ def main() -> None:
     parser.add_argument("--page", type=Path, help="write the table into this page's section")
     args = parser.parse_args()
     os.chdir(ROOT)
-    from spsp_policy import pages
+    from spsp_policy.reports import pages
     from spsp_sim.runtime import configure_simulation_process
 
     configure_simulation_process(1)

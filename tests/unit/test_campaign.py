@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from spsp_policy.networks import METHODS
-from spsp_policy.paper_tables import PAPER_METHODS, TABLE1_COLUMNS
+from spsp_policy.reports.paper import PAPER_METHODS, TABLE1_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "training"))

@@ -1,7 +1,9 @@
-"""paper_tables lays out the paper's Table 1 and Fig. 3; evaluate's pymunk backend is sound."""
+"""spsp_policy.reports lays out the paper's Table 1 and Fig. 3; evaluate's pymunk backend is
+sound."""
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -12,13 +14,14 @@ import pytest
 import torch
 
 from spsp_policy import evaluate as ev
-from spsp_policy import paper_tables as pt
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
+from spsp_policy.reports import evaluations, paper, targets
+from spsp_policy.reports import fig3 as figure
+from spsp_policy.reports import paper_tables as pt
 from spsp_sim.batched_env import BatchedSwarmEnv
 
 ROOT = Path(__file__).resolve().parents[2]
-WEIGHTS = ROOT / "weights"
 SMALL = ROOT / "weights" / "transfer-food-3.safetensors"
 
 
@@ -38,6 +41,12 @@ def _row(table: list[list[str]], method: str, source: str) -> list[str]:
     return next(r[2:] for r in table if r[:2] == [method, source])
 
 
+def _test_fig3_on(monkeypatch: pytest.MonkeyPatch, sizes: tuple[int, ...]) -> None:
+    """Fig. 3 (and the targets read from it) tested on `sizes` only."""
+    for module in (figure, targets):
+        monkeypatch.setattr(module, "FIG3_TESTED", sizes)
+
+
 def test_table1_has_the_papers_ten_columns_and_values(tmp_path: Path) -> None:
     pt.build(tmp_path / "no-weights", tmp_path / "out", episodes=2)  # nothing to evaluate
     food, wolves = _tables((tmp_path / "out" / "table1.md").read_text())
@@ -52,14 +61,14 @@ def test_table1_has_the_papers_ten_columns_and_values(tmp_path: Path) -> None:
     for method in ("TRANSFER", "SPSP"):
         printed = _row(food, method, "paper") + _row(wolves, method, "paper")
         expected = [
-            *pt.PAPER_TABLE1["food"][method.lower()].values(),
-            *pt.PAPER_TABLE1["wolves"][method.lower()].values(),
+            *paper.PAPER_TABLE1["food"][method.lower()].values(),
+            *paper.PAPER_TABLE1["wolves"][method.lower()].values(),
         ]
         assert len(printed) == 10
         for cell, values in zip(printed, expected, strict=True):
             assert [float(v) for v in cell.split("/")] == list(values)
-    for column in pt.TABLE1_COLUMNS[5:]:  # one paper score per generalization column
-        assert len(pt.PAPER_TABLE1["wolves"]["spsp"][column.n]) == len(column.tested_sheep)
+    for column in paper.TABLE1_COLUMNS[5:]:  # one paper score per generalization column
+        assert len(paper.PAPER_TABLE1["wolves"]["spsp"][column.n]) == len(column.tested_sheep)
 
 
 def test_missing_policies_say_not_trained_and_variants_get_rows(tmp_path: Path) -> None:
@@ -73,17 +82,17 @@ def test_missing_policies_say_not_trained_and_variants_get_rows(tmp_path: Path) 
     results = pt.build(weights, tmp_path / "out", episodes=4, seed=3)
     food, wolves = _tables((tmp_path / "out" / "table1.md").read_text())
     mpe, pymunk = _row(food, "TRANSFER", "mpe"), _row(food, "TRANSFER", "pymunk")
-    assert mpe[1:] == pymunk[1:] == [pt.NOT_TRAINED] * 4
+    assert mpe[1:] == pymunk[1:] == [paper.NOT_TRAINED] * 4
     assert 0 <= float(mpe[0].split("/")[0]) <= 100
     assert all(part[0] in "+-" for part in _row(food, "TRANSFER", "pymunk - mpe")[0].split("/"))
-    assert _row(food, "SPSP", "mpe") == [pt.NOT_TRAINED] * 5
-    assert _row(wolves, "TRANSFER", "pymunk") == [pt.NOT_TRAINED] * 5
+    assert _row(food, "SPSP", "mpe") == [paper.NOT_TRAINED] * 5
+    assert _row(wolves, "TRANSFER", "pymunk") == [paper.NOT_TRAINED] * 5
     skip = _row(food, "SPSP-SKIP", "mpe")  # a shipped variant: measured rows, no paper row
-    assert skip[1] != pt.NOT_TRAINED and skip[0] == pt.NOT_TRAINED
+    assert skip[1] != paper.NOT_TRAINED and skip[0] == paper.NOT_TRAINED
     assert not any(r[:2] == ["SPSP-SKIP", "paper"] for r in food)
     assert results["table1"]["food"]["spsp-food-3"] is None
     assert results["fig3"]["spsp-food-3"] is None
-    assert set(results["fig3"]["transfer-food-3"]) == {f"n={t}" for t in pt.FIG3_TESTED}
+    assert set(results["fig3"]["transfer-food-3"]) == {f"n={t}" for t in paper.FIG3_TESTED}
     fig3 = (tmp_path / "out" / "fig3.md").read_text()
     assert "| 6 (not trained) |" in fig3 and "| 3 | **" in fig3
 
@@ -143,9 +152,9 @@ def test_fig3_png_has_the_matrix_of_trained_and_tested_sizes(tmp_path: Path) -> 
     def result(s_percent: float) -> dict:
         return {"metrics": {"S%": {"mean": s_percent, "ci95": 1.0, "count": 10}}}
 
-    fig3 = {"spsp-food-12": {f"n={t}": result(t + 0.5) for t in pt.FIG3_TESTED}}
-    grids = {m: pt.fig3_grid(fig3, m) for m in ("transfer", "spsp")}
-    drawn = pt.plot_fig3(grids, tmp_path / "fig3.png")
+    fig3 = {"spsp-food-12": {f"n={t}": result(t + 0.5) for t in paper.FIG3_TESTED}}
+    grids = {m: figure.fig3_grid(fig3, m) for m in ("transfer", "spsp")}
+    drawn = figure.plot_fig3(grids, tmp_path / "fig3.png")
     assert [d.shape for d in drawn] == [(5, 7), (5, 7)]
     assert np.isnan(drawn[0]).all()  # TRANSFER: nothing trained
     assert drawn[1][2, 6] == 30.5 and drawn[1][2, 0] == 3.5  # trained 12, tested 30 and 3
@@ -168,20 +177,20 @@ def test_a_rerun_reuses_only_evaluations_whose_inputs_are_unchanged(
         runs.append((Path(path).name, spec.n_agents))
         return ev.evaluate(path, spec, workers)
 
-    monkeypatch.setattr(pt, "evaluate", counting)
-    monkeypatch.setattr(pt, "FIG3_TESTED", (3, 6))  # quicker; the same code paths
+    monkeypatch.setattr(evaluations, "evaluate", counting)
+    _test_fig3_on(monkeypatch, (3, 6))  # quicker; the same code paths
 
     def build(**kwargs: object) -> dict:
         runs.clear()
         return pt.build(weights, out, episodes=2, seed=3, backends=("mpe",), **kwargs)
 
     first = build()
-    assert len(runs) == len(pt.FIG3_TESTED)  # Table 1's cell is Fig. 3's diagonal
+    assert len(runs) == len(figure.FIG3_TESTED)  # Table 1's cell is Fig. 3's diagonal
     tables = (out / "table1.md").read_text(), (out / "fig3.md").read_text()
     assert build() == first and runs == []  # nothing changed: nothing evaluated, same files
     assert ((out / "table1.md").read_text(), (out / "fig3.md").read_text()) == tables
     assert "0 evaluations run, 2 reused" in capsys.readouterr().err
-    assert build(fresh=True) == first and len(runs) == len(pt.FIG3_TESTED)
+    assert build(fresh=True) == first and len(runs) == len(figure.FIG3_TESTED)
 
     # another policy under the same name, a changed core source, another spec, an unreadable
     # results.json: each evaluates again
@@ -190,18 +199,18 @@ def test_a_rerun_reuses_only_evaluations_whose_inputs_are_unchanged(
     assert (
         build()["table1"]["food"]["transfer-food-3"] != first["table1"]["food"]["transfer-food-3"]
     )
-    assert len(runs) == len(pt.FIG3_TESTED)
-    monkeypatch.setattr(pt, "code_fingerprint", lambda: "another evaluation code")
+    assert len(runs) == len(figure.FIG3_TESTED)
+    monkeypatch.setattr(evaluations, "code_fingerprint", lambda: "another evaluation code")
     build()
-    assert len(runs) == len(pt.FIG3_TESTED)
+    assert len(runs) == len(figure.FIG3_TESTED)
     build()
     assert runs == []
     runs.clear()
     pt.build(weights, out, episodes=3, seed=3, backends=("mpe",))
-    assert len(runs) == len(pt.FIG3_TESTED)
+    assert len(runs) == len(figure.FIG3_TESTED)
     (out / "results.json").write_text('{"table1": {"food": ')
     build()
-    assert len(runs) == len(pt.FIG3_TESTED)
+    assert len(runs) == len(figure.FIG3_TESTED)
     assert "results.json: not reused, evaluating everything" in capsys.readouterr().err
 
 
@@ -214,7 +223,7 @@ def test_an_interrupted_run_continues_where_it_stopped(
     weights.mkdir()
     for suffix in (".safetensors", ".json"):
         (weights / f"transfer-food-3{suffix}").write_bytes(SMALL.with_suffix(suffix).read_bytes())
-    monkeypatch.setattr(pt, "FIG3_TESTED", (3, 6, 9))
+    _test_fig3_on(monkeypatch, (3, 6, 9))
     runs: list[int] = []
     stop_after = [2]
 
@@ -224,71 +233,69 @@ def test_an_interrupted_run_continues_where_it_stopped(
         runs.append(spec.n_agents)
         return ev.evaluate(path, spec, workers)
 
-    monkeypatch.setattr(pt, "evaluate", stopping)
+    monkeypatch.setattr(evaluations, "evaluate", stopping)
     build = lambda: pt.build(weights, out, episodes=2, seed=3, backends=("mpe",))  # noqa: E731
     with pytest.raises(KeyboardInterrupt):
         build()
     assert not (out / "results.json").exists()
-    with (out / pt.JOURNAL).open("a") as f:
+    with (out / evaluations.JOURNAL).open("a") as f:
         f.write('{"policy_sha256": "cut sh')  # killed mid-line
     stop_after[0] = 99
     done = build()
     assert runs == [3, 6, 9]  # 3 and 6 from the first run, 9 only now
-    assert not (out / pt.JOURNAL).exists()  # all of it is in results.json
+    assert not (out / evaluations.JOURNAL).exists()  # all of it is in results.json
     runs.clear()
     assert pt.build(weights, out, episodes=2, seed=3, backends=("mpe",), fresh=True) == done
 
 
+EVALUATE = "def evaluate() -> None:\n    from spsp_policy import networks\n"
+
+
 def test_the_code_fingerprint_covers_evaluation_code_not_reporting(tmp_path: Path) -> None:
+    """The fingerprint reads `evaluate` and what it imports (at any depth, a function's import
+    too) and the native sources; reporting, nodes and a module it does not import are not
+    part of it."""
     core = tmp_path / "spsp_policy"
-    (core / "nodes").mkdir(parents=True)
-    for name in ("evaluate.py", "_fused.c", "paper_tables.py", "nodes/policy_node.py"):
+    for folder in ("nodes", "reports", "ppo"):
+        (core / folder).mkdir(parents=True)
+    (core / "evaluate.py").write_text(EVALUATE)
+    left_out = ("reports/paper_tables.py", "nodes/policy_node.py", "ppo/train.py", "README.md")
+    for name in ("networks.py", "_fused.c", *left_out):
         (core / name).write_text("x = 1\n")
-    (core / "README.md").write_text("words\n")
-    before = pt.source_digest([core])
-    for name in ("paper_tables.py", "nodes/policy_node.py", "README.md"):
+    roots = {"spsp_policy": core}
+    before = evaluations.source_digest(roots)
+    for name in left_out:
         (core / name).write_text("x = 2\n")
-    assert pt.source_digest([core]) == before
-    for name in ("evaluate.py", "_fused.c"):
-        (core / name).write_text("x = 3\n")
-        assert pt.source_digest([core]) != before
-        before = pt.source_digest([core])
+    assert evaluations.source_digest(roots) == before
+    for name in ("networks.py", "_fused.c", "evaluate.py"):
+        (core / name).write_text((core / name).read_text() + "x = 3\n")
+        assert evaluations.source_digest(roots) != before
+        before = evaluations.source_digest(roots)
     (core / "evaluate.py").rename(core / "evaluation.py")
-    assert pt.source_digest([core]) != before
-    assert len(pt.code_fingerprint()) == 64
+    assert evaluations.source_digest(roots) != before
+    assert len(evaluations.code_fingerprint()) == 64
 
 
-def test_the_code_left_out_of_the_fingerprint_runs_in_no_evaluation() -> None:
-    """Leaving the trainer's modules out of the fingerprint is right only while evaluating runs
-    none of their code: trace the calls of evaluations of every kind (both tasks, both
-    methods, both backends) and look for a function defined in a left-out file."""
-    roots = {Path(p.__file__).parent for p in (pt.spsp_sim, pt.spsp_policy)}
-    ran: set[str] = set()
-
-    def profile(frame, event: str, _arg) -> None:
-        if event == "call":
-            ran.add(frame.f_code.co_filename)
-
-    cases = [
-        ("spsp-food-3", ev.EvalSpec("food", 3, episodes=2, num_envs=2)),
-        ("transfer-wolves-3-1", ev.EvalSpec("wolves", 3, episodes=2, num_envs=2)),
-    ]
-    sys.setprofile(profile)
-    try:
-        for name, spec in cases:
-            for backend in ev.BACKENDS:
-                ev.evaluate(WEIGHTS / f"{name}.safetensors", replace(spec, backend=backend))
-    finally:
-        sys.setprofile(None)
-    core = [Path(f) for f in ran if any(Path(f).is_relative_to(r) for r in roots)]
-    assert any(f.name == "networks.py" for f in core)  # the trace sees the core
-    left_out = [
-        f
-        for f in core
-        for r in roots
-        if f.is_relative_to(r) and pt._not_evaluation_code(f.relative_to(r))
-    ]
-    assert not left_out, left_out
+def test_the_fingerprint_reads_every_core_module_an_evaluation_loads() -> None:
+    """On the real tree: every learning-core module that importing `spsp_policy.evaluate` loads
+    (in a fresh interpreter) is read, and no reporting or node module is."""
+    roots = evaluations.core_roots()
+    read = set(evaluations.evaluation_sources(roots))
+    code = (
+        "import sys, spsp_policy.evaluate\n"
+        "print('\\n'.join(m.__file__ for n, m in list(sys.modules.items())\n"
+        "                 if n.split('.')[0] in ('spsp_sim', 'spsp_policy')))\n"
+    )
+    loaded = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout.split()
+    assert {"evaluate.py", "networks.py", "batched_env.py", "pymunk_world.py"} <= {
+        Path(f).name for f in loaded
+    }
+    assert {Path(f) for f in loaded} <= read
+    assert {"_fused.c", "_assignment.c"} <= {p.name for p in read}
+    relative = [p.relative_to(r) for p in read for r in roots.values() if p.is_relative_to(r)]
+    assert not [p for p in relative if p.parts[0] in ("reports", "nodes")]
 
 
 def _result(**means: float) -> dict:
@@ -301,25 +308,25 @@ def _result(**means: float) -> dict:
 def test_targets_are_judged_by_the_issues_rules() -> None:
     methods = ["transfer", "spsp", "spsp-skip"]
     table = {"food": {}, "wolves": {}}
-    for column in pt.TABLE1_COLUMNS:
+    for column in paper.TABLE1_COLUMNS:
         for method in methods:
             table[column.task][column.stem(method)] = None
     table["food"]["transfer-food-12"] = {"mpe": _result(S=99.5, MEL=13.0)}  # paper: 13.65
     table["food"]["spsp-food-12"] = {"mpe": _result(S=98.9, MEL=12.5)}  # paper: 12.51
     table["food"]["spsp-skip-food-12"] = {"mpe": _result(S=99.0, MEL=20.0)}
     for method, scores in (("transfer", (0.3, 0.6)), ("spsp", (0.4, 0.5))):
-        for column, score in zip(pt.TABLE1_COLUMNS[5:7], scores, strict=True):
+        for column, score in zip(paper.TABLE1_COLUMNS[5:7], scores, strict=True):
             table["wolves"][column.stem(method)] = {
                 f"m={k}": {"mpe": _result(Score=score if k == column.m else 9.0)}
                 for k in column.tested_sheep
             }
     fig3 = dict.fromkeys(table["food"])
     fig3["transfer-food-6"] = {f"n={t}": _result(S=99.5 if t == 9 else 95.0)
-                               for t in pt.FIG3_TESTED}  # fmt: skip
-    fig3["spsp-food-6"] = {f"n={t}": _result(S=90.0) for t in pt.FIG3_TESTED}
+                               for t in paper.FIG3_TESTED}  # fmt: skip
+    fig3["spsp-food-6"] = {f"n={t}": _result(S=90.0) for t in paper.FIG3_TESTED}
     fig3["spsp-skip-food-6"] = {f"n={t}": _result(S=95.0 if t == 12 else 1.0)
-                                for t in pt.FIG3_TESTED}  # fmt: skip
-    food, wolves, cells = _tables("\n".join(pt.targets_markdown(table, fig3, methods, "mpe")))
+                                for t in paper.FIG3_TESTED}  # fmt: skip
+    food, wolves, cells = _tables("\n".join(targets.targets_markdown(table, fig3, methods, "mpe")))
 
     def row(table: list[list[str]], *key: str) -> list[str]:
         return next(r for r in table if tuple(r[: len(key)]) == key)
@@ -327,14 +334,14 @@ def test_targets_are_judged_by_the_issues_rules() -> None:
     assert row(food, "TRANSFER", "12")[-2:] == ["met", "met"]
     assert row(food, "SPSP", "12")[-2:] == ["**missed**", "met"]  # 98.9 < 99; 12.5 <= 12.51
     assert row(food, "SPSP-SKIP", "12")[-2:] == ["met", "**missed**"]  # the paper's SPSP MEL
-    assert row(food, "SPSP", "18")[-2:] == [pt.NOT_TRAINED] * 2
+    assert row(food, "SPSP", "18")[-2:] == [paper.NOT_TRAINED] * 2
     assert row(wolves, "SPSP", "3, 1")[-1] == "met"  # 0.4 > 0.3, on the trained prey count
     assert row(wolves, "SPSP", "6, 2")[-1] == "**missed**"  # 0.5 < 0.6 (m +- 1 would win)
     assert row(cells, "6", "6")[2:] == ["spsp", "90.0 ± 0.5", "95.0 ± 0.5", "**missed**"]
     assert row(cells, "6", "12")[2:] == ["spsp-skip", "95.0 ± 0.5", "95.0 ± 0.5", "met (equal)"]
     assert row(cells, "6", "3")[-1] == "**missed**"
     assert not any(r[:2] == ["6", "9"] for r in cells)  # TRANSFER at 99.5: no target there
-    summary = pt.targets_markdown(table, fig3, methods, "mpe")[2]
+    summary = targets.targets_markdown(table, fig3, methods, "mpe")[2]
     # counted: TRANSFER 12 (2 met), SPSP 12 (1 of 2), wolves (1 of 2), Fig. 3 n = 6 row
     # (6 cells: 6 -> 3, 6, 12, 18, 24, 30; only 6 -> 12 met); SPSP-SKIP's own rows are not
     assert summary.startswith("5 of 12 targets met")

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from spsp_policy import progress
 from spsp_policy.policy_io import FORMAT
+from spsp_policy.reports import progress
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "training"))
 import touching_starts  # a script of training/, not a package
 
-from spsp_policy.paper_tables import _with_ci as with_ci  # Table 1's 'mean ± ci'
+from spsp_policy.reports.cells import with_ci  # Table 1's 'mean ± ci'
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "weights").glob("*.safetensors"))

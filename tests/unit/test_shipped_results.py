@@ -7,8 +7,8 @@ retrained weights file, or a change to the networks, the simulator or the evalua
 one episode's success, length or captures, fails it. float64 makes it exact on any CPU (in
 float32 another CPU's rounding flips a few sampled actions; the fused kernels and plain PyTorch,
 which sum in different orders, give the same float64 fingerprint). The 500-episode figures are
-paper_tables' to reproduce: `python -m spsp_policy.paper_tables --weights weights --out results
---episodes 500` (RESULTS.md, "How to reproduce").
+paper_tables' to reproduce: `python -m spsp_policy.reports.paper_tables --weights weights --out
+results --episodes 500` (RESULTS.md, "How to reproduce").
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Print where training runs stand, from their checkpoints (no TensorBoard needed).
 
-python -m spsp_policy.progress training/runs/*
-python -m spsp_policy.progress training/runs/* --plot results/training_curves.png
-python -m spsp_policy.progress training/runs/spsp-food-* --plot curves.png --curriculum
+python -m spsp_policy.reports.progress training/runs/*
+python -m spsp_policy.reports.progress training/runs/* --plot results/training_curves.png
+python -m spsp_policy.reports.progress training/runs/spsp-food-* --plot curves.png --curriculum
 """
 
 from __future__ import annotations
@@ -26,8 +26,10 @@ def summary(run_dir: Path, every: int) -> str:
         return f"{run_dir}: no checkpoint"
     state = torch.load(path, map_location="cpu", weights_only=True)
     history = json.loads(state["history"])
-    lines = [f"{run_dir}: update {state['update']}, {state['env_steps']:,} env steps, "
-             f"{state['wall_seconds'] / 60:.1f} min"]  # fmt: skip
+    lines = [
+        f"{run_dir}: update {state['update']}, {state['env_steps']:,} env steps, "
+        f"{state['wall_seconds'] / 60:.1f} min"
+    ]
     lines.append("   env steps   success   episode reward   length   env steps/s")
     rows = history[::every] + ([history[-1]] if history and len(history) % every != 1 else [])
     for h in rows:
@@ -38,8 +40,11 @@ def summary(run_dir: Path, every: int) -> str:
         )
     real = [h for h in history if on_real_task(h)]
     if len(real) < len(history):
-        lines.append(f"  curriculum: the real task from {int(real[0]['env_steps']):,} env steps"
-                     if real else "  curriculum: still ramping to the real task")  # fmt: skip
+        lines.append(
+            f"  curriculum: the real task from {int(real[0]['env_steps']):,} env steps"
+            if real
+            else "  curriculum: still ramping to the real task"
+        )
     for target in MILESTONES:
         first = next((h for h in real if (h.get("success_rate") or 0) >= target), None)
         if first is not None:
@@ -120,8 +125,11 @@ def plot_curves(runs: list[Path], out: Path, curriculum: bool = False) -> dict[s
     top.set_ylabel("training success rate")
     top.legend(fontsize=8)
     bottom.set_ylabel("mean episode reward")
-    start = ("from scratch, along each run's --init-from chain" if curriculum
-             else "--init-from runs: from their own start")  # fmt: skip
+    start = (
+        "from scratch, along each run's --init-from chain"
+        if curriculum
+        else "--init-from runs: from their own start"
+    )
     bottom.set_xlabel(f"env steps, millions ({start}; dotted: a curriculum ramp's end)")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -136,10 +144,11 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=25, help="show every k-th update")
     parser.add_argument("--plot", type=Path, help="also write the training curves to this PNG")
     parser.add_argument(
-        "--curriculum", action="store_true",
+        "--curriculum",
+        action="store_true",
         help="plot each run from the env steps behind its --init-from policy (a curriculum's "
         "stages one after another)",
-    )  # fmt: skip
+    )
     args = parser.parse_args()
     runs = [run for run in args.runs if run.is_dir()]
     for run in runs:
