@@ -2,12 +2,16 @@
 
 Layers, bottom to top (README, "Layers"):
 
-| layer   | modules                                                      | may import           |
-|---------|--------------------------------------------------------------|----------------------|
-| core    | spsp_sim, spsp_policy, spsp_bridge, except their `nodes`     | core; no ROS at all  |
-| ros     | spsp_ros (topics, QoS, conversion, lifecycle)                | ros; ROS libraries   |
-| nodes   | spsp_sim.nodes, spsp_policy.nodes, spsp_bridge.nodes         | core, ros, nodes     |
-| bringup | spsp_bringup (launcher, demo)                                | everything           |
+| layer   | modules                                                    | may import             |
+|---------|------------------------------------------------------------|------------------------|
+| core    | spsp_sim, spsp_policy, spsp_bridge, but `nodes`, `reports` | core; no ROS at all    |
+| reports | spsp_policy.reports (results pages, Table 1, progress)     | core, reports; no ROS  |
+| ros     | spsp_ros (topics, QoS, conversion, lifecycle)              | ros; ROS libraries     |
+| nodes   | spsp_sim.nodes, spsp_policy.nodes, spsp_bridge.nodes       | core, ros, nodes       |
+| bringup | spsp_bringup (launcher, demo)                              | everything             |
+
+The learning core imports no report, so what a results page shows never changes what is
+trained or evaluated (an evaluation's fingerprint reads the core alone).
 
 Each colcon package's package.xml must declare, as exec_depend, exactly the packages its code
 imports: other spsp packages, ROS packages and Python libraries (by their rosdep keys).
@@ -21,13 +25,15 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-LAYERS = ("core", "ros", "nodes", "bringup")
+LAYERS = ("core", "reports", "ros", "nodes", "bringup")
 MAY_IMPORT = {
     "core": {"core"},
+    "reports": {"core", "reports"},
     "ros": {"ros"},
     "nodes": {"core", "ros", "nodes"},
     "bringup": set(LAYERS),
 }
+NO_ROS = {"core", "reports"}  # layers that run in a plain venv, without ROS
 ROS_LIBRARIES = {"rclpy", "builtin_interfaces", "rosidl_runtime_py", "ament_index_python"}
 PYTHON_KEYS = {  # import name -> rosdep key, as package.xml names a Python library
     "torch": "python3-torch",
@@ -67,6 +73,8 @@ def layer_of(module: str) -> str | None:
         return "ros"
     if parts[0] == "spsp_bringup":
         return "bringup"
+    if parts[:2] == ["spsp_policy", "reports"]:
+        return "reports"
     if parts[0] in ("spsp_sim", "spsp_policy", "spsp_bridge"):
         return "nodes" if len(parts) > 1 and parts[1] == "nodes" else "core"
     return None
@@ -94,7 +102,8 @@ def _type_checking_only(node: ast.If) -> bool:
 
 def imports_of(module: str, path: Path) -> list[Import]:
     """The modules `module` imports, at any depth of its code (functions included), except
-    under `if TYPE_CHECKING:`."""
+    under `if TYPE_CHECKING:`. `from a import b` gives `a` and `a.b` (b may be a module: `from
+    spsp_policy import reports` imports the reports layer)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     is_package = path.name == "__init__.py"
     found: list[Import] = []
@@ -115,6 +124,11 @@ def imports_of(module: str, path: Path) -> list[Import]:
             else:
                 target = node.module or ""
             found.append(Import(module, target, node.lineno))
+            found.extend(
+                Import(module, f"{target}.{a.name}", node.lineno)
+                for a in node.names
+                if a.name != "*"
+            )
         for child in ast.iter_child_nodes(node):
             visit(child)
 
@@ -123,8 +137,9 @@ def imports_of(module: str, path: Path) -> list[Import]:
 
 
 def layer_violations(src: Path) -> list[str]:
-    """Imports that run against the layering, one line each."""
-    problems = []
+    """Imports that run against the layering, one line each (the first wrong target of an
+    import statement)."""
+    problems: dict[str, str] = {}
     for module, path in source_modules(src).items():
         layer = layer_of(module)
         for imp in imports_of(module, path):
@@ -132,10 +147,10 @@ def layer_violations(src: Path) -> list[str]:
             where = f"{path.relative_to(src.parent)}:{imp.line}: {module} ({layer})"
             target_layer = layer_of(imp.target)
             if target_layer is not None and target_layer not in MAY_IMPORT[layer]:
-                problems.append(f"{where} imports {imp.target} ({target_layer})")
-            elif layer == "core" and (is_ros(top) or top in ("spsp_ros", "spsp_bringup")):
-                problems.append(f"{where} imports ROS module {imp.target}")
-    return problems
+                problems.setdefault(where, f"{where} imports {imp.target} ({target_layer})")
+            elif layer in NO_ROS and (is_ros(top) or top in ("spsp_ros", "spsp_bringup")):
+                problems.setdefault(where, f"{where} imports ROS module {imp.target}")
+    return list(problems.values())
 
 
 def exec_depends(package_xml: Path) -> set[str]:

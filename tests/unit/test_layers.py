@@ -1,4 +1,5 @@
-"""The layers of the tree (core, ROS layer, nodes, bringup) and each package.xml's dependencies.
+"""The layers of the tree (core, reports, ROS layer, nodes, bringup) and each package.xml's
+dependencies.
 
 The rules are in tests/layering.py; each is checked on the real tree, and on a small fixture
 tree with one wrong import or one missing dependency, so that a broken rule is seen to fail.
@@ -29,9 +30,13 @@ def test_the_tree_has_every_layer() -> None:
 
 
 def test_learning_core_imports_no_ros() -> None:
-    """Every core module, imported for real in a fresh interpreter, loads no ROS module."""
-    core = sorted(m for m in layering.source_modules(SRC) if layering.layer_of(m) == "core")
+    """Every core and reports module, imported for real in a fresh interpreter, loads no ROS
+    module."""
+    core = sorted(
+        m for m in layering.source_modules(SRC) if layering.layer_of(m) in layering.NO_ROS
+    )
     assert {"spsp_sim.batched_env", "spsp_policy.ppo", "spsp_bridge.safety"} <= set(core)
+    assert "spsp_policy.reports.paper_tables" in core
     code = (
         "import importlib, sys\n"
         f"for m in {core!r}: importlib.import_module(m)\n"
@@ -97,6 +102,42 @@ def test_ros_layer_importing_the_core_fails(tmp_path: Path) -> None:
     src = _tree(tmp_path, node=GOOD_NODE, ros="from ..spsp_sim import tasks\nimport spsp_sim\n")
     problems = layering.layer_violations(src)
     assert problems and all("(ros) imports spsp_sim" in p for p in problems)
+
+
+def _policy_tree(tmp_path: Path, core: str = "", reports: str = "") -> Path:
+    """spsp_policy with a core module (`networks`) and a reports one (`reports.tables`)."""
+    src = tmp_path / "src"
+    modules = {"__init__": "", "networks": core, "reports.__init__": "", "reports.tables": reports}
+    _package(src, "spsp_policy", modules, [])
+    return src
+
+
+def test_reports_may_import_the_core(tmp_path: Path) -> None:
+    reports = "from spsp_policy import networks\nfrom ..networks import X\nimport math\n"
+    assert layering.layer_violations(_policy_tree(tmp_path, reports=reports)) == []
+
+
+def test_core_importing_reports_fails(tmp_path: Path) -> None:
+    """However the core names the reports (a module, a package, relative, in a function)."""
+    core = (
+        "from spsp_policy.reports import tables\n"
+        "from spsp_policy import reports\n"
+        "from . import reports as r\n"
+        "def f():\n"
+        "    import spsp_policy.reports.tables\n"
+    )
+    problems = layering.layer_violations(_policy_tree(tmp_path, core=core))
+    assert len(problems) == 4
+    assert all("spsp_policy.networks (core) imports spsp_policy.reports" in p for p in problems)
+    assert [p.split(":")[1] for p in problems] == ["1", "2", "3", "5"]
+
+
+def test_reports_importing_ros_or_a_node_fails(tmp_path: Path) -> None:
+    reports = "import rclpy\nfrom spsp_policy.nodes import policy_node\n"
+    problems = layering.layer_violations(_policy_tree(tmp_path, reports=reports))
+    assert len(problems) == 2
+    assert "spsp_policy.reports.tables (reports) imports ROS module rclpy" in problems[0]
+    assert "imports spsp_policy.nodes (nodes)" in problems[1]
 
 
 def test_type_checking_imports_are_not_dependencies(tmp_path: Path) -> None:
