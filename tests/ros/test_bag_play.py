@@ -23,7 +23,7 @@ from cli_process import ROS2, STEP_TIMEOUT_S, Process
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from rclpy.serialization import deserialize_message, serialize_message
-from ros2lite import play
+from ros2lite import play_qos
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
@@ -151,27 +151,27 @@ def tick_period_s(messages: list[tuple[int, bytes]]) -> float:
 def test_offer_follows_rosbag2s_adapt_offer_to_recorded_offers() -> None:
     from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSReliabilityPolicy
 
-    latched = play.parse_offers(qos_yaml("reliable", "transient_local"))
-    qos = play.offer_for_topic("/x", latched + latched, {})
+    latched = play_qos.parse_offers(qos_yaml("reliable", "transient_local"))
+    qos = play_qos.offer_for_topic("/x", latched + latched, {})
     assert (qos.reliability, qos.durability) == (
         QoSReliabilityPolicy.RELIABLE,
         QoSDurabilityPolicy.TRANSIENT_LOCAL,
     )
     assert (qos.history, qos.depth) == (QoSHistoryPolicy.KEEP_LAST, 10)
     # version 8 bags: enums as integers (2 = best effort, volatile)
-    old = play.parse_offers(
+    old = play_qos.parse_offers(
         [{"history": 3, "depth": 0, "reliability": 2, "durability": 2, "liveliness": 1}]
     )
     assert old[0].reliability == QoSReliabilityPolicy.BEST_EFFORT
-    mixed = play.offer_for_topic("/x", latched + old, {})  # mixed offers: rclcpp's default
+    mixed = play_qos.offer_for_topic("/x", latched + old, {})  # mixed offers: rclcpp's default
     assert (mixed.reliability, mixed.durability) == (
         QoSReliabilityPolicy.RELIABLE,
         QoSDurabilityPolicy.VOLATILE,
     )
-    overrides = play.qos_overrides({"/x": {"reliability": "best_effort", "depth": 3}})
-    assert play.offer_for_topic("/x", latched, overrides).depth == 3
+    overrides = play_qos.qos_overrides({"/x": {"reliability": "best_effort", "depth": 3}})
+    assert play_qos.offer_for_topic("/x", latched, overrides).depth == 3
     with pytest.raises(ValueError, match="Unexpected key `speed`"):
-        play.qos_overrides({"/x": {"speed": 1}})
+        play_qos.qos_overrides({"/x": {"speed": 1}})
 
 
 # --- record, play, record again --------------------------------------------------------------

@@ -331,7 +331,7 @@ def known_bag(folder: Path) -> None:
     """A bag of two String messages, 3.045 s apart, written by ros2lite's own writer."""
     from rclpy.qos import QoSProfile
     from rclpy.serialization import serialize_message
-    from ros2lite.bag import BagWriter, TypeRegistry
+    from ros2lite.bag_writer import BagWriter, TypeRegistry
     from std_msgs.msg import String
 
     types = TypeRegistry()

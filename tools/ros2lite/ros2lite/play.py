@@ -4,10 +4,8 @@ The bag (a folder with metadata.yaml, or one .mcap file) is read with the `mcap`
 nothing is decoded: each message goes out as the raw bytes it was recorded with
 (`Publisher.publish(bytes)`). Topics, types and the recorded publishers' QoS come from
 metadata.yaml when the folder has one (as rosbag2's reader does), otherwise from the MCAP
-channels' `offered_qos_profiles` metadata. Each topic is offered rosbag2's QoS
-(`adapt_offer_to_recorded_offers`): the recorded offer, keep-last 10, when every recorded
-publisher offered the same compatibility policies, rclcpp's default profile when they differ or
-nothing was recorded, and `--qos-profile-overrides-path` wins over both.
+channels' `offered_qos_profiles` metadata (`bag_metadata.open_bag`). Each topic is offered
+rosbag2's QoS for its recorded offers, or its `--qos-profile-overrides-path` entry (`play_qos`).
 
 Timing follows rosbag2's player clock: it starts at the bag's starting time (plus
 `--start-offset`) when playback starts, runs at `--rate` on the monotonic clock, and each message
@@ -36,50 +34,37 @@ from __future__ import annotations
 import argparse
 import re
 import signal
-import sys
 import time
 from collections.abc import Callable, Generator
 from contextlib import closing
-from dataclasses import dataclass, field
-from pathlib import Path
 from types import FrameType
 from typing import Any
 
 import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Schema
-from rclpy.duration import Duration, Infinite
+from rclpy.duration import Duration
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import (
-    InvalidQoSProfileException,
-    QoSDurabilityPolicy,
-    QoSHistoryPolicy,
-    QoSLivelinessPolicy,
-    QoSProfile,
-    QoSReliabilityPolicy,
-)
+from rclpy.qos import InvalidQoSProfileException, QoSProfile, QoSReliabilityPolicy
 
-from . import bag, graph
+from . import graph
+from .bag_log import log
+from .bag_metadata import Bag, add_reader_arguments, open_bag
+from .play_qos import PLAYER, offer_for_topic, qos_overrides
 
-NODE_NAME = "rosbag2_player"
-DEFAULT_DEPTH = 10  # rmw_qos_profile_default's depth: rosbag2's default_history()
+NODE_NAME = PLAYER
 MATCH_WAIT_S = graph.DEFAULT_SPIN_TIME
 PENDING_MATCH_CAP_S = 3.0
 ACK_WAIT_S = 1.0
 TICK_S = 0.05  # longest sleep between checks for a stop request
 CLOCK_TOPIC = "/clock"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-INT64_MAX = (1 << 63) - 1
-# Fast DDS's and Connext's "infinite" of Foxy-era bags, which rosbag2 reads as infinite (qos.cpp)
-_FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
 
 
-def _log(level: str, text: str, logger: str = NODE_NAME) -> None:
+def _log(level: str, text: str) -> None:
     """A line to stderr in rclcpp's console format, as rosbag2's player logs."""
-    print(f"[{level}] [{time.time():.9f}] [{logger}]: {text}", file=sys.stderr, flush=True)
+    log(level, text, NODE_NAME)
 
 
 # --- argument types (ros2bag's validators, with their error texts) ----------------------------
@@ -113,222 +98,7 @@ def positive_float(arg: str) -> float:
     return value
 
 
-# --- QoS -----------------------------------------------------------------------------------
-
-
-def _policy(enum: Any, value: Any) -> Any:
-    """A policy from metadata: a name (version 9) or the rmw enum's integer (older bags)."""
-    if isinstance(value, int):
-        return enum(value)
-    return enum(enum.get_from_short_key(str(value)))
-
-
-def _recorded_duration(value: Any) -> Duration:
-    if not value:
-        return Duration()
-    sec, nsec = int(value.get("sec", 0)), int(value.get("nsec", 0))
-    if (sec, nsec) in _FOXY_INFINITE:
-        return Infinite
-    return Duration(nanoseconds=min(sec * 1_000_000_000 + nsec, INT64_MAX))
-
-
-def recorded_offer(entry: dict[str, Any]) -> QoSProfile:
-    """One offered_qos_profiles entry as a profile; history is irrelevant to playback."""
-    return QoSProfile(
-        history=QoSHistoryPolicy.KEEP_LAST,
-        depth=DEFAULT_DEPTH,
-        reliability=_policy(QoSReliabilityPolicy, entry.get("reliability", "reliable")),
-        durability=_policy(QoSDurabilityPolicy, entry.get("durability", "volatile")),
-        deadline=_recorded_duration(entry.get("deadline")),
-        lifespan=_recorded_duration(entry.get("lifespan")),
-        liveliness=_policy(QoSLivelinessPolicy, entry.get("liveliness", "system_default")),
-        liveliness_lease_duration=_recorded_duration(entry.get("liveliness_lease_duration")),
-        avoid_ros_namespace_conventions=bool(entry.get("avoid_ros_namespace_conventions", False)),
-    )
-
-
-def parse_offers(value: Any) -> list[QoSProfile]:
-    """offered_qos_profiles as metadata.yaml (a list) or an MCAP channel (a YAML string) has it."""
-    if isinstance(value, str):
-        value = yaml.safe_load(value) if value.strip() else []
-    return [recorded_offer(entry) for entry in value or []]
-
-
-def _same_compatibility(a: QoSProfile, b: QoSProfile) -> bool:
-    """rosbag2's all_profiles_effectively_same: history and lifespan do not count."""
-    return (
-        a.reliability == b.reliability
-        and a.durability == b.durability
-        and a.deadline == b.deadline
-        and a.liveliness == b.liveliness
-        and a.liveliness_lease_duration == b.liveliness_lease_duration
-    )
-
-
-def offer_for_topic(
-    topic: str, offers: list[QoSProfile], overrides: dict[str, QoSProfile]
-) -> QoSProfile:
-    """rosbag2's publisher_qos_for_topic: the override, else the adapted recorded offer."""
-    if topic in overrides:
-        _log("INFO", f"Overriding QoS profile for topic {topic}")
-        return overrides[topic]
-    if not offers:
-        return QoSProfile(depth=DEFAULT_DEPTH)
-    if all(_same_compatibility(offers[0], o) for o in offers[1:]):
-        return offers[0]  # recorded_offer already has rosbag2's default history
-    _log(
-        "WARN",
-        f"Not all original publishers on topic {topic} offered the same QoS profiles. Rosbag2 "
-        "cannot yet choose an adapted profile to offer for this mixed case. Falling back to the "
-        "rosbag2_storage default publisher offer.",
-        logger="rosbag2_storage",
-    )
-    return QoSProfile(depth=DEFAULT_DEPTH)
-
-
-def _override_duration(value: Any) -> Duration:
-    """ros2bag's dict_to_duration, with its errors."""
-    if not value:
-        return Duration()
-    try:
-        duration = Duration(seconds=value["sec"], nanoseconds=value["nsec"])
-    except KeyError:
-        raise ValueError(
-            "Time overrides must include both seconds (sec) and nanoseconds (nsec)."
-        ) from None
-    if duration < Duration(seconds=0):
-        raise ValueError("Time duration may not be a negative value.")
-    return duration
-
-
-_OVERRIDE_POLICIES = {
-    "history": QoSHistoryPolicy,
-    "reliability": QoSReliabilityPolicy,
-    "durability": QoSDurabilityPolicy,
-    "liveliness": QoSLivelinessPolicy,
-}
-
-
-def qos_overrides(data: Any) -> dict[str, QoSProfile]:
-    """ros2bag's convert_yaml_to_qos_profile: `topic: {policy: value}` as profiles."""
-    profiles = {}
-    for topic, entry in (data or {}).items():
-        kwargs: dict[str, Any] = {}
-        for key, value in (entry or {}).items():
-            if key in ("deadline", "lifespan", "liveliness_lease_duration"):
-                kwargs[key] = _override_duration(value)
-            elif key in _OVERRIDE_POLICIES:
-                try:
-                    kwargs[key] = _OVERRIDE_POLICIES[key].get_from_short_key(str(value))
-                except KeyError:
-                    raise ValueError(f"Invalid value `{value}` for QoS policy `{key}`.") from None
-            elif key in ("depth", "avoid_ros_namespace_conventions"):
-                if value < 0:
-                    raise ValueError(f"`{key}` may not be a negative value.")
-                kwargs[key] = value
-            else:
-                raise ValueError(f"Unexpected key `{key}` for QoS profile.")
-        profiles[topic] = QoSProfile(**kwargs)
-    return profiles
-
-
-# --- the bag -------------------------------------------------------------------------------
-
-
-@dataclass
-class BagTopic:
-    name: str
-    type: str
-    offers: list[QoSProfile] = field(default_factory=list)
-
-
-@dataclass
-class Bag:
-    """What playback needs: the files in order, the topics and the starting time."""
-
-    files: list[Path]
-    topics: dict[str, BagTopic]
-    starting_time: int | None  # nanoseconds; None: the first message's log time
-
-
-def _is_mcap(path: Path) -> bool:
-    with path.open("rb") as handle:
-        return handle.read(len(MCAP_MAGIC)) == MCAP_MAGIC
-
-
-def _open_folder(folder: Path) -> Bag:
-    meta = yaml.safe_load((folder / "metadata.yaml").read_text())
-    info = (meta or {}).get("rosbag2_bagfile_information")
-    if not isinstance(info, dict):
-        raise RuntimeError(f"{folder / 'metadata.yaml'} is not a rosbag2 metadata file")
-    storage = info.get("storage_identifier", "")
-    if storage != "mcap":
-        raise RuntimeError(f"Storage '{storage}' is not available: ros2lite plays mcap bags")
-    if info.get("compression_format"):
-        raise RuntimeError(
-            f"Compressed bags ({info['compression_format']}) are not supported by ros2lite"
-        )
-    base = folder if int(info.get("version", 9)) >= 4 else folder.parent
-    files = [base / name for name in info.get("relative_file_paths") or []]
-    for path in files:
-        if not path.is_file():
-            raise RuntimeError(f"Bag file '{path}' listed in metadata.yaml does not exist")
-    topics = {}
-    for entry in info.get("topics_with_message_count") or []:
-        meta_topic = entry["topic_metadata"]
-        topics[meta_topic["name"]] = BagTopic(
-            meta_topic["name"],
-            meta_topic["type"],
-            parse_offers(meta_topic.get("offered_qos_profiles")),
-        )
-    if not topics:
-        _log("WARN", "No topics were listed in metadata.", logger="rosbag2_cpp")
-    start = (info.get("starting_time") or {}).get("nanoseconds_since_epoch")
-    return Bag(files, topics, None if start is None else int(start))
-
-
-def _bag_topic(schema: Schema | None, channel: Channel) -> BagTopic:
-    return BagTopic(
-        channel.topic,
-        schema.name if schema else "",
-        parse_offers(channel.metadata.get("offered_qos_profiles", "")),
-    )
-
-
-def _open_file(path: Path) -> Bag:
-    """Topics from the MCAP summary; a file without one (not closed) is read through once."""
-    with path.open("rb") as handle:
-        reader = make_reader(handle)
-        summary = reader.get_summary()
-        if summary is not None:
-            topics = {
-                c.topic: _bag_topic(summary.schemas.get(c.schema_id), c)
-                for c in summary.channels.values()
-            }
-            stats = summary.statistics
-            start = stats.message_start_time if stats and stats.message_count else None
-            return Bag([path], topics, start)
-        topics, first = {}, None
-        try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                topics.setdefault(channel.topic, _bag_topic(schema, channel))
-                first = message.log_time if first is None else min(first, message.log_time)
-        except McapError:  # cut short: play what is there
-            pass
-        return Bag([path], topics, first)
-
-
-def open_bag(bag_path: str) -> Bag:
-    """A bag folder (metadata.yaml) or a single .mcap file, as rosbag2's reader opens them."""
-    path = Path(bag_path)
-    if path.is_dir() and (path / "metadata.yaml").is_file():
-        return _open_folder(path)
-    if path.is_file() and _is_mcap(path):
-        return _open_file(path)
-    why = "a folder without metadata.yaml" if path.is_dir() else "not an MCAP file"
-    raise RuntimeError(
-        f"[ERROR] [ros2bag]: No storage could be initialized from the inputs: '{path}' is {why}"
-    )
+# --- the messages ---------------------------------------------------------------------------
 
 
 def _messages(
@@ -533,7 +303,7 @@ def _play(args: argparse.Namespace) -> int:
 def add_parser(verbs: Any) -> None:
     """`ros2 bag play`, with ros2bag's option names, help texts and defaults."""
     p = verbs.add_parser("play", help="Play back ROS data from a bag")
-    bag.add_reader_arguments(p)
+    add_reader_arguments(p)
     p.add_argument(
         "--read-ahead-queue-size",
         type=int,
