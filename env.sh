@@ -24,6 +24,12 @@ if [ -f "$SPSP_ROOT/install/setup.sh" ]; then
   case $- in *u*) set +u; . "$SPSP_ROOT/install/setup.sh"; set -u ;;
              *) . "$SPSP_ROOT/install/setup.sh" ;; esac
 fi
+# tools/netlab (the network namespaces and link switch of the swarm tests and benchmarks), for
+# bench/ and for the programs the tests start inside the namespaces
+case ":${PYTHONPATH:-}:" in
+  *":$SPSP_ROOT/tools/netlab:"*) ;;
+  *) export PYTHONPATH="$SPSP_ROOT/tools/netlab${PYTHONPATH:+:$PYTHONPATH}" ;;
+esac
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$SPSP_ROOT/log/ros}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"

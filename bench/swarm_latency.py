@@ -30,16 +30,12 @@ from pathlib import Path
 
 import report
 import torch
-from ament_index_python.packages import get_package_prefix
+from netlab.programs import executable
 
 from spsp_bringup.swarm import robot_groups
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import save_policy
 from spsp_ros.lifecycle import KINDS
-
-
-def executable(package: str, name: str) -> str:
-    return str(Path(get_package_prefix(package)) / "lib" / package / name)
 
 
 def rss_mib(pid: int) -> float:

@@ -1,7 +1,7 @@
 """Swarm over lossy links: S% on clean links and on links with 10% loss and 50 ± 10 ms delay.
 
 Each robot's policy node runs on its own "host" (a network namespace) and the sim node on the
-base station's, joined by the userspace switch of tests/ros/netns.py (the kernel has no netem):
+base station's, joined by the userspace switch of tools/netlab (the kernel has no netem):
 every frame between two hosts crosses one hop that drops 10% of copies and delays each by a
 normal(50, 10) ms time; the clean cells take the same path with the impairment off. Per cell
 (lockstep, real time as the launcher runs it or real time with lockstep's waiting exchange;
@@ -30,11 +30,11 @@ from pathlib import Path
 
 import report
 import torch
+from netlab.namespaces import can_make_namespaces
+from netlab.swarm import sim_swarm
+from netlab.switch import CLEAN, LOSSY, Link
 
 from spsp_policy.presets import REALTIME_EXCHANGE
-
-sys.path.insert(0, str(report.ROOT / "tests" / "ros"))
-import netns  # the tests' namespace helpers: one copy for both
 
 TARGET_POINTS = 5.0
 # row name: the sim's mode, the policy nodes' exchange settings. "realtime" is what the launcher
@@ -54,11 +54,11 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
 
 
-def cell(args: argparse.Namespace, mode: str, link: netns.Link, heartbeat: float | None,
+def cell(args: argparse.Namespace, mode: str, link: Link, heartbeat: float | None,
          workdir: Path) -> dict:  # fmt: skip
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_LOG_DIR=str(workdir / "log"),
                PYTHONUNBUFFERED="1")  # fmt: skip
-    run = netns.sim_swarm(
+    run = sim_swarm(
         link, env, args.weights, workdir, robots=args.robots, mode=MODES[mode][0],
         episodes=args.episodes, seed=args.seed, timeout=args.timeout_s, heartbeat_ms=heartbeat,
         policy_params=MODES[mode][1],
@@ -83,9 +83,9 @@ def cell(args: argparse.Namespace, mode: str, link: netns.Link, heartbeat: float
 
 
 def measure(args: argparse.Namespace) -> None:
-    links = [("clean", netns.CLEAN), ("lossy", netns.LOSSY)]
+    links = [("clean", CLEAN), ("lossy", LOSSY)]
     print(f"{args.weights.stem}, {args.robots} robots, {args.episodes} episodes per cell (sim "
-          f"seed {args.seed}: the same starts on both links); lossy: {netns.LOSSY.describe()} "
+          f"seed {args.seed}: the same starts on both links); lossy: {LOSSY.describe()} "
           f"per hop, every pair of hosts one hop apart; {os.cpu_count()} cores\n")  # fmt: skip
     print("| mode | DDS heartbeat | link | episodes | S% (95% CI) | mean length | ticks/s | "
           "robots dropped | longest stall (s) | lossy S% within 5 points of clean |")  # fmt: skip
@@ -157,7 +157,7 @@ def main() -> None:
                         help="private ROS_DOMAIN_ID (tests use 60-100)")  # fmt: skip
     report.add_markdown_option(parser)
     args = parser.parse_args()
-    why = netns.can_make_namespaces()
+    why = can_make_namespaces()
     if why:
         sys.exit(f"swarm_links: {why}; run it as root (sudo -E env PATH=$PATH python ...)")
     try:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from ament_index_python.packages import get_package_prefix
+from netlab.programs import executable
 
 from spsp_bringup.swarm import robot_groups
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
@@ -30,10 +30,6 @@ from spsp_sim.tasks import FoodCollection
 
 RECORDER = Path(__file__).with_name("record_commands.py")
 ROBOTS = 3
-
-
-def executable(package: str, name: str) -> str:
-    return str(Path(get_package_prefix(package)) / "lib" / package / name)
 
 
 # the test policies by name: a method, or one with command memory the method has not. An
