@@ -1,5 +1,5 @@
 """Data-parallel PPO: 2 ranks train exactly what 1 rank does with the same shards, a 2-rank
-checkpoint resumes on 1 rank, and a run of one shard is still the single-process run of before.
+checkpoint resumes on 1 rank, and a run of one shard is the same path with S = 1.
 
 The 2-rank runs are real: `torchrun --standalone` (and the package's own launcher, `--ranks 2`)
 in subprocesses, on gloo, one thread per rank.
@@ -29,6 +29,7 @@ from spsp_policy.ppo.shards import (
     moment_sums,
     normalizer_terms,
     semantic_part,
+    stream_seed,
 )
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.tasks import make_task
@@ -142,27 +143,30 @@ def untimed(history: str) -> list[dict]:
 
 
 # (c) ------------------------------------------------------------------------------------------
-# Fingerprints of TINY (bf16 off) after 2 updates, computed with the code from before shards:
-# |theta - theta_0| and the last update's value and semantic losses. The exact check is
-# test_policy_training's bit-exact resume; these say the one-shard arithmetic did not change.
-BEFORE_SHARDS = {
-    "transfer": (0.07036823974924117, 0.532625, 0.0),
-    "spsp": (0.07934061445275811, 0.594704, 5.865647),
+# Fingerprints of TINY (bf16 off) after 2 updates of its one shard: |theta - theta_0| and the
+# last update's value and semantic losses. The exact check is test_policy_training's bit-exact
+# resume; these say the one-shard arithmetic did not change.
+ONE_SHARD = {
+    "transfer": (0.07031190057345196, 0.808669, 0.0),
+    "spsp": (0.08080317673057454, 0.741369, 5.521454),
 }
 
 
 @pytest.mark.parametrize("method", ["transfer", "spsp"])
-def test_one_shard_is_the_run_of_before_shards(tmp_path: Path, method: str) -> None:
+def test_one_shard_is_the_sharded_path(tmp_path: Path, method: str) -> None:
     args = replace(TINY, method=method, bf16=False, run_dir=str(tmp_path))
     trainer = train(args)
-    assert trainer.args.shards == 1 and trainer.shards[0].sampler is None  # torch's global RNG
+    (shard,) = trainer.shards  # its own streams, seeded from (seed, shard 0), as any shard's
+    assert trainer.args.shards == 1 and shard.index == 0 and shard.sampler is not None
+    fresh = torch.Generator().manual_seed(stream_seed(args.seed, 0, "actions"))
+    assert not torch.equal(shard.sampler.get_state(), fresh.get_state())  # it drew the actions
     torch.manual_seed(args.seed)
     start = build_network(NetworkConfig(method=method, hidden=16))
     moved = sum(
         ((p.detach().double() - q.detach().double()) ** 2).sum()
         for p, q in zip(trainer.net.parameters(), start.parameters(), strict=True)
     )
-    delta, loss_v, loss_ds = BEFORE_SHARDS[method]
+    delta, loss_v, loss_ds = ONE_SHARD[method]
     last = trainer.history[-1]
     assert float(moved.sqrt()) == pytest.approx(delta, rel=1e-5)
     assert last["loss_v"] == pytest.approx(loss_v, rel=1e-5)

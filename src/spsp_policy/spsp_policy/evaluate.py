@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from spsp_policy.actions import sample_actions
 from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import PolicyFileError, load_policy, trained_latency
-from spsp_policy.ppo import sample_actions
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.latency import HELP as LATENCY_HELP
 from spsp_sim.latency import LatencyConfig

@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from spsp_policy.attention import masked_softmax
 from spsp_sim.native import NO_COMPILER, compile_library, cpu_flags
 
 _SOURCE = Path(__file__).with_name("_fused.c")
@@ -81,7 +82,8 @@ def library() -> ctypes.CDLL | None:
 
 
 def available(tensor: Tensor) -> bool:
-    """Whether the fused kernels run for tensors like `tensor` (else: the plain PyTorch forms)."""
+    """Whether the fused kernels run for tensors like `tensor` (else the ops run their
+    `*_reference`)."""
     if os.environ.get("SPSP_FUSED", "1") == "0" or tensor.device.type != "cpu":
         return False
     return library() is not None
@@ -168,8 +170,6 @@ def embed_attend_reference(
     slope: float = 1.0,
 ) -> Tensor:
     """`embed_attend` in plain PyTorch: it stores the [*, E, H] embedding."""
-    from spsp_policy.networks import masked_softmax  # networks imports this module
-
     z = F.relu(F.linear(features, weight) + bias)  # [*, E, H]
     scores = z @ query if query.dim() == 1 else (z @ query.unsqueeze(-1)).squeeze(-1)
     if offset is not None:

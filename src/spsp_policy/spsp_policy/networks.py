@@ -19,9 +19,13 @@ SPSP exchanges its semantic vector h_o once (one GAT step); TRANSFER runs three 
 inter-agent attention with shared weights. One set of weights serves every agent and every
 swarm size: nothing depends on the number of entities.
 
-On CPU the entity attention of both networks and SPSP's decoder loss run as the fused kernels of
-`spsp_policy.fused`: the same functions of the same parameters, without the [B, n, M, H]
-per-entity tensors (SPSP_FUSED=0 runs the plain PyTorch forms below).
+The entity attention of both networks and SPSP's decoder loss are the ops of `spsp_policy.fused`:
+on CPU fused C kernels, without the [B, n, M, H] per-entity tensors; elsewhere, without a
+compiler or with SPSP_FUSED=0, the ops' own plain PyTorch references, the same functions of the
+same parameters. The networks call them alike either way.
+
+Both networks are in this one file, over 400 lines: they share the config, the interface and the
+attention layers, and each reads best beside the other.
 """
 
 from __future__ import annotations
@@ -35,19 +39,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from spsp_policy import fused
+from spsp_policy.attention import gather_rows, masked_softmax
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, slot_limit
-
-NEG_INF = -1e9  # masked attention score: finite, so that fully masked rows stay NaN-free
-
-
-def gather_rows(x: Tensor, index: Tensor) -> Tensor:
-    """x [B, n, D] at index [B, n, S] (rows of the same batch entry) -> [B, n, S, D]."""
-    batch, rows, slots = index.shape
-    offset = torch.arange(batch, device=index.device)[:, None, None] * x.shape[1]
-    flat = x.reshape(-1, x.shape[-1]).index_select(0, (index + offset).reshape(-1))
-    return flat.view(batch, rows, slots, x.shape[-1])
-
 
 # the layers that read the commands: SPSP's HGATs' two (embedding, output), TRANSFER's one
 COMMAND_LAYERS = ("embed_commands", "out_commands", "command_encoder")
@@ -73,12 +67,6 @@ def own_embedding(embed: nn.Sequential, commands: nn.Linear | None, obs: Observa
     if commands is None:
         return embed(obs.self_state)
     return F.relu(embed[0](obs.self_state) + commands(obs.commands))
-
-
-def masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
-    """Softmax over the last dim restricted to `mask`; all-masked rows give all-zero weights."""
-    weights = torch.softmax(scores.masked_fill(~mask, NEG_INF), dim=-1)
-    return weights * mask
 
 
 class GraphAttention(nn.Module):
@@ -196,46 +184,25 @@ class HeterogeneousGAT(nn.Module):
         )
 
     def forward(self, obs: Observation) -> Tensor:
-        """-> [B, n, hidden]."""
+        """-> [B, n, hidden]. The embedded entities are pooled by the fused op
+        (`GraphAttention.forward_embedded`). The group-level attention is a sum of beta_m h_m
+        over the groups with slots: a group without slots has h_m = 0 and beta_m = 0, so leaving
+        it out is the same function, and the per-row [1, 3] x [3, H] products (tiny batched
+        matmuls, slow forward and backward) become multiply-adds."""
         # without the embedding the query shares W with the entities: both have 5 features
         if self.embed_self is not None:
             query = own_embedding(self.embed_self, self.embed_commands, obs)
         else:
             query = obs.self_state
-        if self.embed_self is not None and fused.available(query):
-            return self._forward_fused(obs, query)
-        per_group, nonempty = [], []
-        groups = zip(self.embed, self.individual, obs.groups(), strict=True)
-        for embed, gat, (entities, mask) in groups:
-            if entities.shape[-2] == 0:  # a group with no slots in this task
-                per_group.append(query.new_zeros(*query.shape[:-1], gat.W.out_features))
-                nonempty.append(query.new_zeros(query.shape[:-1], dtype=torch.bool))
-                continue
-            per_group.append(gat(query, embed(entities), mask))
-            nonempty.append(mask.any(-1))
-        h = torch.stack(per_group, dim=-2)  # [B, n, 3, H]
-        beta = masked_softmax(self.group_score(h).squeeze(-1), torch.stack(nonempty, dim=-1))
-        h_e = (beta.unsqueeze(-2) @ h).squeeze(-2)
-        return self._output(h_e, obs)
-
-    def _output(self, h_e: Tensor, obs: Observation) -> Tensor:
-        """ReLU(FC([h_e, own state])), the commands beside the own state (`own_embedding`)."""
-        pre = self.out(torch.cat([h_e, obs.self_state], dim=-1))
-        if self.out_commands is not None:
-            pre = pre + self.out_commands(obs.commands)
-        return F.relu(pre)
-
-    def _forward_fused(self, obs: Observation, query: Tensor) -> Tensor:
-        """`forward` with the fused entity attention, and the group-level attention as a sum of
-        beta_m h_m over the groups with slots: a group without slots has h_m = 0 and beta_m = 0,
-        so leaving it out is the same function, and the per-row [1, 3] x [3, H] products (tiny
-        batched matmuls, slow forward and backward) become two multiply-adds."""
         h_m, scores, nonempty = [], [], []
         groups = zip(self.embed, self.individual, obs.groups(), strict=True)
         for embed, gat, (entities, mask) in groups:
-            if entities.shape[-2] == 0:
+            if entities.shape[-2] == 0:  # a group with no slots in this task
                 continue
-            h_m.append(gat.forward_embedded(query, entities, mask, embed[0]))
+            if self.embed_self is not None:
+                h_m.append(gat.forward_embedded(query, entities, mask, embed[0]))
+            else:  # raw features: the GAT pools them as they are
+                h_m.append(gat(query, entities, mask))
             scores.append(self.group_score(h_m[-1]).squeeze(-1))
             nonempty.append(mask.any(-1))
         h_e = query.new_zeros(*query.shape[:-1], self.group_score.in_features)
@@ -244,7 +211,10 @@ class HeterogeneousGAT(nn.Module):
             h_e = beta[..., 0, None] * h_m[0]
             for m in range(1, len(h_m)):
                 h_e = h_e + beta[..., m, None] * h_m[m]
-        return self._output(h_e, obs)
+        pre = self.out(torch.cat([h_e, obs.self_state], dim=-1))
+        if self.out_commands is not None:  # the commands beside the own state (own_embedding)
+            pre = pre + self.out_commands(obs.commands)
+        return F.relu(pre)
 
 
 def entity_sequence(obs: Observation) -> tuple[Tensor, Tensor]:
@@ -479,15 +449,8 @@ def vae_loss(
     """
     if z.shape[0] == 0 or target.shape[1] == 0:
         return z.new_zeros(())
-    if fused.available(z):  # the same sum, without the [P, M, 4 x decoder_hidden] gates
-        l1_sum = fused.decoder_l1(z, target, mask, net.decoder, net.reconstruct)
-        l1 = l1_sum / (mask.sum() * target.shape[-1]).clamp_min(1)
-    else:
-        seq, _ = net.decoder(z.unsqueeze(1).expand(-1, target.shape[1], -1))
-        recon = net.reconstruct(seq)
-        weight = mask.unsqueeze(-1).to(recon.dtype)
-        l1 = ((recon - target).abs() * weight).sum()
-        l1 = l1 / (weight.sum() * target.shape[-1]).clamp_min(1)
+    l1_sum = fused.decoder_l1(z, target, mask, net.decoder, net.reconstruct)
+    l1 = l1_sum / (mask.sum() * target.shape[-1]).clamp_min(1)
     kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
     return l1 + net.config.beta * kl
 
@@ -523,32 +486,19 @@ class TransferNetwork(SwarmPolicy):
     def encode(self, obs: Observation) -> dict[str, Tensor]:
         check_commands(obs, self.config.command_memory)
         agent = own_embedding(self.agent_encoder, self.command_encoder, obs)  # [B, n, H]
-        if fused.available(agent):
-            return {"message": self.combine(torch.cat([agent, self._context(agent, obs)], -1))}
-        tagged = []
-        for g, (entities, _) in enumerate(obs.groups()):
-            tag = entities.new_zeros(*entities.shape[:-1], len(C.GROUPS))
-            tag[..., g] = 1.0
-            tagged.append(torch.cat([entities, tag], dim=-1))
-        entities = self.entity_encoder(torch.cat(tagged, dim=-2))  # [B, n, M, H]
-        mask = torch.cat([m for _, m in obs.groups()], dim=-1)
-        # q . (W_k e + b_k) = (W_k^T q) . e + q . b_k, and the constant q . b_k cancels in the
-        # softmax; sum_j alpha_j (W_v e_j + b_v) = W_v (sum_j alpha_j e_j) + b_v sum_j alpha_j.
-        # Folding the projections onto the agent side computes the same attention without
-        # projecting every entity twice.
-        scale = 1.0 / math.sqrt(self.config.hidden)
-        query = self.entity_q(agent) @ self.entity_k.weight  # [B, n, H]
-        scores = (entities @ query.unsqueeze(-1)).squeeze(-1) * scale  # matmuls, not broadcasts
-        alpha = masked_softmax(scores, mask)
-        pooled = (alpha.unsqueeze(-2) @ entities).squeeze(-2)
-        weight_sum = alpha.sum(-1, keepdim=True)
-        context = pooled @ self.entity_v.weight.T + weight_sum * self.entity_v.bias
-        return {"message": self.combine(torch.cat([agent, context], dim=-1))}
+        return {"message": self.combine(torch.cat([agent, self._context(agent, obs)], -1))}
 
     def _context(self, agent: Tensor, obs: Observation) -> Tensor:
-        """`encode`'s entity attention by the fused op (`spsp_policy.fused`): the same function
-        without the [B, n, M, H] entity embeddings. The group one-hot enters as a per-slot bias,
-        the one-hot's column of the encoder's weight: W [e, tag_g] + b = W_e e + (W_g + b)."""
+        """The entity attention, with the agent as the query, by the fused op
+        (`spsp_policy.fused`), which never stores the [B, n, M, H] entity embeddings.
+
+        Each entity is ReLU(W [e, tag_g] + b) of its features and its group's one-hot; the
+        one-hot enters as a per-slot bias, its column of the encoder's weight: W [e, tag_g] + b
+        = W_e e + (W_g + b). q . (W_k z + b_k) = (W_k^T q) . z + q . b_k, and the constant
+        q . b_k cancels in the softmax; sum_j alpha_j (W_v z_j + b_v) = W_v (sum_j alpha_j z_j)
+        + b_v sum_j alpha_j, and sum_j alpha_j is 1 (0 for an agent that sees nothing). Folding
+        the projections onto the agent side computes the same attention without projecting
+        every entity twice."""
         groups = obs.groups()
         linear, features = self.entity_encoder[0], self.config.entity_features
         tags = linear.weight[:, features:].T + linear.bias  # [G, H]
@@ -558,7 +508,7 @@ class TransferNetwork(SwarmPolicy):
         entities = torch.cat([e for e, _ in groups], dim=-2)
         mask = torch.cat([m for _, m in groups], dim=-1)
         scale = 1.0 / math.sqrt(self.config.hidden)
-        query = (self.entity_q(agent) @ self.entity_k.weight) * scale  # see encode
+        query = (self.entity_q(agent) @ self.entity_k.weight) * scale  # W_k^T q, scaled
         pooled = fused.embed_attend(entities, mask, linear.weight[:, :features], bias, query)
         weight_sum = mask.any(-1, keepdim=True).to(pooled.dtype)  # sum_j alpha_j: 1, or 0
         return pooled @ self.entity_v.weight.T + weight_sum * self.entity_v.bias

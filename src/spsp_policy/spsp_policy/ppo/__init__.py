@@ -19,21 +19,15 @@ Several processes train one run data-parallel, each stepping its shards of the e
     python -m spsp_policy.ppo ...                        # 2 ranks on a 2-core machine
     torchrun --nproc-per-node 4 -m spsp_policy.ppo ...   # 4 ranks (several nodes: --nnodes)
 
-Modules: args (Args and the command line), algorithm (GAE and the loss as pure functions),
-train (Trainer and the loop), rollout (the rollout's tensors), checkpoint (save, load, stop on
-a signal), shards (the environments' slices and the global normalizers), distributed (ranks,
-the launcher).
+Modules, each importing only those before it: args (Args and the command line), algorithm
+(GAE and the loss as pure functions), distributed (ranks, the launcher), rollout (the rollout's
+tensors), shards (the environments' slices and the global normalizers), checkpoint (save, load,
+stop on a signal), train (Trainer, whose `train_one_update` reads one update top to bottom, and
+the loop). Sampling actions is spsp_policy.actions', beside the networks.
 """
 
-from spsp_policy.ppo.algorithm import (
-    PPOLoss,
-    RunningMeanStd,
-    gae,
-    log_prob_entropy,
-    masked_mean,
-    ppo_loss,
-    sample_actions,
-)
+from spsp_policy.actions import log_prob_entropy, sample_actions
+from spsp_policy.ppo.algorithm import PPOLoss, RunningMeanStd, gae, masked_mean, ppo_loss
 from spsp_policy.ppo.args import (
     CHECKPOINT,
     POLICY,

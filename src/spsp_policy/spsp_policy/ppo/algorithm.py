@@ -1,6 +1,7 @@
-"""PPO's arithmetic as pure functions of plain tensors: GAE, the loss of eq. (5), sampling and
-reward scaling. Nothing here knows about networks, simulators or arguments, so each piece can be
-checked against numbers worked out by hand (tests/unit/test_ppo_math.py).
+"""PPO's arithmetic as pure functions of plain tensors: GAE, the loss of eq. (5) and reward
+scaling (sampling and log-probabilities are in spsp_policy.actions, beside the networks).
+Nothing here knows about networks, simulators or arguments, so each piece can be checked
+against numbers worked out by hand (tests/unit/test_ppo_math.py).
 
 Shapes: T rollout steps, B environments, n agents per environment (padded; `mask` marks the
 real ones), A actions.
@@ -113,21 +114,6 @@ def masked_mean(x: Tensor, mask: Tensor, count: Tensor | None = None) -> Tensor:
     """Mean of x over mask's 1s (padded agents count for nothing); 0 when the mask is empty.
     With `count` (the 1s of a larger mask, >= 1), the sum over this mask divided by it."""
     return (x * mask).sum() / (mask.sum().clamp_min(1) if count is None else count)
-
-
-def sample_actions(logits: Tensor, generator: torch.Generator | None = None) -> Tensor:
-    """Categorical sample [B, n] from logits [B, n, A]."""
-    probs = torch.softmax(logits, dim=-1)
-    flat = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, generator=generator)
-    return flat.reshape(probs.shape[:-1])
-
-
-def log_prob_entropy(logits: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
-    """Log-probability of the chosen actions and the entropy of each categorical, [B, n] each."""
-    logp = torch.log_softmax(logits, dim=-1)
-    chosen = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-    entropy = -(logp.exp() * logp).sum(-1)
-    return chosen, entropy
 
 
 class RunningMeanStd:

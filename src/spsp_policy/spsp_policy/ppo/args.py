@@ -137,7 +137,7 @@ class Args:
         0,
         "slices of the num_envs environments, each with its own random streams: a run gives the "
         "same results on any number of ranks that divides it. 0: the checkpoint's when "
-        "resuming, else one per rank (1 in a single process: the runs from before shards)",
+        "resuming, else one per rank (1 in a single process)",
     )
     ranks: int = arg(
         0,

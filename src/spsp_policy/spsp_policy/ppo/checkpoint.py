@@ -4,8 +4,9 @@ between updates, where that state is consistent, and atomically.
 
 A checkpoint is a plain dict of tensors, numbers and strings (torch.load's weights_only), so
 its keys are the format: runs written by earlier versions must keep loading. Each shard's
-simulator and streams are an entry of "shards" (before shards: one, at the top level); rank 0
-writes them all, so a run resumes on any number of ranks that divides its shard count.
+simulator and streams are an entry of "shards"; rank 0 writes them all, so a run resumes on any
+number of ranks that divides its shard count. A checkpoint from before shards holds its one
+shard at the top level and no action stream: it resumes, but not bit for bit (shards.py).
 """
 
 from __future__ import annotations
@@ -17,18 +18,40 @@ import signal
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 
+from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import config_path, save_policy
+from spsp_policy.ppo.algorithm import RunningMeanStd
 from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, SNAPSHOTS, Args, task_record
+from spsp_policy.ppo.distributed import Dist
+from spsp_policy.ppo.shards import Shard
 
-if TYPE_CHECKING:
-    from spsp_policy.ppo.train import Trainer
+
+class Run(Protocol):
+    """What a checkpoint saves and restores of a run (train.Trainer): its arguments, network,
+    optimizer, shards, reward scaling and counters."""
+
+    args: Args
+    dist: Dist
+    device: torch.device
+    net: SwarmPolicy
+    optimizer: torch.optim.Optimizer
+    shards: list[Shard]
+    return_rms: RunningMeanStd
+    update: int
+    env_steps: int
+    wall_seconds: float
+    history: list[dict[str, float | None]]
+    saved_update: int  # the update of the last checkpoint written or read
+
+    @property
+    def run_dir(self) -> Path: ...
 
 
-def checkpoint_state(trainer: Trainer) -> dict[str, Any]:
+def checkpoint_state(trainer: Run) -> dict[str, Any]:
     """Everything a resumed run needs to continue exactly where this one stands. Every rank
     calls it (each contributes its shards); only rank 0's copy is written."""
     shards = [state for rank in trainer.dist.gather([s.state() for s in trainer.shards])
@@ -57,7 +80,7 @@ class CheckpointWriteError(OSError):
 STAGING = ".staging"  # in run_dir: a checkpoint's files, written whole before any replaces one
 
 
-def save_checkpoint(trainer: Trainer) -> None:
+def save_checkpoint(trainer: Run) -> None:
     """The checkpoint, the policy file and a snapshot when one is due, into run_dir, by rank 0
     (every rank calls it). All of them are written into run_dir/.staging first and only then
     moved into place, the checkpoint last: a full disk mid-write changes no file, and a crash
@@ -114,7 +137,7 @@ def saved_shards(path: Path) -> int | None:
     return state["args"].get("shards", 1)
 
 
-def load_checkpoint(trainer: Trainer, path: Path) -> None:
+def load_checkpoint(trainer: Run, path: Path) -> None:
     """Continue from a checkpoint, refusing one written with other arguments (but RESUMABLE).
     A checkpoint resumes on any number of ranks that divides its shard count."""
     state = torch.load(path, map_location="cpu", weights_only=True)
@@ -141,7 +164,7 @@ def load_checkpoint(trainer: Trainer, path: Path) -> None:
     trainer.saved_update = trainer.update
 
 
-def write_policy(trainer: Trainer, name: Path | str = POLICY) -> Path:
+def write_policy(trainer: Run, name: Path | str = POLICY) -> Path:
     """The network as a policy file in run_dir, with the task and how it was trained."""
     args = trainer.args
     meta = {

@@ -16,7 +16,7 @@ import os
 import signal
 import socket
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any, NoReturn
 
@@ -151,8 +151,9 @@ def auto_ranks(args: Args, saved: int | None, cores: int | None = None) -> int:
     return ranks
 
 
-def launch(args: Args, ranks: int) -> None:
-    """Train on `ranks` local processes, as `torchrun --standalone --nproc-per-node` would.
+def launch(args: Args, ranks: int, train: Callable[[Args], object]) -> None:
+    """`train(args)` on `ranks` local processes, as `torchrun --standalone --nproc-per-node`
+    would run it (the trainer passes itself: this module is below it).
 
     Ctrl-C reaches every rank from the terminal; the ranks agree to stop after the update in
     flight and rank 0 checkpoints. SIGTERM or SIGINT sent to this process alone is passed on as
@@ -160,7 +161,7 @@ def launch(args: Args, ranks: int) -> None:
     """
     port = _free_port()
     context = mp.start_processes(
-        _worker, args=(args, ranks, port), nprocs=ranks, join=False, start_method="spawn"
+        _worker, args=(train, args, ranks, port), nprocs=ranks, join=False, start_method="spawn"
     )
 
     def forward(signum: int, frame: Any) -> None:
@@ -192,13 +193,11 @@ def end_rank() -> NoReturn:
     os._exit(0)
 
 
-def _worker(rank: int, args: Args, world: int, port: int) -> None:
+def _worker(rank: int, train: Callable[[Args], object], args: Args, world: int, port: int) -> None:
     os.environ.update(
         RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), LOCAL_WORLD_SIZE=str(world),
         MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port),
     )  # fmt: skip
-    from spsp_policy.ppo.train import train  # here: train imports this module
-
     train(args)
     end_rank()
 

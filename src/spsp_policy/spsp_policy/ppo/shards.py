@@ -11,8 +11,9 @@ minibatch, divided by its global counts) and the beta-VAE loss of SPSP (its nois
 whole minibatch, its L1 and KL divided by global counts). A rank computes each of its shards on
 its own, as another rank would, then the ranks sum.
 
-One shard is a plain single-process run of before shards existed, kept bit for bit: the
-environment seeded with `seed`, actions from torch's global RNG, and train.py's local path.
+A single process defaults to one shard: the same path with S = 1. Runs from before shards
+(policy.json without training.args.shards) seeded their environment with `seed` and sampled
+actions from torch's global RNG; they resume on this path, but not bit for bit.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class Shard:
 
     index: int
     env: BatchedSwarmEnv
-    sampler: torch.Generator | None  # action sampling; None: torch's global RNG (one shard)
+    sampler: torch.Generator  # action sampling
     next_obs: Observation
     next_done: Tensor  # [E] bool
     discounted: Tensor  # [E, n] float64: the discounted return, for reward scaling
@@ -71,17 +72,13 @@ class Shard:
         neighbours_k: int = C.NEIGHBOURS_ALL,
         command_memory: int = 0,
     ) -> Shard:
-        sampler = None
-        env_seed = seed
-        if count > 1:
-            env_seed = stream_seed(seed, index, "env")
-            sampler = torch.Generator(device=device)
-            sampler.manual_seed(stream_seed(seed, index, "actions"))
+        sampler = torch.Generator(device=device)
+        sampler.manual_seed(stream_seed(seed, index, "actions"))
         env = BatchedSwarmEnv(
             task,
             num_envs // count,
             device,
-            seed=env_seed,
+            seed=stream_seed(seed, index, "env"),
             latency=latency,
             neighbours_k=neighbours_k,
             command_memory=command_memory,
@@ -105,7 +102,7 @@ class Shard:
                 "captures": self.env.episode_captures.cpu(),
             },
             "env_generator": self.env.generator.get_state(),
-            "sampler": self.sampler.get_state() if self.sampler is not None else None,
+            "sampler": self.sampler.get_state(),
             "next_done": self.next_done.cpu(),
             "discounted": self.discounted.cpu(),
         }
@@ -117,7 +114,7 @@ class Shard:
         self.env.episode_reward = state["env_totals"]["reward"].to(device)
         self.env.episode_captures = state["env_totals"]["captures"].to(device)
         self.env.generator.set_state(state["env_generator"].cpu())
-        if self.sampler is not None:  # one-shard checkpoints have none
+        if state.get("sampler") is not None:  # none from one-shard runs of before (global RNG)
             self.sampler.set_state(state["sampler"].cpu())
         self.next_done = state["next_done"].to(device)
         self.discounted = state["discounted"].to(device)
@@ -170,7 +167,7 @@ class MinibatchNorms:
 
     agents: Tensor  # real agents in the minibatch (the masked means' denominator)
     adv_mean: Tensor
-    adv_std: Tensor  # unbiased, as torch.std in the one-shard path
+    adv_std: Tensor  # unbiased, as torch.std
     entities: Tensor  # entity slots observed by those agents (the L1 denominator)
 
 

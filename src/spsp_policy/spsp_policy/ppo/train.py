@@ -1,9 +1,12 @@
-"""The PPO loop, in the manner of CleanRL's ppo.py: each update collects a rollout of plain
-tensors, computes GAE, and optimizes eq. (5) over minibatches for a few epochs. The arithmetic
-is in algorithm.py, checkpoints in checkpoint.py, the arguments in args.py; several ranks and
-shards of the environments in distributed.py and shards.py.
+"""The PPO loop, in the manner of CleanRL's ppo.py: `Trainer.train_one_update` reads one update
+top to bottom (the rollout, GAE, epochs of minibatches, the loss of eq. (5), the optimizer step);
+`train` runs updates and checkpoints. The arithmetic is in algorithm.py, checkpoints in
+checkpoint.py, the arguments in args.py; the shards of the environments and their global
+normalizers in shards.py, the ranks in distributed.py.
 
-Every agent shares one network; each agent's reward, value and advantage are its own.
+Every agent shares one network; each agent's reward, value and advantage are its own. The
+num_envs environments are S shards (one by default in a single process), each stepped by one
+rank; every minibatch is one of the global batch, its normalizers summed over every shard.
 """
 
 from __future__ import annotations
@@ -17,15 +20,10 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from spsp_policy.actions import log_prob_entropy, sample_actions
 from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
-from spsp_policy.policy_io import load_policy
-from spsp_policy.ppo.algorithm import (
-    RunningMeanStd,
-    gae,
-    log_prob_entropy,
-    ppo_loss,
-    sample_actions,
-)
+from spsp_policy.policy_io import finite_or_none, load_policy
+from spsp_policy.ppo.algorithm import PPOLoss, RunningMeanStd, gae, ppo_loss
 from spsp_policy.ppo.args import CHECKPOINT, Args, make_task, parse_args
 from spsp_policy.ppo.checkpoint import (
     CheckpointWriteError,
@@ -58,6 +56,7 @@ from spsp_sim import constants as C
 from spsp_sim.runtime import configure_simulation_process, native_bf16
 
 LOSS_TERMS = ("loss_pi", "loss_v", "entropy", "loss_ds", "approx_kl", "clipfrac")
+LOSS_COEFS = ("clip_coef", "clip_value", "vf_coef", "pi_coef", "ent_coef", "ds_coef")  # Args'
 
 
 @dataclass
@@ -114,20 +113,132 @@ class Trainer:
         self.update = 0
         self.env_steps = 0
         self.wall_seconds = 0.0
-        self.history: list[dict[str, float]] = []
+        self.history: list[dict[str, float | None]] = []
         self.saved_update = 0  # the update of the last checkpoint written or read
 
     @property
     def run_dir(self) -> Path:
         return Path(self.args.run_dir)
 
-    @property
-    def single(self) -> bool:
-        """One shard: the arithmetic of a single-process run, unchanged since before shards."""
-        return self.args.shards == 1
-
     def autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
+
+    def train_one_update(self) -> dict[str, float]:
+        """One PPO update, and its row of the history: a rollout of every local shard, GAE,
+        update_epochs epochs of minibatches of the global batch (every shard of every rank),
+        each one optimizer step on eq. (5)."""
+        args = self.args
+        if args.anneal_lr:
+            frac = 1.0 - self.update / args.num_updates
+            self.optimizer.param_groups[0]["lr"] = frac * args.learning_rate
+        start = time.perf_counter()
+
+        # the rollout: num_steps steps of each local shard's environments, rewards scaled
+        rollouts = self.collect()
+
+        # advantages and returns (GAE), per shard, flattened to one sample per env step
+        batches = []
+        for shard, r in zip(self.shards, rollouts, strict=True):
+            advantages, returns = gae(
+                r.rewards,
+                r.values,
+                r.dones,
+                r.next_value,
+                shard.next_done,
+                gamma=args.gamma,
+                lam=args.gae_lambda,
+            )
+            batches.append(Batch.of(r, advantages, returns))
+
+        # epochs of minibatches: a permutation of the global batch (the same on every rank),
+        # each minibatch split into its local shards' parts, its normalizers global
+        flat = args.batch_env_steps
+        size = flat // args.num_minibatches
+        terms = [normalizer_terms(b.agents, b.advantages, b.obs) for b in batches]
+        # L_ds for method "spsp" only, not for its variants (spsp-skip, spsp-rt, ...)
+        with_vae = args.method == "spsp" and args.ds_coef > 0
+        slots, factors = batches[0].agents.shape[-1], self.net.config.factors
+        stats: dict[str, list[float]] = {k: [] for k in LOSS_TERMS}
+        for _ in range(args.update_epochs):
+            order = torch.randperm(flat, device=self.device)
+            minibatches = [order[i : i + size] for i in range(0, flat, size)]
+            parts = [split_minibatch(idx, self.shards, args.num_envs) for idx in minibatches]
+            norms = epoch_norms(terms, parts, self.dist)  # the epoch's in one all_reduce
+            for idx, mb_parts, mb_norms in zip(minibatches, parts, norms, strict=True):
+                noise = None  # the beta-VAE's, for the whole minibatch, alike on every rank
+                if with_vae:
+                    noise = torch.randn(len(idx), slots, factors, device=self.device)
+
+                # the loss of each local part, its gradients summed over the parts
+                self.optimizer.zero_grad()
+                total = torch.zeros(len(LOSS_TERMS), device=self.device)
+                for batch, (rows, positions) in zip(batches, mb_parts, strict=True):
+                    if rows.numel() == 0:
+                        continue
+                    part_noise = None if noise is None else noise[positions]
+                    loss, semantic_loss = self.part_loss(batch, rows, part_noise, mb_norms)
+                    loss.total.backward()
+                    values = (loss.policy, loss.value, loss.entropy, semantic_loss)
+                    total += torch.stack([*values, loss.approx_kl, loss.clipfrac]).detach()
+
+                # the step: gradients summed over the ranks, clipped as one global gradient
+                self.dist.all_reduce_grads(self.net.parameters(), total)
+                nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
+                self.optimizer.step()
+                for key, value in zip(LOSS_TERMS, total.tolist(), strict=True):
+                    stats[key].append(value)
+
+        elapsed = time.perf_counter() - start
+        self.update += 1
+        self.env_steps += args.batch_env_steps
+        self.wall_seconds += elapsed
+        row = {k: sum(v) / len(v) for k, v in stats.items()}  # each loss term's mean
+        row.update(episode_stats(rollouts, self.dist, self.device))
+        row.update(
+            env_steps_per_s=args.batch_env_steps / elapsed,
+            bf16=float(self.bf16),  # which precision each part of a run trained in
+            env_steps=float(self.env_steps),
+            wall_seconds=self.wall_seconds,
+            learning_rate=self.optimizer.param_groups[0]["lr"],
+            collision_penalty=self.task.collision_penalty * self.stage.collision_penalty_scale,
+            prey_accel_scale=self.stage.prey_accel_scale,
+        )
+        self.history.append({k: finite_or_none(round(v, 6)) for k, v in row.items()})
+        return row
+
+    def collect(self) -> list[Rollout]:
+        """One rollout of num_steps x E per local shard with the current network. Rewards are
+        scaled by the running std of the discounted return of every environment, merged in at
+        the end from every step's moments summed over the ranks in one all_reduce (the ranks
+        need not step in lockstep)."""
+        args = self.args
+        # the curriculum's stage is a function of env steps: a resumed run sees the same task
+        self.stage = self.curriculum.stage(self.env_steps)
+        steps: list[list[Step]] = [[] for _ in self.shards]
+        rewards: list[list[Tensor]] = [[] for _ in self.shards]
+        moments = []  # per step: [count, sum, sum of squares] of this rank's discounted returns
+        for _ in range(args.num_steps):
+            returns = []
+            for shard, s, r in zip(self.shards, steps, rewards, strict=True):
+                step = self.act(shard)
+                reward = step.result.reward.double()
+                if args.norm_reward:
+                    returns.append(self.discount(shard, step, reward))
+                s.append(step)
+                r.append(reward)
+                shard.next_obs, shard.next_done = step.result.observation, step.result.done
+            if args.norm_reward:
+                moments.append(moment_sums(returns))
+        if moments:
+            scales = self.return_rms.scales(self.dist.all_reduce(torch.stack(moments)))
+            rewards = [[x / scale for x, scale in zip(r, scales, strict=True)] for r in rewards]
+        rewards = [[x.float() for x in r] for r in rewards]
+        rollouts = []
+        for shard, s, r in zip(self.shards, steps, rewards, strict=True):
+            with torch.no_grad(), self.autocast():
+                next_value = self.net(shard.next_obs).value.float()
+            rollouts.append(stack_steps(s, r, next_value))
+        return rollouts
 
     def act(self, shard: Shard) -> Step:
         """One step of a shard's environments with actions sampled from the current network."""
@@ -145,179 +256,34 @@ class Trainer:
         shard.discounted = shard.discounted * self.args.gamma * running + reward
         return shard.discounted[step.obs.agent_mask]
 
-    def collect(self) -> list[Rollout]:
-        """One rollout of num_steps x E per local shard with the current network. Rewards are
-        scaled by the running std of the discounted return of every environment: at each step
-        in a single shard (the old arithmetic), at the end for several, from every step's
-        moments summed over the ranks in one all_reduce (the ranks need not step in lockstep).
-        """
-        args = self.args
-        # the curriculum's stage is a function of env steps: a resumed run sees the same task
-        self.stage = self.curriculum.stage(self.env_steps)
-        steps: list[list[Step]] = [[] for _ in self.shards]
-        rewards: list[list[Tensor]] = [[] for _ in self.shards]
-        moments = []  # per step: [count, sum, sum of squares] of this rank's discounted returns
-        for _ in range(args.num_steps):
-            returns = []
-            for shard, s, r in zip(self.shards, steps, rewards, strict=True):
-                step = self.act(shard)
-                reward = step.result.reward.double()
-                if args.norm_reward:
-                    returns.append(self.discount(shard, step, reward))
-                    if self.single:
-                        self.return_rms.update(returns[0])
-                        reward = reward / torch.sqrt(self.return_rms.var + 1e-8)
-                s.append(step)
-                r.append(reward)
-                shard.next_obs, shard.next_done = step.result.observation, step.result.done
-            if args.norm_reward and not self.single:
-                moments.append(moment_sums(returns))
-        if moments:
-            scales = self.return_rms.scales(self.dist.all_reduce(torch.stack(moments)))
-            rewards = [[x / scale for x, scale in zip(r, scales, strict=True)] for r in rewards]
-        rewards = [[x.float() for x in r] for r in rewards]
-        rollouts = []
-        for shard, s, r in zip(self.shards, steps, rewards, strict=True):
-            with torch.no_grad(), self.autocast():
-                next_value = self.net(shard.next_obs).value.float()
-            rollouts.append(stack_steps(s, r, next_value))
-        return rollouts
-
-    def loss_coefs(self) -> dict[str, Any]:
-        a = self.args
-        return dict(
-            clip_coef=a.clip_coef, clip_value=a.clip_value, vf_coef=a.vf_coef,
-            pi_coef=a.pi_coef, ent_coef=a.ent_coef, ds_coef=a.ds_coef,
-        )  # fmt: skip
-
-    def optimize(self, batches: list[Batch]) -> dict[str, float]:
-        """update_epochs epochs of minibatch steps on eq. (5); the mean of each loss term."""
-        args = self.args
-        flat = args.batch_env_steps  # all shards: the permutation is over the global batch
-        size = flat // args.num_minibatches
-        terms = []  # per sample: the counts and sums behind the global normalizers
-        if not self.single:
-            terms = [normalizer_terms(b.agents, b.advantages, b.obs) for b in batches]
-        stats: dict[str, list[float]] = {k: [] for k in LOSS_TERMS}
-        for _ in range(args.update_epochs):
-            order = torch.randperm(flat, device=self.device)
-            minibatches = [order[start : start + size] for start in range(0, flat, size)]
-            if self.single:
-                rows = [self.minibatch_step(batches[0], idx) for idx in minibatches]
-            else:
-                rows = self.global_epoch(batches, terms, minibatches)
-            for row in rows:
-                for key, value in zip(LOSS_TERMS, row, strict=True):
-                    stats[key].append(value)
-        return {k: sum(v) / len(v) for k, v in stats.items()}
-
-    def minibatch_step(self, batch: Batch, idx: Tensor) -> list[float]:
-        """One optimizer step on one shard's minibatch (a single-process run)."""
-        args = self.args
-        mb_obs = batch.obs.map(lambda x: x[idx])
+    def part_loss(
+        self, batch: Batch, rows: Tensor, noise: Tensor | None, norms: MinibatchNorms
+    ) -> tuple[PPOLoss, Tensor]:
+        """Eq. (5) on one shard's part of a minibatch (its `rows`), with the minibatch's global
+        normalizers: this part's share of the whole minibatch's loss; and its L_ds."""
+        mb_obs = batch.obs.map(lambda x: x[rows])
         with self.autocast():
-            out = self.net(mb_obs, with_semantic_loss=args.ds_coef > 0)
-        semantic_loss = out.semantic_loss.float()
-        logp, entropy = log_prob_entropy(out.logits.float(), batch.actions[idx])
+            out, encoded = forward_encoded(self.net, mb_obs)
+            semantic_loss = out.semantic_loss
+            if noise is not None:
+                semantic_loss = semantic_part(self.net, mb_obs, encoded, noise, norms)
+        semantic_loss = semantic_loss.float()
+        logp, entropy = log_prob_entropy(out.logits.float(), batch.actions[rows])
         loss = ppo_loss(
-            logp, entropy, batch.old_logp[idx], batch.advantages[idx], out.value.float(),
-            batch.old_values[idx], batch.returns[idx], batch.agents[idx], semantic_loss,
-            **self.loss_coefs(),
-        )  # fmt: skip
-        self.optimizer.zero_grad()
-        loss.total.backward()
-        nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
-        self.optimizer.step()
-        parts = (loss.policy, loss.value, loss.entropy, semantic_loss)
-        return [x.item() for x in (*parts, loss.approx_kl, loss.clipfrac)]
-
-    def global_epoch(
-        self, batches: list[Batch], terms: list[Tensor], minibatches: list[Tensor]
-    ) -> list[list[float]]:
-        """An epoch of global minibatches (shards > 1): the normalizers of all of them first,
-        in one all_reduce, then one optimizer step each."""
-        parts = [split_minibatch(idx, self.shards, self.args.num_envs) for idx in minibatches]
-        norms = epoch_norms(terms, parts, self.dist)
-        return [
-            self.global_minibatch_step(batches, len(idx), p, n)
-            for idx, p, n in zip(minibatches, parts, norms, strict=True)
-        ]
-
-    def global_minibatch_step(
-        self, batches: list[Batch], size: int, parts: list[tuple[Tensor, Tensor]],
-        norms: MinibatchNorms,
-    ) -> list[float]:  # fmt: skip
-        """One optimizer step on a minibatch of every shard: each local shard's part computed
-        on its own with the minibatch's global normalizers, the gradients summed over the
-        shards and the ranks."""
-        args = self.args
-        noise = None
-        if args.method == "spsp" and args.ds_coef > 0:  # drawn alike on every rank
-            slots, factors = batches[0].agents.shape[-1], self.net.config.factors
-            noise = torch.randn(size, slots, factors, device=self.device)
-        self.optimizer.zero_grad()
-        total = torch.zeros(len(LOSS_TERMS), device=self.device)
-        for batch, (rows, positions) in zip(batches, parts, strict=True):
-            if rows.numel() == 0:
-                continue
-            mb_obs = batch.obs.map(lambda x, rows=rows: x[rows])
-            with self.autocast():
-                out, encoded = forward_encoded(self.net, mb_obs)
-                semantic_loss = out.semantic_loss
-                if noise is not None:
-                    semantic_loss = semantic_part(
-                        self.net, mb_obs, encoded, noise[positions], norms
-                    )
-            semantic_loss = semantic_loss.float()
-            logp, entropy = log_prob_entropy(out.logits.float(), batch.actions[rows])
-            loss = ppo_loss(
-                logp, entropy, batch.old_logp[rows], batch.advantages[rows], out.value.float(),
-                batch.old_values[rows], batch.returns[rows], batch.agents[rows], semantic_loss,
-                adv_moments=(norms.adv_mean, norms.adv_std), count=norms.agents,
-                **self.loss_coefs(),
-            )  # fmt: skip
-            loss.total.backward()
-            parts_ = (loss.policy, loss.value, loss.entropy, semantic_loss)
-            total += torch.stack([*parts_, loss.approx_kl, loss.clipfrac]).detach()
-        self.dist.all_reduce_grads(self.net.parameters(), total)
-        nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)  # global gradient
-        self.optimizer.step()
-        return total.tolist()
-
-    def train_one_update(self) -> dict[str, float]:
-        """Collect, GAE, optimize: one PPO update, and its row of the history."""
-        args = self.args
-        if args.anneal_lr:
-            frac = 1.0 - self.update / args.num_updates
-            self.optimizer.param_groups[0]["lr"] = frac * args.learning_rate
-        start = time.perf_counter()
-        rollouts = self.collect()
-        batches = []
-        for shard, r in zip(self.shards, rollouts, strict=True):
-            advantages, returns = gae(
-                r.rewards, r.values, r.dones, r.next_value, shard.next_done,
-                gamma=args.gamma, lam=args.gae_lambda,
-            )  # fmt: skip
-            batches.append(Batch.of(r, advantages, returns))
-        stats = self.optimize(batches)
-        elapsed = time.perf_counter() - start
-        self.update += 1
-        self.env_steps += args.batch_env_steps
-        self.wall_seconds += elapsed
-        stats.update(episode_stats(rollouts, self.dist, self.device))
-        stats.update(
-            env_steps_per_s=args.batch_env_steps / elapsed,
-            bf16=float(self.bf16),  # which precision each part of a run trained in
-            env_steps=float(self.env_steps),
-            wall_seconds=self.wall_seconds,
-            learning_rate=self.optimizer.param_groups[0]["lr"],
-            collision_penalty=self.task.collision_penalty * self.stage.collision_penalty_scale,
-            prey_accel_scale=self.stage.prey_accel_scale,
+            logp,
+            entropy,
+            batch.old_logp[rows],
+            batch.advantages[rows],
+            out.value.float(),
+            batch.old_values[rows],
+            batch.returns[rows],
+            batch.agents[rows],
+            semantic_loss,
+            **{name: getattr(self.args, name) for name in LOSS_COEFS},
+            adv_moments=(norms.adv_mean, norms.adv_std),
+            count=norms.agents,
         )
-        self.history.append(
-            {k: round(v, 6) if math.isfinite(v) else None for k, v in stats.items()}
-        )
-        return stats
+        return loss, semantic_loss
 
 
 def train(args: Args) -> Trainer:
@@ -406,7 +372,7 @@ def main(argv: list[str] | None = None) -> None:
     if ranks == 1:
         _train_or_exit(args)
     else:
-        launch(args, ranks)
+        launch(args, ranks, train)
 
 
 def load_weights_into(net: SwarmPolicy, loaded: SwarmPolicy, source: str) -> None:
