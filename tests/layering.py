@@ -11,11 +11,15 @@ Layers, bottom to top (README, "Layers"):
 
 Each colcon package's package.xml must declare, as exec_depend, exactly the packages its code
 imports: other spsp packages, ROS packages and Python libraries (by their rosdep keys).
+
+No project module may import itself through others (a cycle), deferred imports and imports for
+type checking included: every module reads as built on those below it.
 """
 
 from __future__ import annotations
 
 import ast
+import itertools
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -54,6 +58,7 @@ class Import:
     module: str  # the importing module
     target: str  # the imported module, absolute
     line: int
+    names: tuple[str, ...] = ()  # what `from target import ...` takes from it
 
 
 def package_of(module: str) -> str:
@@ -92,15 +97,15 @@ def _type_checking_only(node: ast.If) -> bool:
     )
 
 
-def imports_of(module: str, path: Path) -> list[Import]:
+def imports_of(module: str, path: Path, type_checking: bool = False) -> list[Import]:
     """The modules `module` imports, at any depth of its code (functions included), except
-    under `if TYPE_CHECKING:`."""
+    under `if TYPE_CHECKING:` (unless `type_checking`)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     is_package = path.name == "__init__.py"
     found: list[Import] = []
 
     def visit(node: ast.AST) -> None:
-        if isinstance(node, ast.If) and _type_checking_only(node):
+        if isinstance(node, ast.If) and _type_checking_only(node) and not type_checking:
             for child in node.orelse:
                 visit(child)
             return
@@ -114,7 +119,8 @@ def imports_of(module: str, path: Path) -> list[Import]:
                 target = ".".join([*base, node.module] if node.module else base)
             else:
                 target = node.module or ""
-            found.append(Import(module, target, node.lineno))
+            names = tuple(a.name for a in node.names)
+            found.append(Import(module, target, node.lineno, names))
         for child in ast.iter_child_nodes(node):
             visit(child)
 
@@ -136,6 +142,103 @@ def layer_violations(src: Path) -> list[str]:
             elif layer == "core" and (is_ros(top) or top in ("spsp_ros", "spsp_bringup")):
                 problems.append(f"{where} imports ROS module {imp.target}")
     return problems
+
+
+def module_graph(src: Path) -> dict[str, dict[str, int]]:
+    """Each project module's imports of other project modules, with the line of the first:
+    `from a import b` imports the module a.b where there is one, else a. Imports under
+    `if TYPE_CHECKING:` count: a reader follows them too."""
+    modules = source_modules(src)
+    graph: dict[str, dict[str, int]] = {m: {} for m in modules}
+    for module, path in modules.items():
+        for imp in imports_of(module, path, type_checking=True):
+            subs = [f"{imp.target}.{name}" for name in imp.names]
+            targets = {t if t in modules else imp.target for t in subs} or {imp.target}
+            for target in targets & modules.keys() - {module}:
+                graph[module].setdefault(target, imp.line)
+    return graph
+
+
+def import_cycles(src: Path) -> list[str]:
+    """The import cycles among the project's modules, one line per group of modules that
+    import each other (directly or not): the group, and its shortest cycle from its first module
+    with the line of each import."""
+    graph = module_graph(src)
+    paths = source_modules(src)
+    problems = []
+    for group in _strongly_connected(graph):
+        if len(group) < 2:
+            continue
+        start = min(group)
+        cycle = _path_back(graph, start, group)
+        steps = [
+            f"{a} ({paths[a].relative_to(src.parent)}:{graph[a][b]})"
+            for a, b in itertools.pairwise(cycle)
+        ]
+        cycle_text = " -> ".join([*steps, start])
+        problems.append(f"import cycle among {', '.join(sorted(group))}: {cycle_text}")
+    return sorted(problems)
+
+
+def _strongly_connected(graph: dict[str, dict[str, int]]) -> list[set[str]]:
+    """Tarjan's strongly connected components, iteratively (deep graphs need no recursion)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    groups: list[set[str]] = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph[child]))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                group = set()
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    group.add(member)
+                    if member == node:
+                        break
+                groups.append(group)
+    return groups
+
+
+def _path_back(graph: dict[str, dict[str, int]], start: str, group: set[str]) -> list[str]:
+    """A shortest import path from `start` back to itself inside `group`: [start, ..., start]."""
+    previous: dict[str, str] = {}
+    frontier = [start]
+    while frontier:
+        following = []
+        for node in frontier:
+            for child in sorted(graph[node]):
+                if child == start:
+                    path = [node]
+                    while path[-1] != start:
+                        path.append(previous[path[-1]])
+                    return [*reversed(path), start]
+                if child in group and child not in previous:
+                    previous[child] = node
+                    following.append(child)
+        frontier = following
+    raise AssertionError(f"{start} is in no cycle of {sorted(group)}")
 
 
 def exec_depends(package_xml: Path) -> set[str]:

@@ -1,7 +1,9 @@
-"""The layers of the tree (core, ROS layer, nodes, bringup) and each package.xml's dependencies.
+"""The layers of the tree (core, ROS layer, nodes, bringup), its import cycles (none) and each
+package.xml's dependencies.
 
 The rules are in tests/layering.py; each is checked on the real tree, and on a small fixture
-tree with one wrong import or one missing dependency, so that a broken rule is seen to fail.
+tree with one wrong import, one cycle or one missing dependency, so that a broken rule is seen
+to fail.
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 
 def test_no_import_runs_against_the_layers() -> None:
     assert layering.layer_violations(SRC) == []
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    assert layering.import_cycles(SRC) == []
 
 
 def test_every_package_xml_declares_what_its_code_imports() -> None:
@@ -37,6 +43,19 @@ def test_learning_core_imports_no_ros() -> None:
         f"for m in {core!r}: importlib.import_module(m)\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
         "('rclpy', 'rosidl_runtime_py', 'spsp_msgs', 'std_msgs', 'spsp_ros', 'spsp_bringup'))\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_evaluation_loads_no_trainer() -> None:
+    """`python -m spsp_policy.evaluate` imports the networks and the actions, not spsp_policy.ppo
+    (its trainer, ranks and checkpoints)."""
+    code = (
+        "import sys\n"
+        "import spsp_policy.evaluate\n"
+        "assert 'spsp_policy.actions' in sys.modules\n"
+        "bad = sorted(m for m in sys.modules if m.startswith('spsp_policy.ppo'))\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
@@ -103,6 +122,26 @@ def test_type_checking_imports_are_not_dependencies(tmp_path: Path) -> None:
     ros = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import spsp_sim.tasks\n"
     src = _tree(tmp_path, node=GOOD_NODE, ros=ros + GOOD_ROS)
     assert layering.layer_violations(src) == []
+
+
+def test_an_import_cycle_fails(tmp_path: Path) -> None:
+    """A cycle of three modules, one of its imports deferred into a function and one only for
+    type checking: each counts."""
+    modules = {
+        "__init__": "",
+        "a": "from spsp_sim import b\n",
+        "b": "import math\n\n\ndef f():\n    from spsp_sim.c import g\n",
+        "c": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from spsp_sim.a import A\n",
+        "d": "from spsp_sim import a\n",  # imports the cycle, is in none
+    }
+    _package(tmp_path / "src", "spsp_sim", modules, [])
+    assert layering.import_cycles(tmp_path / "src") == [
+        "import cycle among spsp_sim.a, spsp_sim.b, spsp_sim.c: "
+        "spsp_sim.a (src/spsp_sim/spsp_sim/a.py:1) -> spsp_sim.b (src/spsp_sim/spsp_sim/b.py:5) "
+        "-> spsp_sim.c (src/spsp_sim/spsp_sim/c.py:3) -> spsp_sim.a"
+    ]
+    (tmp_path / "src/spsp_sim/spsp_sim/c.py").write_text("import math\n")
+    assert layering.import_cycles(tmp_path / "src") == []
 
 
 def test_a_missing_or_unused_exec_depend_fails(tmp_path: Path) -> None:
