@@ -173,6 +173,14 @@ def test_one_shard_is_the_sharded_path(tmp_path: Path, method: str) -> None:
     assert last["loss_ds"] == pytest.approx(loss_ds, rel=1e-5)
 
 
+@pytest.mark.parametrize("method", ["spsp", "spsp-skip", "spsp-rt"])
+def test_every_spsp_network_trains_its_semantic_loss(tmp_path: Path, method: str) -> None:
+    """L_ds, eq. (5)'s beta-VAE term, is in the update of every SPSP network, its variants too
+    (the sharded path once added it for method "spsp" alone)."""
+    trainer = train(replace(TINY, method=method, bf16=False, run_dir=str(tmp_path)))
+    assert all(row["loss_ds"] > 0 for row in trainer.history), trainer.history
+
+
 # the pieces -----------------------------------------------------------------------------------
 def test_shard_counts_are_checked() -> None:
     with pytest.raises(ValueError, match="not divisible by shards"):

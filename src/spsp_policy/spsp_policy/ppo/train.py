@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from spsp_policy.actions import log_prob_entropy, sample_actions
-from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
+from spsp_policy.networks import NetworkConfig, SPSPNetwork, SwarmPolicy, build_network
 from spsp_policy.policy_io import finite_or_none, load_policy
 from spsp_policy.ppo.algorithm import PPOLoss, RunningMeanStd, gae, ppo_loss
 from spsp_policy.ppo.args import CHECKPOINT, Args, make_task, parse_args
@@ -155,8 +155,8 @@ class Trainer:
         flat = args.batch_env_steps
         size = flat // args.num_minibatches
         terms = [normalizer_terms(b.agents, b.advantages, b.obs) for b in batches]
-        # L_ds for method "spsp" only, not for its variants (spsp-skip, spsp-rt, ...)
-        with_vae = args.method == "spsp" and args.ds_coef > 0
+        # L_ds for every SPSP network (spsp and its variants: spsp-skip, spsp-rt, ...)
+        with_vae = isinstance(self.net, SPSPNetwork) and args.ds_coef > 0
         slots, factors = batches[0].agents.shape[-1], self.net.config.factors
         stats: dict[str, list[float]] = {k: [] for k in LOSS_TERMS}
         for _ in range(args.update_epochs):
