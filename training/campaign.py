@@ -173,23 +173,23 @@ RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
 
 
 def rt_curriculum() -> list[Run]:
-    # n = 12 from lever 3's n = 6 run reached 81.0% without delay and 78.6% with one tick at
-    # its budget (500 episodes), below the shipped spsp-skip-food-12's 100% without delay; that
-    # policy loaded as spsp-rt (K = 8, its command weights zero) keeps 96.7% without delay and
-    # has 0.7% with one: the n = 12 stage again from it, and the curriculum on from there.
+    # Two n = 12 starts, 300 updates each (500 episodes, without / with a one-tick delay):
+    # from lever 3's n = 6 run, 81.0% / 78.6%; from the shipped spsp-skip-food-12 (100% / 0.4%
+    # as spsp-skip; loaded as spsp-rt 96.7% / 0.7%), 79.6% / 51.2%. The n = 6 start ships and
+    # the curriculum goes on from it.
     runs = [
-        Run(
-            f"{RT}-food-12",
-            (*food(RT, 12), *LATENCY_1),
-            RT_UPDATES[12],
-            after=f"latency1-memory-{VARIANT}-food-6",
-        ),
         Run(
             f"{RT}-food-12-from12",
             (*food(RT, 12), *LATENCY_1),
             RT_UPDATES[12],
             init=f"weights/{VARIANT}-food-12.safetensors",
-            ship_as=f"{RT}-food-12",
+        ),
+        Run(
+            f"{RT}-food-12",
+            (*food(RT, 12), *LATENCY_1),
+            RT_UPDATES[12],
+            after=f"latency1-memory-{VARIANT}-food-6",
+            ship_as=SAME,
         ),
     ]
     before = runs[-1].name
