@@ -32,9 +32,13 @@ REFERENCE = 1180  # TRANSFER's own trainer, its defaults, n = 3, on these 2-core
 METHODS = ("transfer", "spsp")
 SIZES = (3, 12, 24)
 TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machine
-    ("transfer", 3): 12_000, ("transfer", 12): 2_500, ("transfer", 24): 700,
-    ("spsp", 3): 4_000, ("spsp", 12): 1_000, ("spsp", 24): 300,
-}  # fmt: skip
+    ("transfer", 3): 12_000,
+    ("transfer", 12): 2_500,
+    ("transfer", 24): 700,
+    ("spsp", 3): 4_000,
+    ("spsp", 12): 1_000,
+    ("spsp", 24): 300,
+}
 
 
 def env_steps_per_s(
@@ -51,9 +55,14 @@ def env_steps_per_s(
     (None: the trainer's default)."""
     with tempfile.TemporaryDirectory() as run_dir:
         args = replace(
-            Args(), method=method, n_agents=n, threads=threads, run_dir=run_dir,
-            progress=False, tensorboard=False,
-        )  # fmt: skip
+            Args(),
+            method=method,
+            n_agents=n,
+            threads=threads,
+            run_dir=run_dir,
+            progress=False,
+            tensorboard=False,
+        )
         args = replace(args, neighbours_k=neighbours_k, num_steps=num_steps or args.num_steps)
         trainer = Trainer(args)
         if bf16 is not None:
@@ -101,15 +110,24 @@ def _timed_rank(rank: int, world: int, port: int, job: tuple, results) -> None:
     """One rank of a timed run (spawned): `updates` updates after a warm-up one."""
     method, n, updates, threads = job
     os.environ.update(
-        RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world),
-        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port),
-    )  # fmt: skip
+        RANK=str(rank),
+        LOCAL_RANK=str(rank),
+        WORLD_SIZE=str(world),
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+    )
     dist = Dist.from_environment("cpu")
     with tempfile.TemporaryDirectory() as run_dir:
         args = replace(
-            Args(), method=method, n_agents=n, threads=threads, shards=world, run_dir=run_dir,
-            progress=False, tensorboard=False,
-        )  # fmt: skip
+            Args(),
+            method=method,
+            n_agents=n,
+            threads=threads,
+            shards=world,
+            run_dir=run_dir,
+            progress=False,
+            tensorboard=False,
+        )
         trainer = Trainer(args, dist)
         trainer.train_one_update()
         dist.any(False, trainer.device)  # start together
@@ -127,8 +145,9 @@ def seconds_per_update(method: str, n: int, updates: int, ranks: int, threads: i
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     job = (method, n, updates, threads)
-    mp.start_processes(_timed_rank, args=(ranks, port, job, results), nprocs=ranks,
-                       start_method="spawn")  # fmt: skip
+    mp.start_processes(
+        _timed_rank, args=(ranks, port, job, results), nprocs=ranks, start_method="spawn"
+    )
     return results.get()
 
 
@@ -144,8 +163,9 @@ def measure_parallel(args: argparse.Namespace) -> None:
         f"{defaults.update_epochs} epochs x {defaults.num_minibatches} minibatches), one run on "
         f"1 or 2 cores; 2 ranks: 2 shards (`python -m spsp_policy.ppo`'s default on 2 cores)\n"
     )
-    head = " | ".join(f"{r} rank{'s' * (r > 1)} x {t} thread{'s' * (t > 1)}"
-                      for r, t in PARALLEL_ROWS)  # fmt: skip
+    head = " | ".join(
+        f"{r} rank{'s' * (r > 1)} x {t} thread{'s' * (t > 1)}" for r, t in PARALLEL_ROWS
+    )
     print(f"1-minute load average at the start: {_load()}\n")
     print(f"| network | n | {head} | target (2 ranks) |\n|---|---|---|---|---|---|")
     for method in args.methods:
@@ -162,18 +182,24 @@ def measure_precision(args: argparse.Namespace) -> None:
     """float32 against bf16 autocast, interleaved, on this machine: whether `--bf16`'s choice
     (bf16 only where the CPU multiplies it natively) is the faster one here."""
     default_bf16 = Args().bf16 and native_bf16(torch.device("cpu"))  # as the Trainer decides
-    print(f"PPO env steps/s, float32 and bfloat16 autocast, {args.threads} thread(s); "
-          f"this machine's default: {'bf16' if default_bf16 else 'float32'}\n")  # fmt: skip
+    print(
+        f"PPO env steps/s, float32 and bfloat16 autocast, {args.threads} thread(s); "
+        f"this machine's default: {'bf16' if default_bf16 else 'float32'}\n"
+    )
     print(f"1-minute load average at the start: {_load()}\n")
     print("| network | n | float32 | bf16 | bf16 / float32 | target |\n|---|---|---|---|---|---|")
     for method in args.methods:
         for n in args.sizes:
-            fp32, bf16 = (env_steps_per_s(method, n, args.updates, args.threads, bf16=b)
-                          for b in (False, True))  # fmt: skip
+            fp32, bf16 = (
+                env_steps_per_s(method, n, args.updates, args.threads, bf16=b)
+                for b in (False, True)
+            )
             met = "yes" if (bf16 > fp32) == default_bf16 else "no"
             goal = f"default is the faster ({met})"
-            print(f"| {method} | {n} | {fp32:,.0f} | {bf16:,.0f} | {bf16 / fp32:.2f}x | {goal} |",
-                  flush=True)  # fmt: skip
+            print(
+                f"| {method} | {n} | {fp32:,.0f} | {bf16:,.0f} | {bf16 / fp32:.2f}x | {goal} |",
+                flush=True,
+            )
     print(f"\n1-minute load average at the end: {_load()}")
 
 
@@ -212,13 +238,15 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="n agents")
     parser.add_argument(
-        "--parallel", action="store_true",
+        "--parallel",
+        action="store_true",
         help="seconds per update as 1 rank x 1 thread, 2 ranks x 1 thread, 1 rank x 2 threads",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--precision", action="store_true",
+        "--precision",
+        action="store_true",
         help="float32 against bfloat16 autocast, side by side (the --bf16 choice)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--neighbours-k",
         type=int,

@@ -195,9 +195,13 @@ class Run:
         import torch
 
         return Machine(
-            cpu_model(), os.cpu_count() or 0, torch.__version__, self.threads,
-            self.load_at_start, self.other_cores,
-        )  # fmt: skip
+            cpu_model(),
+            os.cpu_count() or 0,
+            torch.__version__,
+            self.threads,
+            self.load_at_start,
+            self.other_cores,
+        )
 
     def section(self) -> str:
         date = self.started.strftime("%Y-%m-%d %H:%M UTC")

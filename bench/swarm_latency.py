@@ -45,23 +45,49 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def policy_argv(group: list[int], processes: int, robots: int, weights: Path,
-                params: dict[str, object] | None = None) -> list[str]:  # fmt: skip
+def policy_argv(
+    group: list[int],
+    processes: int,
+    robots: int,
+    weights: Path,
+    params: dict[str, object] | None = None,
+) -> list[str]:
     """The launcher's processes: policy_node for one robot each, else policy_container;
     `params` for every robot (the launcher's REALTIME_EXCHANGE in real time)."""
     extra = [a for k, v in (params or {}).items() for a in ("-p", f"{k}:={str(v).lower()}")]
     if processes == robots:
-        return [executable("spsp_policy", "policy_node"), "--ros-args", "-r",
-                f"__ns:=/robot_{group[0]}", "-p", f"robot_id:={group[0]}",
-                "-p", f"weights:={weights}", *extra]  # fmt: skip
-    return [executable("spsp_policy", "policy_container"), "--ros-args",
-            "-p", f"robot_ids:={group}", "-p", f"weights:={weights}", *extra]  # fmt: skip
+        return [
+            executable("spsp_policy", "policy_node"),
+            "--ros-args",
+            "-r",
+            f"__ns:=/robot_{group[0]}",
+            "-p",
+            f"robot_id:={group[0]}",
+            "-p",
+            f"weights:={weights}",
+            *extra,
+        ]
+    return [
+        executable("spsp_policy", "policy_container"),
+        "--ros-args",
+        "-p",
+        f"robot_ids:={group}",
+        "-p",
+        f"weights:={weights}",
+        *extra,
+    ]
 
 
-def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
-        executor: str) -> dict:  # fmt: skip
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(workdir / "log"), SPSP_EXECUTOR=executor)  # fmt: skip
+def run(
+    robots: int, processes: int, weights: Path, domain: int, workdir: Path, executor: str
+) -> dict:
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_LOG_DIR=str(workdir / "log"),
+        SPSP_EXECUTOR=executor,
+    )
     stats = workdir / f"stats-{robots}-{processes}.json"
     groups = robot_groups(robots, processes)
     cpu_files = [workdir / f"cpu-{robots}-{processes}-{k}.json" for k in range(len(groups))]
@@ -75,11 +101,24 @@ def run(robots: int, processes: int, weights: Path, domain: int, workdir: Path,
         for group, cpu in zip(groups, cpu_files, strict=True)
     ]
     sim = subprocess.Popen(
-        [executable("spsp_sim", "sim_node"), "--ros-args", "-p", f"n_agents:={robots}",
-         "-p", "episodes:=1", "-p", f"stats_path:={stats}", "-p", "startup_timeout_s:=300.0",
-         "-p", "markers:=false"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        [
+            executable("spsp_sim", "sim_node"),
+            "--ros-args",
+            "-p",
+            f"n_agents:={robots}",
+            "-p",
+            "episodes:=1",
+            "-p",
+            f"stats_path:={stats}",
+            "-p",
+            "startup_timeout_s:=300.0",
+            "-p",
+            "markers:=false",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     memory = []
     try:
         while sim.poll() is None:
@@ -155,25 +194,32 @@ def measure(args: argparse.Namespace) -> None:
         workdir = Path(tmp)
         torch.manual_seed(0)
         weights = save_policy(
-            workdir / "policy.safetensors", build_network(NetworkConfig(method=args.method)),
+            workdir / "policy.safetensors",
+            build_network(NetworkConfig(method=args.method)),
             {"task": {"name": "food"}},
-        )  # fmt: skip
+        )
         print(f"{args.method}, lockstep, one episode (50 ticks) per row, {os.cpu_count()} cores\n")
-        print("| robots | policy processes | executor | tick latency p50 (ms) | p99 (ms) | "
-              "ticks/s | RSS of the policy processes (MiB) | target |")  # fmt: skip
+        print(
+            "| robots | policy processes | executor | tick latency p50 (ms) | p99 (ms) | "
+            "ticks/s | RSS of the policy processes (MiB) | target |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         rows = []
         for robots in args.robots:
-            for processes in sorted({robots if p == "N" else min(int(p), robots)
-                                     for p in args.processes}, reverse=True):  # fmt: skip
+            for processes in sorted(
+                {robots if p == "N" else min(int(p), robots) for p in args.processes}, reverse=True
+            ):
                 if processes == robots and robots > args.max_one_per_robot:
                     continue  # hundreds of ~280 MiB processes: more memory than the machine
                 for executor in args.executor:
                     r = run(robots, processes, weights, args.domain, workdir, executor)
                     each = "1 per robot" if processes == robots else str(processes)
-                    print(f"| {robots} | {each} | {executor} | {r['p50_ms']:.1f} | "
-                          f"{r['p99_ms']:.1f} | {r['ticks_per_s']:.1f} | {r['rss_mib']:,.0f} | "
-                          f"{verdict(r)} |", flush=True)  # fmt: skip
+                    print(
+                        f"| {robots} | {each} | {executor} | {r['p50_ms']:.1f} | "
+                        f"{r['p99_ms']:.1f} | {r['ticks_per_s']:.1f} | {r['rss_mib']:,.0f} | "
+                        f"{verdict(r)} |",
+                        flush=True,
+                    )
                     rows.append(r)
         print_breakdown(rows)
 
@@ -181,10 +227,12 @@ def measure(args: argparse.Namespace) -> None:
 def print_breakdown(rows: list[dict]) -> None:
     """Where the policy processes' CPU goes per tick, for every row."""
     kinds = ["DDS threads", "executor", "messages, bookkeeping", *PARTS]
-    print("\nThe policy processes' CPU time per tick (ms, all processes together; a tick's "
-          "wall time is at least that over the cores free): Fast DDS's own threads, the "
-          "executor taking and deserializing messages, the callbacks' message conversion and "
-          "exchange bookkeeping, the observation, the forward passes, publishing.\n")  # fmt: skip
+    print(
+        "\nThe policy processes' CPU time per tick (ms, all processes together; a tick's "
+        "wall time is at least that over the cores free): Fast DDS's own threads, the "
+        "executor taking and deserializing messages, the callbacks' message conversion and "
+        "exchange bookkeeping, the observation, the forward passes, publishing.\n"
+    )
     print("| robots | policy processes | total | " + " | ".join(kinds) + " |")
     print("|---|---|---|" + "---|" * len(kinds))
     for r in rows:
@@ -202,11 +250,19 @@ def print_breakdown(rows: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 12, 24, 48, 100])
-    parser.add_argument("--processes", nargs="+", default=["N", "2", "1"],
-                        help="policy processes per row: N (one per robot, the default of the "
-                             "launcher) or a number (policy_container processes)")  # fmt: skip
-    parser.add_argument("--max-one-per-robot", type=int, default=24,
-                        help="largest swarm to run with one process per robot")  # fmt: skip
+    parser.add_argument(
+        "--processes",
+        nargs="+",
+        default=["N", "2", "1"],
+        help="policy processes per row: N (one per robot, the default of the "
+        "launcher) or a number (policy_container processes)",
+    )
+    parser.add_argument(
+        "--max-one-per-robot",
+        type=int,
+        default=24,
+        help="largest swarm to run with one process per robot",
+    )
     parser.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
     parser.add_argument(
         "--domain", type=int, default=110, help="private ROS_DOMAIN_ID (tests use 60-100)"

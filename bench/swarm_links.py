@@ -40,8 +40,11 @@ TARGET_POINTS = 5.0
 # row name: the sim's mode, the policy nodes' exchange settings. "realtime" is what the launcher
 # runs; "realtime-wait" is real time with lockstep's exchange (every round waits up to 0.25 s)
 PRESET = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
-MODES = {"lockstep": ("lockstep", {}), "realtime-wait": ("realtime", {}),
-         "realtime": ("realtime", PRESET)}  # fmt: skip
+MODES = {
+    "lockstep": ("lockstep", {}),
+    "realtime-wait": ("realtime", {}),
+    "realtime": ("realtime", PRESET),
+}
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -54,15 +57,28 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
 
 
-def cell(args: argparse.Namespace, mode: str, link: Link, heartbeat: float | None,
-         workdir: Path) -> dict:  # fmt: skip
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_LOG_DIR=str(workdir / "log"),
-               PYTHONUNBUFFERED="1")  # fmt: skip
+def cell(
+    args: argparse.Namespace, mode: str, link: Link, heartbeat: float | None, workdir: Path
+) -> dict:
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(args.domain),
+        ROS_LOG_DIR=str(workdir / "log"),
+        PYTHONUNBUFFERED="1",
+    )
     run = sim_swarm(
-        link, env, args.weights, workdir, robots=args.robots, mode=MODES[mode][0],
-        episodes=args.episodes, seed=args.seed, timeout=args.timeout_s, heartbeat_ms=heartbeat,
+        link,
+        env,
+        args.weights,
+        workdir,
+        robots=args.robots,
+        mode=MODES[mode][0],
+        episodes=args.episodes,
+        seed=args.seed,
+        timeout=args.timeout_s,
+        heartbeat_ms=heartbeat,
         policy_params=MODES[mode][1],
-    )  # fmt: skip
+    )
     eps = run.episodes
     solved = sum(e.success for e in eps)
     p = run.progress
@@ -84,11 +100,15 @@ def cell(args: argparse.Namespace, mode: str, link: Link, heartbeat: float | Non
 
 def measure(args: argparse.Namespace) -> None:
     links = [("clean", CLEAN), ("lossy", LOSSY)]
-    print(f"{args.weights.stem}, {args.robots} robots, {args.episodes} episodes per cell (sim "
-          f"seed {args.seed}: the same starts on both links); lossy: {LOSSY.describe()} "
-          f"per hop, every pair of hosts one hop apart; {os.cpu_count()} cores\n")  # fmt: skip
-    print("| mode | DDS heartbeat | link | episodes | S% (95% CI) | mean length | ticks/s | "
-          "robots dropped | longest stall (s) | lossy S% within 5 points of clean |")  # fmt: skip
+    print(
+        f"{args.weights.stem}, {args.robots} robots, {args.episodes} episodes per cell (sim "
+        f"seed {args.seed}: the same starts on both links); lossy: {LOSSY.describe()} "
+        f"per hop, every pair of hosts one hop apart; {os.cpu_count()} cores\n"
+    )
+    print(
+        "| mode | DDS heartbeat | link | episodes | S% (95% CI) | mean length | ticks/s | "
+        "robots dropped | longest stall (s) | lossy S% within 5 points of clean |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     notes = []
     for mode in args.modes:
@@ -104,21 +124,28 @@ def measure(args: argparse.Namespace) -> None:
                     diff = r["s_pct"] - clean["s_pct"]
                     met = abs(diff) <= TARGET_POINTS
                     target = f"{'met' if met else 'missed'} ({diff:+.0f} points)"
-                    notes.append(f"{mode}, heartbeat {hb_name(heartbeat)}: the switch dropped "
-                                 f"{r['copies_dropped']:.1%} of frame copies and sent delayed "
-                                 f"ones {r['late_ms']:.1f} ms late on average")  # fmt: skip
+                    notes.append(
+                        f"{mode}, heartbeat {hb_name(heartbeat)}: the switch dropped "
+                        f"{r['copies_dropped']:.1%} of frame copies and sent delayed "
+                        f"ones {r['late_ms']:.1f} ms late on average"
+                    )
                 lo, hi = r["ci"]
                 episodes = f"{r['episodes']}" + (" (timed out)" if r["timed_out"] else "")
-                print(f"| {mode} | {hb_name(heartbeat)} | {name} | {episodes} | "
-                      f"{r['s_pct']:.0f} ({lo:.0f}-{hi:.0f}) | {r['length']:.1f} | "
-                      f"{r['ticks_per_s']:.1f} | {dropped(r)} | {r['stall_s']:.1f} | "
-                      f"{target} |", flush=True)  # fmt: skip
+                print(
+                    f"| {mode} | {hb_name(heartbeat)} | {name} | {episodes} | "
+                    f"{r['s_pct']:.0f} ({lo:.0f}-{hi:.0f}) | {r['length']:.1f} | "
+                    f"{r['ticks_per_s']:.1f} | {dropped(r)} | {r['stall_s']:.1f} | "
+                    f"{target} |",
+                    flush=True,
+                )
     print()
     for note in notes:
         print(f"- {note}")
-    print("- longest stall: the longest time without a new tick or with a robot sending no "
-          "command; the sim obeys no command older than 2 s (command_timeout_s) and drops a "
-          "robot after 3 ticks without one")  # fmt: skip
+    print(
+        "- longest stall: the longest time without a new tick or with a robot sending no "
+        "command; the sim obeys no command older than 2 s (command_timeout_s) and drops a "
+        "robot after 3 ticks without one"
+    )
 
 
 def dropped(r: dict) -> str:
@@ -133,9 +160,14 @@ def hb_name(heartbeat: float | None) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20, help="per cell (>= 20 for S%%)")
-    parser.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES),
-                        help="realtime: with the launcher's REALTIME_EXCHANGE; realtime-wait: "
-                             "every round waits for every vector, as in lockstep")  # fmt: skip
+    parser.add_argument(
+        "--modes",
+        nargs="+",
+        choices=list(MODES),
+        default=list(MODES),
+        help="realtime: with the launcher's REALTIME_EXCHANGE; realtime-wait: "
+        "every round waits for every vector, as in lockstep",
+    )
     parser.add_argument(
         "--heartbeat-ms",
         nargs="+",
@@ -153,8 +185,9 @@ def main() -> None:
         default=1200.0,
         help="longest a cell may run; its finished episodes still count",
     )
-    parser.add_argument("--domain", type=int, default=112,
-                        help="private ROS_DOMAIN_ID (tests use 60-100)")  # fmt: skip
+    parser.add_argument(
+        "--domain", type=int, default=112, help="private ROS_DOMAIN_ID (tests use 60-100)"
+    )
     report.add_markdown_option(parser)
     args = parser.parse_args()
     why = can_make_namespaces()

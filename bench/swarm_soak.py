@@ -37,11 +37,16 @@ RSS_GROWTH_TARGET = 0.05
 def soak(args: argparse.Namespace, workdir: Path) -> dict:
     torch.manual_seed(0)
     weights = save_policy(
-        workdir / "policy.safetensors", build_network(NetworkConfig(method=args.method)),
+        workdir / "policy.safetensors",
+        build_network(NetworkConfig(method=args.method)),
         {"task": {"name": "food"}},
-    )  # fmt: skip
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_LOG_DIR=str(workdir / "log"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
+    )
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(args.domain),
+        ROS_LOG_DIR=str(workdir / "log"),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    )
     stats = workdir / "stats.json"
     procs: dict[str, subprocess.Popen] = {}
     processes = args.processes or args.robots
@@ -52,12 +57,28 @@ def soak(args: argparse.Namespace, workdir: Path) -> dict:
         )
     log = (workdir / "sim.log").open("w")
     procs["sim"] = subprocess.Popen(
-        [executable("spsp_sim", "sim_node"), "--ros-args", "-p", f"n_agents:={args.robots}",
-         "-p", "mode:=realtime", "-p", f"rate_hz:={args.rate_hz}", "-p", "episodes:=0",
-         "-p", f"stats_path:={stats}", "-p", "startup_timeout_s:=300.0",
-         "-p", "markers:=false"],
-        env=env, stdout=log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
+        [
+            executable("spsp_sim", "sim_node"),
+            "--ros-args",
+            "-p",
+            f"n_agents:={args.robots}",
+            "-p",
+            "mode:=realtime",
+            "-p",
+            f"rate_hz:={args.rate_hz}",
+            "-p",
+            "episodes:=0",
+            "-p",
+            f"stats_path:={stats}",
+            "-p",
+            "startup_timeout_s:=300.0",
+            "-p",
+            "markers:=false",
+        ],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
     baseline: dict[str, float] = {}
     last: dict[str, float] = {}
     try:
@@ -106,26 +127,34 @@ def measure(args: argparse.Namespace) -> None:
     policies = [v for k, v in r["growth"].items() if k.startswith("robot_")]
     worst = max(r["growth"].values()) if r["growth"] else float("nan")
     each = f"in {args.processes} policy processes" if args.processes else "one process each"
-    print(f"{args.method}, {args.robots} robots ({each}, the launcher's real-time exchange), "
-          f"real time at {args.rate_hz:g} Hz, "
-          f"{args.minutes:g} min after start-up; RSS growth from {args.warmup_s:.0f} s in to "
-          f"the end\n")  # fmt: skip
+    print(
+        f"{args.method}, {args.robots} robots ({each}, the launcher's real-time exchange), "
+        f"real time at {args.rate_hz:g} Hz, "
+        f"{args.minutes:g} min after start-up; RSS growth from {args.warmup_s:.0f} s in to "
+        f"the end\n"
+    )
     print("| figure | measured | target |")
     print("|---|---|---|")
     rate = r["ticks"] / r["wall_s"]
     print(f"| ticks (rate) | {r['ticks']:,} ({rate:.2f}/s) | {args.rate_hz:g}/s |")
     print(f"| ticks missed | {r['ticks_missed']:,} | 0 |")
     share = r["stale"] / max(1, r["robot_ticks"])
-    print(f"| stale commands (robot-ticks) | {r['stale']:,} of {r['robot_ticks']:,} "
-          f"({100 * share:.1f}%) | - |")  # fmt: skip
+    print(
+        f"| stale commands (robot-ticks) | {r['stale']:,} of {r['robot_ticks']:,} "
+        f"({100 * share:.1f}%) | - |"
+    )
     met = "met" if r["dropped"] == 0 and r["exited_early"] == 0 else "missed"
-    print(f"| robots dropped | {r['dropped']} ({r['exited_early']} processes exited early) | "
-          f"0 ({met}) |")  # fmt: skip
+    print(
+        f"| robots dropped | {r['dropped']} ({r['exited_early']} processes exited early) | "
+        f"0 ({met}) |"
+    )
     met = "met" if worst < RSS_GROWTH_TARGET else "missed"
     print(f"| RSS growth, worst process | {100 * worst:+.1f}% | < 5% ({met}) |")
     if policies:
-        print(f"| RSS growth, policy nodes median | {100 * statistics.median(policies):+.1f}% | "
-              "< 5% |")  # fmt: skip
+        print(
+            f"| RSS growth, policy nodes median | {100 * statistics.median(policies):+.1f}% | "
+            "< 5% |"
+        )
     sim_rss = r["rss"].get("sim", float("nan"))
     node_rss = [v for k, v in r["rss"].items() if k.startswith("robot_")]
     print(

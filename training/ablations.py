@@ -39,8 +39,9 @@ CHANGES = {
 
 def first_at(history: list[dict[str, Any]], level: float) -> int | None:
     """Env steps of the first update whose training success reached `level`."""
-    return next((int(h["env_steps"]) for h in history if (h.get("success_rate") or 0) >= level),
-                None)  # fmt: skip
+    return next(
+        (int(h["env_steps"]) for h in history if (h.get("success_rate") or 0) >= level), None
+    )
 
 
 def training_record(run_dir: Path) -> dict[str, Any]:
@@ -75,8 +76,9 @@ def build(episodes: int, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "table.md").write_text(table(results, episodes))
-    plot_curves([ROOT / Path(row["policy"]).parents[1] for row in results.values()],
-                out / "curves.png")  # fmt: skip
+    plot_curves(
+        [ROOT / Path(row["policy"]).parents[1] for row in results.values()], out / "curves.png"
+    )
     return results
 
 
@@ -100,8 +102,9 @@ def table(results: dict[str, Any], episodes: int) -> str:
         ]
         lines.append(
             f"| `{variant}` | {CHANGES[variant.split()[0]]} | {steps(row['n3']['first_95'])} | "
-            + " | ".join(cells) + " |"
-        )  # fmt: skip
+            + " | ".join(cells)
+            + " |"
+        )
     lines.append("")
     lines.append(
         f"{episodes} episodes per cell, seed 12345, 95% intervals; `python training/ablations.py "

@@ -36,9 +36,19 @@ SAME = "="  # ship_as: under the run's own name
 RUNS = Path("training/runs")  # relative to ROOT, as the runs' records name it
 SHARDS = 2  # a run's environments in this many shards: it may go on 1 rank or SHARDS ranks
 COMMON = (
-    "--total-env-steps", "20000000", "--seed", "1", "--shards", str(SHARDS), "--threads", "1",
-    "--checkpoint-every", "5", "--progress", "false",
-)  # fmt: skip
+    "--total-env-steps",
+    "20000000",
+    "--seed",
+    "1",
+    "--shards",
+    str(SHARDS),
+    "--threads",
+    "1",
+    "--checkpoint-every",
+    "5",
+    "--progress",
+    "false",
+)
 TRAINER = ("-m", "spsp_policy.ppo")  # after sys.executable; a test puts a fake trainer here
 POLL_S = 5.0  # how often `run` looks at its runs
 
@@ -70,13 +80,21 @@ class Run:
         left = self.updates - self.done_updates()
         if (ROOT / self.dir / "checkpoint.pt").is_file():
             return [*ppo, "--resume", str(self.dir), "--stop-after-updates", str(left)]
-        init = self.init or (plan[self.after].snapshot(plan[self.after].updates) if self.after
-                             else None)  # fmt: skip
+        init = self.init or (
+            plan[self.after].snapshot(plan[self.after].updates) if self.after else None
+        )
         return [
-            *ppo, *COMMON, *self.flags, "--run-dir", str(self.dir),
-            "--snapshot-every", str(self.updates // 2), "--stop-after-updates", str(left),
+            *ppo,
+            *COMMON,
+            *self.flags,
+            "--run-dir",
+            str(self.dir),
+            "--snapshot-every",
+            str(self.updates // 2),
+            "--stop-after-updates",
+            str(left),
             *(("--init-from", str(init)) if init else ()),
-        ]  # fmt: skip
+        ]
 
 
 def food(method: str, n: int) -> tuple[str, ...]:
@@ -87,8 +105,18 @@ def food(method: str, n: int) -> tuple[str, ...]:
 
 
 def wolves(method: str, n: int, m: int) -> tuple[str, ...]:
-    return ("--method", method, "--task", "wolves", "--n-agents", str(n), "--n-sheep", str(m),
-            "--n-obstacles", "2")  # fmt: skip
+    return (
+        "--method",
+        method,
+        "--task",
+        "wolves",
+        "--n-agents",
+        str(n),
+        "--n-sheep",
+        str(m),
+        "--n-obstacles",
+        "2",
+    )
 
 
 # Ablations of issue 12: each variant changes one thing of the paper's SPSP; all train food
@@ -102,30 +130,82 @@ def plan() -> dict[str, Run]:
     runs: list[Run] = []
     for variant in ABLATIONS:
         ship = variant == VARIANT  # its ablation runs are its shipped n = 3 and n = 6
-        n3 = Run(f"ablate-{variant}-food-3", food(variant, 3), ABLATION_UPDATES[3],
-                 ship_as=f"{variant}-food-3" if ship else "")  # fmt: skip
-        runs += [n3, Run(f"ablate-{variant}-food-6", food(variant, 6), ABLATION_UPDATES[6],
-                         after=n3.name, ship_as=f"{variant}-food-6" if ship else "")]  # fmt: skip
+        n3 = Run(
+            f"ablate-{variant}-food-3",
+            food(variant, 3),
+            ABLATION_UPDATES[3],
+            ship_as=f"{variant}-food-3" if ship else "",
+        )
+        runs += [
+            n3,
+            Run(
+                f"ablate-{variant}-food-6",
+                food(variant, 6),
+                ABLATION_UPDATES[6],
+                after=n3.name,
+                ship_as=f"{variant}-food-6" if ship else "",
+            ),
+        ]
     for variant in SECOND_SEED:  # the same runs with seed 2: is spsp-skip's lead real?
-        n3 = Run(f"ablate-{variant}-food-3-seed2", (*food(variant, 3), "--seed", "2"),
-                 ABLATION_UPDATES[3])  # fmt: skip
-        runs += [n3, Run(f"ablate-{variant}-food-6-seed2", (*food(variant, 6), "--seed", "2"),
-                         ABLATION_UPDATES[6], after=n3.name)]  # fmt: skip
+        n3 = Run(
+            f"ablate-{variant}-food-3-seed2",
+            (*food(variant, 3), "--seed", "2"),
+            ABLATION_UPDATES[3],
+        )
+        runs += [
+            n3,
+            Run(
+                f"ablate-{variant}-food-6-seed2",
+                (*food(variant, 6), "--seed", "2"),
+                ABLATION_UPDATES[6],
+                after=n3.name,
+            ),
+        ]
     # the curriculum by model reload, equal budgets per stage for both methods
     for method in ("spsp", "transfer"):
-        runs.append(Run(f"{method}-food-18", food(method, 18), 500,
-                        init=f"weights/{method}-food-12.safetensors", ship_as=SAME))  # fmt: skip
-        runs.append(Run(f"{method}-wolves-9-3", wolves(method, 9, 3), 370,
-                        init=f"weights/{method}-wolves-6-2.safetensors",
-                        ship_as=SAME))  # fmt: skip
+        runs.append(
+            Run(
+                f"{method}-food-18",
+                food(method, 18),
+                500,
+                init=f"weights/{method}-food-12.safetensors",
+                ship_as=SAME,
+            )
+        )
+        runs.append(
+            Run(
+                f"{method}-wolves-9-3",
+                wolves(method, 9, 3),
+                370,
+                init=f"weights/{method}-wolves-6-2.safetensors",
+                ship_as=SAME,
+            )
+        )
     for method in ("spsp", "transfer"):
-        runs.append(Run(f"{method}-food-24", food(method, 24), 500, after=f"{method}-food-18",
-                        ship_as=SAME))  # fmt: skip
-        runs.append(Run(f"{method}-wolves-12-4", wolves(method, 12, 4), 370,
-                        after=f"{method}-wolves-9-3", ship_as=SAME))  # fmt: skip
+        runs.append(
+            Run(
+                f"{method}-food-24", food(method, 24), 500, after=f"{method}-food-18", ship_as=SAME
+            )
+        )
+        runs.append(
+            Run(
+                f"{method}-wolves-12-4",
+                wolves(method, 12, 4),
+                370,
+                after=f"{method}-wolves-9-3",
+                ship_as=SAME,
+            )
+        )
     for method in ("spsp", "transfer"):
-        runs.append(Run(f"{method}-wolves-15-5", wolves(method, 15, 5), 370,
-                        after=f"{method}-wolves-12-4", ship_as=SAME))  # fmt: skip
+        runs.append(
+            Run(
+                f"{method}-wolves-15-5",
+                wolves(method, 15, 5),
+                370,
+                after=f"{method}-wolves-12-4",
+                ship_as=SAME,
+            )
+        )
     runs += variant_curriculum(VARIANT)
     runs += latency_ablations()
     return {r.name: replace(r, ship_as=r.name) if r.ship_as == SAME else r for r in runs}
@@ -153,15 +233,26 @@ def latency_ablations() -> list[Run]:
     init = f"weights/{VARIANT}-food-6.safetensors"
     return [
         Run(f"latency-{VARIANT}-food-6", base, LATENCY_UPDATES, init=init),
-        Run(f"latency-noop-{VARIANT}-food-6", (*base, "--noop-action", "true"),
-            LATENCY_UPDATES, init=init),
-        Run(f"latency1-{VARIANT}-food-6", (*food(VARIANT, 6), *LATENCY_1), 2 * LATENCY_UPDATES,
-            init=init),
-        Run(f"latency1-memory-{VARIANT}-food-6",
-            (*food(VARIANT, 6), *LATENCY_1, "--command-memory", "2"), 2 * LATENCY_UPDATES,
-            init=init),
+        Run(
+            f"latency-noop-{VARIANT}-food-6",
+            (*base, "--noop-action", "true"),
+            LATENCY_UPDATES,
+            init=init,
+        ),
+        Run(
+            f"latency1-{VARIANT}-food-6",
+            (*food(VARIANT, 6), *LATENCY_1),
+            2 * LATENCY_UPDATES,
+            init=init,
+        ),
+        Run(
+            f"latency1-memory-{VARIANT}-food-6",
+            (*food(VARIANT, 6), *LATENCY_1, "--command-memory", "2"),
+            2 * LATENCY_UPDATES,
+            init=init,
+        ),
         *rt_curriculum(),
-    ]  # fmt: skip
+    ]
 
 
 # The deployment method's food curriculum (issue 33): spsp-rt (spsp-skip on K = 8 nearest, with
@@ -198,7 +289,7 @@ def rt_curriculum() -> list[Run]:
             Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before, ship_as=SAME)
         )
         before = runs[-1].name
-    return runs  # fmt: skip
+    return runs
 
 
 # The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets
@@ -207,21 +298,39 @@ def rt_curriculum() -> list[Run]:
 # the wolves (3, 1) curriculum of the shipped policies (weak collision penalty and slow prey
 # for the first 1.5M env steps), then (6, 2) -> ... -> (15, 5).
 VARIANT = "spsp-skip"
-WOLVES_FROM_SCRATCH = ("--collision-penalty-start", "0", "--prey-accel-start", "0",
-                       "--curriculum-env-steps", "1500000")  # fmt: skip
+WOLVES_FROM_SCRATCH = (
+    "--collision-penalty-start",
+    "0",
+    "--prey-accel-start",
+    "0",
+    "--curriculum-env-steps",
+    "1500000",
+)
 
 
 def variant_curriculum(variant: str) -> list[Run]:
     runs, before = [], f"ablate-{variant}-food-6"
     for n in (12, 18, 24):
-        runs.append(Run(f"{variant}-food-{n}", food(variant, n), 500, after=before,
-                        ship_as=SAME))  # fmt: skip
+        runs.append(Run(f"{variant}-food-{n}", food(variant, n), 500, after=before, ship_as=SAME))
         before = runs[-1].name
-    runs.append(Run(f"{variant}-wolves-3-1", (*wolves(variant, 3, 1), *WOLVES_FROM_SCRATCH),
-                    640, ship_as=SAME))  # fmt: skip
+    runs.append(
+        Run(
+            f"{variant}-wolves-3-1",
+            (*wolves(variant, 3, 1), *WOLVES_FROM_SCRATCH),
+            640,
+            ship_as=SAME,
+        )
+    )
     for n, m in ((6, 2), (9, 3), (12, 4), (15, 5)):
-        runs.append(Run(f"{variant}-wolves-{n}-{m}", wolves(variant, n, m), 370,
-                        after=runs[-1].name, ship_as=SAME))  # fmt: skip
+        runs.append(
+            Run(
+                f"{variant}-wolves-{n}-{m}",
+                wolves(variant, n, m),
+                370,
+                after=runs[-1].name,
+                ship_as=SAME,
+            )
+        )
     return runs
 
 
@@ -271,8 +380,11 @@ def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
                 print(f"[campaign] {name} exited {proc.returncode}", flush=True)
         if stopping and not running:
             return 1 if failed else 0
-        todo = [r for r in chosen.values() if r.done_updates() < r.updates
-                and r.name not in running and r.name not in failed]  # fmt: skip
+        todo = [
+            r
+            for r in chosen.values()
+            if r.done_updates() < r.updates and r.name not in running and r.name not in failed
+        ]
         if not todo and not running:
             return 1 if failed else 0
         free = lanes - sum(ranks for _proc, ranks in running.values())
@@ -281,8 +393,11 @@ def train(chosen: dict[str, Run], runs: dict[str, Run], lanes: int) -> int:
         if alone and running and not stopping:
             ((name, (proc, ranks)),) = running.items()
             if ranks < SHARDS and name not in widening:
-                print(f"[campaign] {name} goes on alone: resuming it on {SHARDS} ranks after "
-                      "its update in flight", flush=True)  # fmt: skip
+                print(
+                    f"[campaign] {name} goes on alone: resuming it on {SHARDS} ranks after "
+                    "its update in flight",
+                    flush=True,
+                )
                 widening.add(name)
                 proc.send_signal(signal.SIGTERM)
         for run in starts:
@@ -317,8 +432,9 @@ def ship(chosen: dict[str, Run]) -> None:
         files = [
             (snapshot.with_suffix(s), weights.with_suffix(s)) for s in (".safetensors", ".json")
         ]
-        if results.is_file() and all(d.is_file() and d.read_bytes() == s.read_bytes()
-                                     for s, d in files):  # fmt: skip
+        if results.is_file() and all(
+            d.is_file() and d.read_bytes() == s.read_bytes() for s, d in files
+        ):
             print(f"[campaign] {run.ship_as}: shipped already")
             continue
         for source, dest in files:
@@ -328,8 +444,11 @@ def ship(chosen: dict[str, Run]) -> None:
         spec = EvalSpec(task=task["name"], **counts)  # food records no prey or obstacles
         result = evaluate(weights.with_suffix(".safetensors"), spec)
         results.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"[campaign] {run.ship_as}: {snapshot} -> {weights}.safetensors; "
-              f"{format_metrics(result)}", flush=True)  # fmt: skip
+        print(
+            f"[campaign] {run.ship_as}: {snapshot} -> {weights}.safetensors; "
+            f"{format_metrics(result)}",
+            flush=True,
+        )
 
 
 def main() -> None:

@@ -69,16 +69,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("policies", nargs="*", type=Path, default=SHIPPED)
     args = parser.parse_args(argv)
     configure_simulation_process(1)
-    print("| policy | sheep | starts touching | episodes over in one step, mpe / pymunk | "
-          "Score, mpe / pymunk | Score without the touching starts, mpe / pymunk |")  # fmt: skip
+    print(
+        "| policy | sheep | starts touching | episodes over in one step, mpe / pymunk | "
+        "Score, mpe / pymunk | Score without the touching starts, mpe / pymunk |"
+    )
     print("|---|---|---|---|---|---|")
     for policy in args.policies:
         net, record = load_policy(policy)
         trained = record["task"]  # the counts it was trained with
         for sheep in prey_counts(trained["n_sheep"]):
-            spec = EvalSpec("wolves", trained["n_agents"], n_sheep=sheep,
-                            n_obstacles=trained["n_obstacles"], episodes=args.episodes,
-                            seed=args.seed)  # fmt: skip
+            spec = EvalSpec(
+                "wolves",
+                trained["n_agents"],
+                n_sheep=sheep,
+                n_obstacles=trained["n_obstacles"],
+                episodes=args.episodes,
+                seed=args.seed,
+            )
             print(row(policy, net, spec), flush=True)
     print(f"[{len(args.policies)} policies]", file=sys.stderr)
 

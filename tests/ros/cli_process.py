@@ -93,8 +93,11 @@ class Process:
                 self.popen.wait()
         for reader in self._readers:
             reader.join(timeout=5)
-        return (self.popen.returncode, "".join(self.lines["out"][self.taken :]),
-                "".join(self.lines["err"]))  # fmt: skip
+        return (
+            self.popen.returncode,
+            "".join(self.lines["out"][self.taken :]),
+            "".join(self.lines["err"]),
+        )
 
     def stop(
         self, sig: int = signal.SIGINT, timeout: float = STEP_TIMEOUT_S

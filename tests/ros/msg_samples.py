@@ -16,10 +16,17 @@ from ament_index_python.packages import get_package_share_directory
 from rosidl_parser import definition as idl
 
 _INTEGER_LIMITS = {
-    "octet": 255, "char": 127, "int8": 127, "uint8": 255, "int16": 2**15 - 1,
-    "uint16": 2**16 - 1, "int32": 2**31 - 1, "uint32": 2**32 - 1, "int64": 2**63 - 1,
+    "octet": 255,
+    "char": 127,
+    "int8": 127,
+    "uint8": 255,
+    "int16": 2**15 - 1,
+    "uint16": 2**16 - 1,
+    "int32": 2**31 - 1,
+    "uint32": 2**32 - 1,
+    "int64": 2**63 - 1,
     "uint64": 2**64 - 1,
-}  # fmt: skip
+}
 
 
 def spsp_message_types() -> dict[str, type]:

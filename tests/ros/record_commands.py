@@ -21,9 +21,10 @@ def main() -> None:
     rclpy.init()
     node = rclpy.create_node("command_recorder")
     qos = QoSProfile(
-        depth=50, reliability=ReliabilityPolicy.RELIABLE,
+        depth=50,
+        reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )  # fmt: skip
+    )
 
     def on_command(msg: ForceCommand) -> None:
         if msg.tick > 0:

@@ -84,8 +84,11 @@ def readers(node: Node, topic: str) -> None:
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
-        found = [i for i in node.get_subscriptions_info_by_topic(topic)
-                 if i.node_name.startswith("_ros2cli")]  # fmt: skip
+        found = [
+            i
+            for i in node.get_subscriptions_info_by_topic(topic)
+            if i.node_name.startswith("_ros2cli")
+        ]
         if found:
             qos = found[0].qos_profile
             print(f"{qos.reliability.short_key} {qos.durability.short_key}", flush=True)

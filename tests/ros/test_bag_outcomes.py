@@ -54,10 +54,27 @@ def solved(sheep: list[tuple[float, float]], food: list[tuple[float, float]]) ->
 def test_every_episode_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     done = subprocess.run(
-        ["ros2", "run", "spsp_bringup", "swarm", "--robots", "3", "--weights", str(WEIGHTS),
-         "--episodes", str(EPISODES), "--seed", "2", "--record", str(bag)],
-        env=ros_env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            "ros2",
+            "run",
+            "spsp_bringup",
+            "swarm",
+            "--robots",
+            "3",
+            "--weights",
+            str(WEIGHTS),
+            "--episodes",
+            str(EPISODES),
+            "--seed",
+            "2",
+            "--record",
+            str(bag),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "rosbag2_recorder subscribed to all" in done.stderr, done.stderr  # --record's wait
     messages = decode(bag)
@@ -86,10 +103,27 @@ def test_the_bridge_run_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
     """One run through the bridge and fake robots: its last states are terminal and solved."""
     bag = tmp_path / "bag"
     done = subprocess.run(
-        ["ros2", "run", "spsp_bringup", "swarm", "--backend", "bridge", "--robots", "3",
-         "--weights", str(WEIGHTS), "--seed", "2", "--record", str(bag)],
-        env=ros_env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            "ros2",
+            "run",
+            "spsp_bringup",
+            "swarm",
+            "--backend",
+            "bridge",
+            "--robots",
+            "3",
+            "--weights",
+            str(WEIGHTS),
+            "--seed",
+            "2",
+            "--record",
+            str(bag),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "rosbag2_recorder subscribed to all" in done.stderr, done.stderr  # --record's wait
     messages = decode(bag)
@@ -97,12 +131,17 @@ def test_the_bridge_run_outcome_is_in_the_bag(ros_env, tmp_path: Path) -> None:
     assert status.success, done.stdout  # the run the bridge test solves: a solved state to find
     [terminal] = [m for m in messages["/swarm/states"] if m.terminal]
     assert terminal is messages["/swarm/states"][-1] and terminal.tick == status.step + 1
-    food = [(e.position.x, e.position.y) for e in messages["/swarm/entities"][-1].entities
-            if e.kind == KIND_FOOD]  # fmt: skip
+    food = [
+        (e.position.x, e.position.y)
+        for e in messages["/swarm/entities"][-1].entities
+        if e.kind == KIND_FOOD
+    ]
     sheep = [(r.position.x, r.position.y) for r in terminal.states if r.alive]
     assert solved(sheep, food)
-    assert not any(solved([(r.position.x, r.position.y) for r in m.states if r.alive], food)
-                   for m in messages["/swarm/states"][:-1])  # fmt: skip
+    assert not any(
+        solved([(r.position.x, r.position.y) for r in m.states if r.alive], food)
+        for m in messages["/swarm/states"][:-1]
+    )
 
 
 def test_a_late_recorder_still_gets_the_whole_run(spawn, tmp_path: Path) -> None:
@@ -110,11 +149,32 @@ def test_a_late_recorder_still_gets_the_whole_run(spawn, tmp_path: Path) -> None
     one started seconds after every robot reported ready still records every state, command
     and semantic vector of the episode, from tick 1. Without the wait the sim would have
     played most of the episode before the recorder heard of it."""
-    sim = spawn(str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args", "-p", "n_agents:=3",
-                "-p", "episodes:=1", "-p", "seed:=3",
-                "-p", "wait_for_recorder:=rosbag2_recorder")  # fmt: skip
-    robots = spawn(str(ROS2), "run", "spsp_policy", "policy_container", "--ros-args",
-                   "-p", "robot_ids:=[0, 1, 2]", "-p", f"weights:={SPSP_WEIGHTS}")  # fmt: skip
+    sim = spawn(
+        str(ROS2),
+        "run",
+        "spsp_sim",
+        "sim_node",
+        "--ros-args",
+        "-p",
+        "n_agents:=3",
+        "-p",
+        "episodes:=1",
+        "-p",
+        "seed:=3",
+        "-p",
+        "wait_for_recorder:=rosbag2_recorder",
+    )
+    robots = spawn(
+        str(ROS2),
+        "run",
+        "spsp_policy",
+        "policy_container",
+        "--ros-args",
+        "-p",
+        "robot_ids:=[0, 1, 2]",
+        "-p",
+        f"weights:={SPSP_WEIGHTS}",
+    )
     sim.wait_for("err", lambda line: "all 3 robots ready" in line, timeout=120)
     time.sleep(3.0)  # an ungated lockstep sim plays this episode in about a second
     bag = tmp_path / "bag"
@@ -151,11 +211,32 @@ def test_a_stalled_recorder_says_what_its_bag_misses(spawn, tmp_path: Path) -> N
     probe.wait_for_line(lambda line: '"ready"' in line)
     recorder = spawn(str(ROS2), "bag", "record", "-a", "-o", str(bag))
     recorder.wait_for("err", lambda line: "Listening for topics" in line)
-    sim = spawn(str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args", "-p", "n_agents:=3",
-                "-p", "seed:=3", "-p", "wait_for_recorder:=rosbag2_recorder",
-                "-p", f"stats_path:={stats}")  # fmt: skip
-    robots = spawn(str(ROS2), "run", "spsp_policy", "policy_container", "--ros-args",
-                   "-p", "robot_ids:=[0, 1, 2]", "-p", f"weights:={WEIGHTS}")  # fmt: skip
+    sim = spawn(
+        str(ROS2),
+        "run",
+        "spsp_sim",
+        "sim_node",
+        "--ros-args",
+        "-p",
+        "n_agents:=3",
+        "-p",
+        "seed:=3",
+        "-p",
+        "wait_for_recorder:=rosbag2_recorder",
+        "-p",
+        f"stats_path:={stats}",
+    )
+    robots = spawn(
+        str(ROS2),
+        "run",
+        "spsp_policy",
+        "policy_container",
+        "--ros-args",
+        "-p",
+        "robot_ids:=[0, 1, 2]",
+        "-p",
+        f"weights:={WEIGHTS}",
+    )
     sim.wait_for("err", lambda line: "rosbag2_recorder subscribed to all" in line, timeout=120)
     probe.wait_for_line(lambda line: (states_tick(line) or 0) > 1, timeout=120)
     recorder.popen.send_signal(signal.SIGSTOP)  # the lockstep swarm plays on meanwhile

@@ -34,10 +34,26 @@ def test_policy_nodes_complete_the_food_task_through_bridge_and_fake_robots(
 ) -> None:
     """3 policy nodes + bridge + 3 fake robots, 7 processes, started by the launcher."""
     done = subprocess.run(
-        ["ros2", "run", "spsp_bringup", "swarm", "--backend", "bridge", "--robots", "3",
-         "--weights", str(WEIGHTS), "--seed", "2", *faults],
-        env=ros_env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            "ros2",
+            "run",
+            "spsp_bringup",
+            "swarm",
+            "--backend",
+            "bridge",
+            "--robots",
+            "3",
+            "--weights",
+            str(WEIGHTS),
+            "--seed",
+            "2",
+            *faults,
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     log = done.stdout + done.stderr
     assert done.returncode == 0, log
     assert "episode 1: S=1" in done.stdout, log
@@ -114,8 +130,9 @@ class Probe:
 def estop(action: str, env: dict[str, str], probe: Probe) -> None:
     """`ros2 run spsp_bridge estop ACTION`, the probe spinning meanwhile (poses keep coming)."""
     argv = ["ros2", "run", "spsp_bridge", "estop", action]
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     deadline = time.monotonic() + 60
     while proc.poll() is None and time.monotonic() < deadline:
         probe.spin(0.1)
@@ -128,8 +145,9 @@ def start_bridge(params: dict, env: dict[str, str], tmp_path: Path) -> subproces
     params_file = tmp_path / "fleet.yaml"
     params_file.write_text(yaml.safe_dump({"bridge": {"ros__parameters": params}}))
     argv = ["ros2", "run", "spsp_bridge", "bridge_node", "--ros-args", "--params-file"]
-    return subprocess.Popen([*argv, params_file], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    return subprocess.Popen(
+        [*argv, params_file], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> None:
@@ -138,10 +156,18 @@ def test_bridge_safety_rules_over_ros(ros_env, tmp_path: Path, monkeypatch) -> N
         "food:\n  - {position: [1.0, 1.0]}\n  - {pose_topic: /mocap/food_1/pose}\n"
         "obstacles:\n  - {position: [-1.0, 0.0]}\n"
     )
-    params = {"n_agents": 1, "entities_file": str(layout), "rate_hz": 20.0, "arena_side_m": 4.0,
-              "command_timeout_s": 0.4, "pose_timeout_s": 0.4, "geofence_inset_m": 0.1,
-              "robot_names": ["alpha"], "pose_pattern": POSE,
-              "cmd_vel_pattern": CMD_VEL}  # fmt: skip
+    params = {
+        "n_agents": 1,
+        "entities_file": str(layout),
+        "rate_hz": 20.0,
+        "arena_side_m": 4.0,
+        "command_timeout_s": 0.4,
+        "pose_timeout_s": 0.4,
+        "geofence_inset_m": 0.1,
+        "robot_names": ["alpha"],
+        "pose_pattern": POSE,
+        "cmd_vel_pattern": CMD_VEL,
+    }
     bridge = start_bridge(params, ros_env, tmp_path)
     probe = Probe(ros_env, monkeypatch)
     try:
@@ -215,18 +241,26 @@ def test_bridge_steers_the_prey_away_and_counts_the_catch(
     """Wolves on real robots: the bridge runs the prey's escape and scores the catch."""
     layout = tmp_path / "arena.yaml"
     layout.write_text("food: []\nobstacles: []\n")
-    params = {"task": "wolves", "n_agents": 1, "n_sheep": 1, "entities_file": str(layout),
-              "robot_names": ["alpha", "bravo"], "pose_pattern": POSE,
-              "cmd_vel_pattern": CMD_VEL}  # fmt: skip
+    params = {
+        "task": "wolves",
+        "n_agents": 1,
+        "n_sheep": 1,
+        "entities_file": str(layout),
+        "robot_names": ["alpha", "bravo"],
+        "pose_pattern": POSE,
+        "cmd_vel_pattern": CMD_VEL,
+    }
     bridge = start_bridge(params, ros_env, tmp_path)
     probe = Probe(ros_env, monkeypatch)  # alpha: the wolf, robot 0
     probe.pose, probe.force = (-0.5, 0.0, 0.0), (0.0, 0.0)
     sheep_pub = probe.node.create_publisher(PoseStamped, "/mocap/bravo/pose", qos.POSE)
     sheep_twists: list[tuple[float, float]] = []
     probe.node.create_subscription(
-        Twist, "/bravo/cmd_vel", lambda m: sheep_twists.append((m.linear.x, m.linear.y)),
+        Twist,
+        "/bravo/cmd_vel",
+        lambda m: sheep_twists.append((m.linear.x, m.linear.y)),
         qos.CMD_VEL,
-    )  # fmt: skip
+    )
     statuses: list[EpisodeStatus] = []
     probe.node.create_subscription(EpisodeStatus, topics.EPISODE, statuses.append, qos.EPISODE)
 
@@ -295,9 +329,14 @@ def test_the_bridge_waits_for_a_recorder_to_hear_the_pose_topics(
     none of the earlier ones). Gated on the bridge's own topics alone, it would start here."""
     layout = tmp_path / "arena.yaml"
     layout.write_text("food:\n  - {pose_topic: /mocap/food_1/pose}\nobstacles: []\n")
-    params = {"n_agents": 1, "entities_file": str(layout), "robot_names": ["alpha"],
-              "pose_pattern": POSE, "cmd_vel_pattern": CMD_VEL,
-              "wait_for_recorder": RECORDER_NODE}  # fmt: skip
+    params = {
+        "n_agents": 1,
+        "entities_file": str(layout),
+        "robot_names": ["alpha"],
+        "pose_pattern": POSE,
+        "cmd_vel_pattern": CMD_VEL,
+        "wait_for_recorder": RECORDER_NODE,
+    }
     bridge = start_bridge(params, ros_env, tmp_path)
     probe = Probe(ros_env, monkeypatch)
     probe.force = (0.0, 0.0)

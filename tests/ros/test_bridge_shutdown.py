@@ -216,19 +216,29 @@ class Run:
         if code == 0 and not moving and "Traceback" not in log:
             return None
         tail = "\n".join(log.splitlines()[-15:])
-        return (f"run {self.index} (SIGINT {self.delay:.3f} s after driving, {self.timings}): "
-                f"exit {code}, last cmd_vel not zero: {moving}\n{tail}")  # fmt: skip
+        return (
+            f"run {self.index} (SIGINT {self.delay:.3f} s after driving, {self.timings}): "
+            f"exit {code}, last cmd_vel not zero: {moving}\n{tail}"
+        )
 
 
 def test_ctrl_c_at_random_moments_under_load_exits_0_with_every_robot_stopped(
     ros_env, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     layout = tmp_path / "arena.yaml"
-    layout.write_text("food:\n  - {position: [1.2, 1.2]}\n  - {position: [-1.2, 1.2]}\n"
-                      "  - {position: [0.0, 1.5]}\nobstacles: []\n")  # fmt: skip
+    layout.write_text(
+        "food:\n  - {position: [1.2, 1.2]}\n  - {position: [-1.2, 1.2]}\n"
+        "  - {position: [0.0, 1.5]}\nobstacles: []\n"
+    )
     # lenient watchdogs: a starved fleet node must not zero the commands before the signal
-    params = {"n_agents": ROBOTS, "entities_file": str(layout), "rate_hz": RATE_HZ,
-              "arena_side_m": 4.0, "command_timeout_s": 2.0, "pose_timeout_s": 2.0}  # fmt: skip
+    params = {
+        "n_agents": ROBOTS,
+        "entities_file": str(layout),
+        "rate_hz": RATE_HZ,
+        "arena_side_m": 4.0,
+        "command_timeout_s": 2.0,
+        "pose_timeout_s": 2.0,
+    }
     params_file = tmp_path / "fleet.yaml"
     params_file.write_text(yaml.safe_dump({"bridge": {"ros__parameters": params}}))
     rng = random.Random(SEED)
@@ -249,8 +259,9 @@ def test_ctrl_c_at_random_moments_under_load_exits_0_with_every_robot_stopped(
                 if not fleet.spin_until(
                     lambda: all(driving(t) for t in fleet.twists.values()), START_S
                 ):
-                    pytest.fail(f"run {index}: the bridge never drove every robot\n"
-                                f"{log.read_text()}")  # fmt: skip
+                    pytest.fail(
+                        f"run {index}: the bridge never drove every robot\n{log.read_text()}"
+                    )
                 t1 = time.monotonic()
                 load.resume()
                 fleet.spin(delay)

@@ -26,10 +26,21 @@ def test_the_demo_on_an_empty_cache_solves_every_episode(
     env = {k: v for k, v in ros_env.items() if k != "XDG_CACHE_HOME"}
     env.update(HOME=str(home), SPSP_CACHE_DIR=str(cache), MPLCONFIGDIR=str(tmp_path / "mpl"))
     done = subprocess.run(
-        [sys.executable, "-m", "spsp_bringup.demo", "--episodes", str(EPISODES),
-         "--out", str(tmp_path / "demo")],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=420,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "spsp_bringup.demo",
+            "--episodes",
+            str(EPISODES),
+            "--out",
+            str(tmp_path / "demo"),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=420,
+    )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-6000:]
     assert list(cache.glob("spsp_fused_*.so")), f"the nodes built no kernels in {cache}"

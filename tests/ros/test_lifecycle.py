@@ -38,8 +38,13 @@ with ros_node("probe", Probe, (ValueError,), on_stop=last_words) as (node, execu
 
 
 def run_node(env: dict[str, str], mode: str, stop: signal.Signals | None = None) -> tuple:
-    proc = subprocess.Popen([sys.executable, "-c", NODE, mode], env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", NODE, mode],
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     if stop is not None:
         assert proc.stdout.readline() == "spinning\n"
         proc.send_signal(stop)
@@ -77,13 +82,18 @@ print("outlived the timer", flush=True)
 @pytest.mark.parametrize("status", [0, 2])
 def test_exit_after_ends_a_process_stuck_in_c_holding_the_gil(status: int) -> None:
     start = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", STUCK, str(status), "keep"],
-                          capture_output=True, text=True, timeout=30)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", STUCK, str(status), "keep"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert done.returncode == status and "outlived" not in done.stdout, done
     assert time.monotonic() - start < 2.5  # the sleep alone takes 3 s
 
 
 def test_a_disarmed_exit_timer_lets_the_process_live() -> None:
-    done = subprocess.run([sys.executable, "-c", STUCK, "2", "disarm"],
-                          capture_output=True, text=True, timeout=30)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", STUCK, "2", "disarm"], capture_output=True, text=True, timeout=30
+    )
     assert done.returncode == 0 and "outlived the timer" in done.stdout, done

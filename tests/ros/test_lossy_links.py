@@ -56,9 +56,18 @@ def probe(link: Link) -> tuple[list[int], list[float]]:
         hosts.pin_neighbours()  # else the first probes wait (or die) in lossy ARP: not the link
         receiver = hosts.popen(hosts.base, [sys.executable, PROBE, "recv", "47000", "30"])
         assert json.loads(readline(receiver.stdout, 20)) == {"ready": True}
-        sender = hosts.popen(hosts.robots[0], [sys.executable, PROBE, "send",
-                             hosts.address(hosts.base), "47000", str(PROBES),
-                             str(PROBE_INTERVAL_MS)])  # fmt: skip
+        sender = hosts.popen(
+            hosts.robots[0],
+            [
+                sys.executable,
+                PROBE,
+                "send",
+                hosts.address(hosts.base),
+                "47000",
+                str(PROBES),
+                str(PROBE_INTERVAL_MS),
+            ],
+        )
         sender.communicate(timeout=60)
         out, _ = receiver.communicate(timeout=60)
     result = json.loads(out.strip().splitlines()[-1])
@@ -93,9 +102,16 @@ def check_run(run: SwarmRun, episodes: int) -> None:
 def test_lockstep_swarm_over_lossy_links(ros_env: dict[str, str], tmp_path: Path) -> None:
     episodes = 2  # and the reset between them, over the links
     run = swarm.sim_swarm(
-        LOSSY, ros_env, WEIGHTS, tmp_path, mode="lockstep", episodes=episodes, seed=3,
-        timeout=75, heartbeat_ms=HEARTBEAT_MS,
-    )  # fmt: skip
+        LOSSY,
+        ros_env,
+        WEIGHTS,
+        tmp_path,
+        mode="lockstep",
+        episodes=episodes,
+        seed=3,
+        timeout=75,
+        heartbeat_ms=HEARTBEAT_MS,
+    )
     check_run(run, episodes)
 
 
@@ -107,17 +123,25 @@ def test_realtime_swarm_over_lossy_links(
     episodes = 2
     params = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
     run = swarm.sim_swarm(
-        LOSSY, ros_env, WEIGHTS, tmp_path, mode="realtime", episodes=episodes, seed=3,
-        timeout=60, heartbeat_ms=HEARTBEAT_MS, policy_params=params if exchange == "launcher"
-        else None,
-    )  # fmt: skip
+        LOSSY,
+        ros_env,
+        WEIGHTS,
+        tmp_path,
+        mode="realtime",
+        episodes=episodes,
+        seed=3,
+        timeout=60,
+        heartbeat_ms=HEARTBEAT_MS,
+        policy_params=params if exchange == "launcher" else None,
+    )
     check_run(run, episodes)  # no drop either: not even a robot's first command counts late
 
 
 def test_bridge_swarm_over_lossy_links(ros_env: dict[str, str], tmp_path: Path) -> None:
     # one run of at most 100 ticks (10 s): it completes whether or not the food is collected
-    run = swarm.bridge_swarm(LOSSY, ros_env, WEIGHTS, tmp_path, max_steps=100, timeout=60,
-                             heartbeat_ms=HEARTBEAT_MS)  # fmt: skip
+    run = swarm.bridge_swarm(
+        LOSSY, ros_env, WEIGHTS, tmp_path, max_steps=100, timeout=60, heartbeat_ms=HEARTBEAT_MS
+    )
     check_run(run, 1)
     assert "all robots ready: run starts" in run.log, run.summary()
 
@@ -135,13 +159,22 @@ def test_own_namespaces_only() -> None:
 def test_shipped_profile_is_installed_and_sets_the_heartbeat() -> None:
     """The profile docs/ros.md tells users to export: installed, well-formed, 100 ms."""
     ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
-    installed = (Path(__file__).parents[2] / "install" / "spsp_ros" / "share" / "spsp_ros"
-                 / "config" / swarm.SHIPPED_PROFILE.name)  # fmt: skip
+    installed = (
+        Path(__file__).parents[2]
+        / "install"
+        / "spsp_ros"
+        / "share"
+        / "spsp_ros"
+        / "config"
+        / swarm.SHIPPED_PROFILE.name
+    )
     assert installed.read_bytes() == swarm.SHIPPED_PROFILE.read_bytes()
     writer = ElementTree.parse(installed).getroot().find("p:data_writer", ns)
     assert writer is not None and writer.get("is_default_profile") == "true"
     period = writer.find("p:times/p:heartbeatPeriod", ns)
     assert period is not None
-    seconds = int(period.findtext("p:sec", namespaces=ns)) + int(
-        period.findtext("p:nanosec", namespaces=ns)) / 1e9  # fmt: skip
+    seconds = (
+        int(period.findtext("p:sec", namespaces=ns))
+        + int(period.findtext("p:nanosec", namespaces=ns)) / 1e9
+    )
     assert seconds * 1e3 == swarm.SHIPPED_HEARTBEAT_MS == HEARTBEAT_MS

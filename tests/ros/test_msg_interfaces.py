@@ -42,8 +42,11 @@ def test_every_field_survives_fast_dds_between_processes(ros_env: dict[str, str]
     try:
         sub = subprocess.run(
             [sys.executable, str(PEER), "sub"],
-            env=ros_env, capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert sub.returncode == 0, sub.stderr
     finally:
         pub.send_signal(signal.SIGINT)
@@ -89,7 +92,9 @@ def test_state_messages_read_back_to_the_world_they_came_from() -> None:
     assert [Landmark(e.kind, e.position.x, e.position.y, e.radius) for e in entities] == [
         Landmark(kind, x, y, radius)
         for kind, (x, y), radius in zip(
-            state.landmark_kind[0].tolist(), state.landmark_pos[0].tolist(),
-            state.landmark_radius[0].tolist(), strict=True,
+            state.landmark_kind[0].tolist(),
+            state.landmark_pos[0].tolist(),
+            state.landmark_radius[0].tolist(),
+            strict=True,
         )
-    ]  # fmt: skip
+    ]

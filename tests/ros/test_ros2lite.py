@@ -159,8 +159,9 @@ def test_echo_takes_the_qos_of_a_publisher_that_starts_later(
     """With no publisher seen, echo subscribes with its preset (best effort, volatile); a
     transient-local publisher found later gets a subscription that matches it."""
     topic = "/ros2lite_test/late"
-    echo = spawn(str(ROS2), "topic", "echo", "--spin-time", "0.1", topic,
-                 "spsp_msgs/msg/SemanticVector")  # fmt: skip
+    echo = spawn(
+        str(ROS2), "topic", "echo", "--spin-time", "0.1", topic, "spsp_msgs/msg/SemanticVector"
+    )
     time.sleep(0.1 + graph.SETTLE_S + 1.5)  # echo has subscribed with its preset by now
     peer(spawn, "latched", topic)
     echo.wait_for_line(lambda line: line == "---\n")
@@ -202,8 +203,9 @@ def swarm_topics(robots: int) -> set[str]:
     """Every topic a simulated swarm has, from the project's one list of topic names."""
     from spsp_ros import topics
 
-    per_robot = {topics.robot_topic(i, t) for i in range(robots)
-                 for t in (topics.SEMANTIC, topics.COMMAND)}  # fmt: skip
+    per_robot = {
+        topics.robot_topic(i, t) for i in range(robots) for t in (topics.SEMANTIC, topics.COMMAND)
+    }
     swarm = {topics.STATES, topics.ENTITIES, topics.EPISODE, topics.MARKERS, topics.CLOCK}
     return per_robot | swarm | {"/parameter_events", "/rosout"}
 
@@ -212,8 +214,20 @@ def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
     weights = ROOT / "weights" / "transfer-food-6.safetensors"
-    swarm = spawn(str(ROS2), "run", "spsp_bringup", "swarm", "--robots", "6", "--weights",
-                  str(weights), "--episodes", "0", "--mode", "realtime")  # fmt: skip
+    swarm = spawn(
+        str(ROS2),
+        "run",
+        "spsp_bringup",
+        "swarm",
+        "--robots",
+        "6",
+        "--weights",
+        str(weights),
+        "--episodes",
+        "0",
+        "--mode",
+        "realtime",
+    )
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
     expected = swarm_topics(6)
     # 60 s guards against a hang only: a listing settles within 7 s of its start, but with both
@@ -504,9 +518,15 @@ def test_run_on_a_terminal_lets_ctrl_c_reach_the_child_once(
     def controlling_terminal() -> None:  # a new session whose terminal is the pty
         fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
-    run = subprocess.Popen([str(ROS2), "run", "fake_pkg", "hello", "trap"], env=env,
-                           stdin=slave, stdout=slave, stderr=slave, start_new_session=True,
-                           preexec_fn=controlling_terminal)  # fmt: skip
+    run = subprocess.Popen(
+        [str(ROS2), "run", "fake_pkg", "hello", "trap"],
+        env=env,
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        start_new_session=True,
+        preexec_fn=controlling_terminal,
+    )
     os.close(slave)
     seen = b""
     deadline = time.monotonic() + STEP_TIMEOUT_S

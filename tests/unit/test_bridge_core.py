@@ -102,9 +102,12 @@ def test_geofence_cuts_only_the_outward_motion() -> None:
 
 @pytest.mark.parametrize(
     ("force", "why"),
-    [((float("nan"), 0.0), "non-finite"), ((0.0, float("inf")), "non-finite"),
-     ((30.0, 0.0), "beyond the 10 N limit")],
-)  # fmt: skip
+    [
+        ((float("nan"), 0.0), "non-finite"),
+        ((0.0, float("inf")), "non-finite"),
+        ((30.0, 0.0), "beyond the 10 N limit"),
+    ],
+)
 def test_bad_commands_are_refused_and_change_nothing(force, why: str) -> None:
     robot = channel()
     robot.on_pose(0.0, 0.0, 0.0, 0.0, 0.0)

@@ -41,8 +41,10 @@ def test_the_plan_fills_every_table1_column_for_the_paper_methods_and_the_varian
         flags = dict(zip(run.flags[::2], run.flags[1::2], strict=False))
         method, task, *counts = name.rsplit("-", 3 if "wolves" in name else 2)
         assert (flags["--method"], flags["--task"], flags["--n-agents"]) == (
-            method, task, counts[0]
-        ), name  # fmt: skip
+            method,
+            task,
+            counts[0],
+        ), name
         if task == "wolves":
             assert flags["--n-sheep"] == counts[1], name
 
@@ -123,11 +125,14 @@ def test_a_run_left_alone_goes_on_over_both_lanes(
     monkeypatch.setattr(campaign, "ROOT", tmp_path)
     monkeypatch.setattr(campaign, "TRAINER", (str(trainer),))
     monkeypatch.setattr(campaign, "POLL_S", 0.05)
-    short, long = (campaign.Run(name, campaign.food("spsp", 3), updates)
-                   for name, updates in (("short", 6), ("long", 24)))  # fmt: skip
+    short, long = (
+        campaign.Run(name, campaign.food("spsp", 3), updates)
+        for name, updates in (("short", 6), ("long", 24))
+    )
     alone = campaign.Run("alone", campaign.food("spsp", 3), 4)
-    handlers = {s: campaign.signal.getsignal(s) for s in (campaign.signal.SIGINT,
-                                                          campaign.signal.SIGTERM)}  # fmt: skip
+    handlers = {
+        s: campaign.signal.getsignal(s) for s in (campaign.signal.SIGINT, campaign.signal.SIGTERM)
+    }
     try:
         pair = {r.name: r for r in (short, long)}
         assert campaign.train(pair, pair, lanes) == 0

@@ -114,10 +114,20 @@ def test_the_pymunk_world_remembers_as_the_batched_env() -> None:
 
 
 TINY = Args(
-    method="transfer", task="food", n_agents=2, hidden=16, num_envs=8, num_steps=16,
-    num_minibatches=2, update_epochs=2, progress=False, tensorboard=False, checkpoint_every=1,
-    total_env_steps=3 * 8 * 16, command_memory=2,
-)  # fmt: skip
+    method="transfer",
+    task="food",
+    n_agents=2,
+    hidden=16,
+    num_envs=8,
+    num_steps=16,
+    num_minibatches=2,
+    update_epochs=2,
+    progress=False,
+    tensorboard=False,
+    checkpoint_every=1,
+    total_env_steps=3 * 8 * 16,
+    command_memory=2,
+)
 
 
 @pytest.mark.parametrize("shards", [1, 2])
@@ -162,8 +172,9 @@ def test_init_from_a_policy_without_memory_gives_its_logits(method: str) -> None
         for name in grown.command_weights():
             assert not grown.state_dict()[name][:, 2 * before :].any(), name
         with torch.no_grad():
-            want = source(build_observations(state, commands=commands[..., :before] if before
-                                             else None))  # fmt: skip
+            want = source(
+                build_observations(state, commands=commands[..., :before] if before else None)
+            )
             got = grown(build_observations(state, commands=commands[..., :after]))
         assert torch.equal(want.logits, got.logits) and torch.equal(want.value, got.value)
         with pytest.raises(ValueError, match="differs from this run's"):
@@ -180,8 +191,9 @@ def test_init_from_a_policy_without_memory_gives_its_logits(method: str) -> None
             grown.get_parameter(name).zero_()
 
 
-def test_networks_refuse_observations_of_another_memory_and_configs_without_a_self_encoder(
-) -> None:  # fmt: skip
+def test_networks_refuse_observations_of_another_memory_and_configs_without_a_self_encoder() -> (
+    None
+):
     net = build_network(NetworkConfig.for_method("spsp-rt", hidden=16))
     state = make_task("food", 3).sample(2, torch.Generator().manual_seed(0))
     with pytest.raises(ValueError, match="command_memory=2"):

@@ -77,8 +77,9 @@ def test_missing_policies_say_not_trained_and_variants_get_rows(tmp_path: Path) 
     for suffix in (".safetensors", ".json"):
         (weights / f"transfer-food-3{suffix}").symlink_to(SMALL.with_suffix(suffix))
     net = build_network(NetworkConfig.for_method("spsp-skip", hidden=16))
-    save_policy(weights / "spsp-skip-food-6.safetensors", net,
-                {"task": {"name": "food", "n_agents": 6}})  # fmt: skip
+    save_policy(
+        weights / "spsp-skip-food-6.safetensors", net, {"task": {"name": "food", "n_agents": 6}}
+    )
     results = pt.build(weights, tmp_path / "out", episodes=4, seed=3)
     food, wolves = _tables((tmp_path / "out" / "table1.md").read_text())
     mpe, pymunk = _row(food, "TRANSFER", "mpe"), _row(food, "TRANSFER", "pymunk")
@@ -300,8 +301,9 @@ def test_the_fingerprint_reads_every_core_module_an_evaluation_loads() -> None:
 
 def _result(**means: float) -> dict:
     """An evaluation's result with these means (S: S%)."""
-    metrics = {("S%" if k == "S" else k): {"mean": v, "ci95": 0.5, "count": 500}
-               for k, v in means.items()}  # fmt: skip
+    metrics = {
+        ("S%" if k == "S" else k): {"mean": v, "ci95": 0.5, "count": 500} for k, v in means.items()
+    }
     return {"metrics": metrics}
 
 
@@ -321,11 +323,13 @@ def test_targets_are_judged_by_the_issues_rules() -> None:
                 for k in column.tested_sheep
             }
     fig3 = dict.fromkeys(table["food"])
-    fig3["transfer-food-6"] = {f"n={t}": _result(S=99.5 if t == 9 else 95.0)
-                               for t in paper.FIG3_TESTED}  # fmt: skip
+    fig3["transfer-food-6"] = {
+        f"n={t}": _result(S=99.5 if t == 9 else 95.0) for t in paper.FIG3_TESTED
+    }
     fig3["spsp-food-6"] = {f"n={t}": _result(S=90.0) for t in paper.FIG3_TESTED}
-    fig3["spsp-skip-food-6"] = {f"n={t}": _result(S=95.0 if t == 12 else 1.0)
-                                for t in paper.FIG3_TESTED}  # fmt: skip
+    fig3["spsp-skip-food-6"] = {
+        f"n={t}": _result(S=95.0 if t == 12 else 1.0) for t in paper.FIG3_TESTED
+    }
     food, wolves, cells = _tables("\n".join(targets.targets_markdown(table, fig3, methods, "mpe")))
 
     def row(table: list[list[str]], *key: str) -> list[str]:
@@ -359,7 +363,12 @@ def test_the_page_gets_the_tables_in_its_own_section(tmp_path: Path) -> None:
     text = page.read_text()
     assert text.startswith("# Results\n\nHand-written words.\n\n<!-- paper_tables -->")
     assert text.count("<!-- paper_tables -->") == 1 and text.endswith("<!-- /paper_tables -->\n")
-    for heading in ("### Table 1 (measured)", "#### Sheep food collection", "### Fig. 3",
-                    "### Targets (issue 12)", "![Fig. 3](results/fig3.png)"):  # fmt: skip
+    for heading in (
+        "### Table 1 (measured)",
+        "#### Sheep food collection",
+        "### Fig. 3",
+        "### Targets (issue 12)",
+        "![Fig. 3](results/fig3.png)",
+    ):
         assert heading in text
     assert (tmp_path / "results" / "targets.md").read_text().startswith("# Targets (issue 12)")

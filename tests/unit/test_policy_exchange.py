@@ -144,8 +144,9 @@ def run_batched_swarm(method: str, tick: int = 1, silent: tuple[int, ...] = ()) 
         for round_ in sorted({r.round for r in snapshot.values()}):
             ids = [i for i, r in snapshot.items() if r.round == round_]
             requests = [snapshot[i] for i in ids]
-            results = batch.interact(round_, [(r.own, r.neighbours) for r in requests],
-                                     [r.last for r in requests])  # fmt: skip
+            results = batch.interact(
+                round_, [(r.own, r.neighbours) for r in requests], [r.last for r in requests]
+            )
             for i, (h, action) in zip(ids, results, strict=True):
                 take(i, swarm[i].resolve(h, action))
 
@@ -160,7 +161,8 @@ def test_deferred_exchanges_with_batched_brains_give_the_same_vectors_and_action
         assert only(batched[i], Command) == only(alone[i], Command)
         mine, theirs = only(batched[i], Vector), only(alone[i], Vector)
         assert [(v.tick, v.round, v.position) for v in mine] == [
-            (v.tick, v.round, v.position) for v in theirs]  # fmt: skip
+            (v.tick, v.round, v.position) for v in theirs
+        ]
         for a, b in zip(mine, theirs, strict=True):
             torch.testing.assert_close(a.values, b.values)
             assert a.factors.keys() == b.factors.keys()
@@ -184,8 +186,12 @@ def test_new_states_finish_a_deferred_tick_whose_round_waits_to_be_computed() ->
     out = ex.start(1, state, slot_ids)  # robot 3 has no neighbours: round 0 is ready at once
     assert [type(e) for e in out] == [Vector] and ex.request is not None
     out = ex.start(2, state, slot_ids)  # tick 1 finished here, computed at once
-    assert [(type(e), e.tick) for e in out][-4:] == [(Vector, 1), (Vector, 1), (Command, 1),
-                                                      (Vector, 2)]  # fmt: skip
+    assert [(type(e), e.tick) for e in out][-4:] == [
+        (Vector, 1),
+        (Vector, 1),
+        (Command, 1),
+        (Vector, 2),
+    ]
     alone = Exchange(RobotBrain(net, 3, C.ROLE_SHEEP, D_I, D_I), TIMEOUT, FakeClock())
     assert only(out, Command) == only(alone.start(1, state, slot_ids), Command)
 
@@ -351,11 +357,13 @@ def test_a_vector_of_the_wrong_round_does_not_complete_the_round() -> None:
 
 @pytest.mark.parametrize(
     "values, problem",
-    [([0.0] * (HIDDEN - 1), "has 15 values, this network exchanges 16"),
-     ([0.0] * (HIDDEN - 1) + [float("nan")], "holds NaN or infinite values"),
-     ([float("inf")] * HIDDEN, "holds NaN or infinite values")],
+    [
+        ([0.0] * (HIDDEN - 1), "has 15 values, this network exchanges 16"),
+        ([0.0] * (HIDDEN - 1) + [float("nan")], "holds NaN or infinite values"),
+        ([float("inf")] * HIDDEN, "holds NaN or infinite values"),
+    ],
     ids=["short", "nan", "inf"],
-)  # fmt: skip
+)
 def test_a_malformed_vector_is_refused(values: list[float], problem: str) -> None:
     ex, clock = exchange()
     state, slot_ids = world()

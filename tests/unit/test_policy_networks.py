@@ -21,8 +21,9 @@ def small(method: str) -> NetworkConfig:
 def observe(net, task, num_envs: int, seed: int) -> Observation:
     """The env's observations as `net` reads them: with its command memory, after two steps
     of random actions so that the commands are not all none (a net without memory: at reset)."""
-    env = BatchedSwarmEnv(task, num_envs=num_envs, seed=seed,
-                          command_memory=net.config.command_memory)  # fmt: skip
+    env = BatchedSwarmEnv(
+        task, num_envs=num_envs, seed=seed, command_memory=net.config.command_memory
+    )
     obs = env.observe()
     gen = torch.Generator().manual_seed(seed)
     for _ in range(2 if net.config.command_memory else 0):

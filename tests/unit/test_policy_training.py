@@ -25,9 +25,18 @@ from spsp_policy.ppo.train import main
 from spsp_sim import runtime
 
 TINY = Args(
-    method="transfer", task="food", n_agents=2, hidden=16, num_envs=8, num_steps=16,
-    num_minibatches=2, update_epochs=2, progress=False, tensorboard=False, checkpoint_every=1,
-)  # fmt: skip
+    method="transfer",
+    task="food",
+    n_agents=2,
+    hidden=16,
+    num_envs=8,
+    num_steps=16,
+    num_minibatches=2,
+    update_epochs=2,
+    progress=False,
+    tensorboard=False,
+    checkpoint_every=1,
+)
 
 
 def mean_episode_reward(net, seed: int = 7) -> float:
@@ -40,10 +49,18 @@ def mean_episode_reward(net, seed: int = 7) -> float:
 def test_short_training_beats_a_random_policy(tmp_path: Path) -> None:
     # one sheep, one food: learnable in a few dozen updates
     args = replace(
-        TINY, n_agents=1, hidden=32, num_envs=16, num_steps=64, num_minibatches=4,
-        update_epochs=4, learning_rate=1e-3, anneal_lr=False, total_env_steps=48 * 16 * 64,
+        TINY,
+        n_agents=1,
+        hidden=32,
+        num_envs=16,
+        num_steps=64,
+        num_minibatches=4,
+        update_epochs=4,
+        learning_rate=1e-3,
+        anneal_lr=False,
+        total_env_steps=48 * 16 * 64,
         run_dir=str(tmp_path),
-    )  # fmt: skip
+    )
     torch.manual_seed(args.seed)
     random_net = build_network(NetworkConfig(method="transfer", hidden=32)).eval()
     trainer = train(args)
@@ -75,8 +92,11 @@ def test_snapshots_are_kept_and_survive_a_resume(tmp_path: Path) -> None:
 
 
 def _run_files(run_dir: Path) -> dict[str, bytes]:
-    return {p.relative_to(run_dir).as_posix(): p.read_bytes()
-            for p in sorted(run_dir.rglob("*")) if p.is_file()}  # fmt: skip
+    return {
+        p.relative_to(run_dir).as_posix(): p.read_bytes()
+        for p in sorted(run_dir.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.mark.parametrize("failing", ["snapshot", "policy", "checkpoint"])
@@ -106,15 +126,19 @@ def test_a_full_disk_at_a_checkpoint_loses_nothing(
 
         monkeypatch.setattr(checkpoint, "save_policy", save_policy)
     # the command says so in one line and exits 1
-    with pytest.raises(SystemExit, match=r"^error: could not write a checkpoint to .*No space "
-                       r"left.*the previous checkpoint, at update 1, is intact$"):  # fmt: skip
+    with pytest.raises(
+        SystemExit,
+        match=r"^error: could not write a checkpoint to .*No space "
+        r"left.*the previous checkpoint, at update 1, is intact$",
+    ):
         main(["--resume", str(tmp_path), "--ranks", "1"])
     assert _run_files(tmp_path) == before  # nothing replaced, nothing left behind
     monkeypatch.undo()
     assert train(args).update == 4  # it resumes from update 1, and writes update 2's snapshot
     assert sorted(p.name for p in (tmp_path / "snapshots").glob("*.safetensors")) == [
-        "policy-u00002.safetensors", "policy-u00004.safetensors"
-    ]  # fmt: skip
+        "policy-u00002.safetensors",
+        "policy-u00004.safetensors",
+    ]
 
 
 def test_a_first_checkpoint_lost_to_a_full_disk_says_there_is_none(
@@ -137,8 +161,22 @@ def test_a_run_folder_that_cannot_be_made_is_said_before_training(
 
     monkeypatch.setattr(Trainer, "train_one_update", no_update)
     (tmp_path / "run").write_text("a file where the run's folder should be")
-    tiny = ["--method", "transfer", "--task", "food", "--n-agents", "2", "--hidden", "16",
-            "--num-envs", "8", "--num-steps", "16", "--ranks", "1"]  # fmt: skip
+    tiny = [
+        "--method",
+        "transfer",
+        "--task",
+        "food",
+        "--n-agents",
+        "2",
+        "--hidden",
+        "16",
+        "--num-envs",
+        "8",
+        "--num-steps",
+        "16",
+        "--ranks",
+        "1",
+    ]
     with pytest.raises(SystemExit, match=r"^error: cannot make the run folder .*Not a directory"):
         main([*tiny, "--run-dir", str(tmp_path / "run" / "sub")])
 
@@ -170,9 +208,14 @@ def test_resume_from_checkpoint_is_exact(tmp_path: Path, method: str) -> None:
 
 def test_curriculum_ramps_to_the_real_task_and_resumes_exactly(tmp_path: Path) -> None:
     args = replace(
-        TINY, task="wolves", n_agents=2, total_env_steps=4 * 8 * 16, collision_penalty_start=0.0,
-        prey_accel_start=0.2, curriculum_env_steps=2 * 8 * 16,
-    )  # fmt: skip
+        TINY,
+        task="wolves",
+        n_agents=2,
+        total_env_steps=4 * 8 * 16,
+        collision_penalty_start=0.0,
+        prey_accel_start=0.2,
+        curriculum_env_steps=2 * 8 * 16,
+    )
     straight, _ = straight_and_resumed(args, tmp_path)
     ramp = [(h["collision_penalty"], h["prey_accel_scale"]) for h in straight.history]
     assert ramp == [(0.0, 0.2), (0.5, 0.6), (1.0, 1.0), (1.0, 1.0)]

@@ -38,10 +38,19 @@ from spsp_sim.tasks import make_task
 pytestmark = pytest.mark.xdist_group("test_ppo_distributed")
 
 TINY = Args(
-    method="transfer", task="food", n_agents=2, hidden=16, num_envs=4, num_steps=8,
-    num_minibatches=2, update_epochs=2, total_env_steps=2 * 4 * 8, progress=False,
-    tensorboard=False, checkpoint_every=1,
-)  # fmt: skip
+    method="transfer",
+    task="food",
+    n_agents=2,
+    hidden=16,
+    num_envs=4,
+    num_steps=8,
+    num_minibatches=2,
+    update_epochs=2,
+    total_env_steps=2 * 4 * 8,
+    progress=False,
+    tensorboard=False,
+    checkpoint_every=1,
+)
 TIMEOUT = 300  # seconds for one multi-process run (about 10 s on an idle 2-core machine)
 
 
@@ -138,8 +147,10 @@ def untimed(history: str) -> list[dict]:
     """A run's history without its timings, to 4 significant digits (the losses, episodes)."""
     rows = json.loads(history)
     skip = {"env_steps_per_s", "wall_seconds"}
-    return [{k: v if v is None else float(f"{v:.4g}") for k, v in row.items() if k not in skip}
-            for row in rows]  # fmt: skip
+    return [
+        {k: v if v is None else float(f"{v:.4g}") for k, v in row.items() if k not in skip}
+        for row in rows
+    ]
 
 
 # (c) ------------------------------------------------------------------------------------------
@@ -231,17 +242,19 @@ def _loss_inputs(m: int, n: int = 3) -> list[torch.Tensor]:
 
 def test_loss_of_parts_with_global_normalizers_sums_to_the_whole() -> None:
     inputs = _loss_inputs(10)
-    coefs = dict(clip_coef=0.2, clip_value=True, vf_coef=0.5, pi_coef=1.0, ent_coef=0.01,
-                 ds_coef=0.0)  # fmt: skip
+    coefs = dict(
+        clip_coef=0.2, clip_value=True, vf_coef=0.5, pi_coef=1.0, ent_coef=0.01, ds_coef=0.0
+    )
     whole = ppo_loss(*inputs, torch.zeros(()), **coefs)
     adv, mask = inputs[3], inputs[7]
     valid = adv[mask.bool()]
     moments, count = (valid.mean(), valid.std()), mask.sum()
     parts = [
-        ppo_loss(*(x[rows] for x in inputs), torch.zeros(()), **coefs, adv_moments=moments,
-                 count=count)
+        ppo_loss(
+            *(x[rows] for x in inputs), torch.zeros(()), **coefs, adv_moments=moments, count=count
+        )
         for rows in (slice(0, 4), slice(4, 10))
-    ]  # fmt: skip
+    ]
     for term in ("total", "policy", "value", "entropy", "approx_kl", "clipfrac"):
         assert_close(sum(getattr(p, term) for p in parts), getattr(whole, term), msg=term)
 
@@ -265,10 +278,15 @@ def test_semantic_part_matches_the_networks_vae_loss() -> None:
     assert_close(semantic_part(net, obs, encoded, noise, norms), expected)
     halves = [slice(0, 2), slice(2, 6)]
     split = sum(
-        semantic_part(net, obs.map(lambda x, h=h: x[h]), net.encode(obs.map(lambda x, h=h: x[h])),
-                      noise[h], norms)
+        semantic_part(
+            net,
+            obs.map(lambda x, h=h: x[h]),
+            net.encode(obs.map(lambda x, h=h: x[h])),
+            noise[h],
+            norms,
+        )
         for h in halves
-    )  # fmt: skip
+    )
     assert_close(split, expected)
     out, _ = forward_encoded(net, obs)
     assert_close(out.logits, net(obs).logits)  # the same function as the network's forward

@@ -55,11 +55,22 @@ RETURNS = torch.tensor([[2.0, 2.0, 0.0, 1.0, -10.0]])
 
 def loss_of(**overrides):
     kwargs = dict(
-        logp=RATIOS.log(), entropy=ENTROPY, old_logp=torch.zeros_like(RATIOS),
-        advantages=ADVANTAGES, values=VALUES, old_values=OLD_VALUES, returns=RETURNS, mask=MASK,
-        semantic_loss=torch.tensor(3.0), clip_coef=0.2, clip_value=True, vf_coef=0.5,
-        pi_coef=2.0, ent_coef=0.1, ds_coef=0.3,
-    )  # fmt: skip
+        logp=RATIOS.log(),
+        entropy=ENTROPY,
+        old_logp=torch.zeros_like(RATIOS),
+        advantages=ADVANTAGES,
+        values=VALUES,
+        old_values=OLD_VALUES,
+        returns=RETURNS,
+        mask=MASK,
+        semantic_loss=torch.tensor(3.0),
+        clip_coef=0.2,
+        clip_value=True,
+        vf_coef=0.5,
+        pi_coef=2.0,
+        ent_coef=0.1,
+        ds_coef=0.3,
+    )
     return ppo_loss(**{**kwargs, **overrides})
 
 

@@ -27,8 +27,11 @@ README_METHODS = {"SPSP": "spsp", "TRANSFER": "transfer", "SPSP-SKIP (variant)":
 
 
 def table_rows(page: str) -> list[list[str]]:
-    return [[c.strip() for c in line.strip().strip("|").split("|")]
-            for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
+    return [
+        [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in page.splitlines()
+        if line.startswith("| ")
+    ]
 
 
 def records(name: str) -> tuple[dict, dict]:

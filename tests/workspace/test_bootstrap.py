@@ -87,8 +87,13 @@ def test_the_native_libraries_are_built_into_an_empty_cache_once(
 
 def bootstrap_venv(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
     """`tools/bootstrap.sh venv`: the venv step alone, so nothing is installed."""
-    return subprocess.run([str(ROOT / "tools" / "bootstrap.sh"), "venv"], env=env,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [str(ROOT / "tools" / "bootstrap.sh"), "venv"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_a_venv_without_pip_is_made_again(tmp_path: Path) -> None:
@@ -99,8 +104,9 @@ def test_a_venv_without_pip_is_made_again(tmp_path: Path) -> None:
     done = bootstrap_venv(env)
     assert done.returncode == 0, done.stderr
     assert "has no pip" in done.stderr
-    pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "--version"],
-                         capture_output=True, text=True)  # fmt: skip
+    pip = subprocess.run(
+        [str(venv / "bin" / "python"), "-m", "pip", "--version"], capture_output=True, text=True
+    )
     assert pip.returncode == 0, pip.stderr
     again = bootstrap_venv(env)
     assert again.returncode == 0 and "venv" not in again.stderr, again.stderr

@@ -15,9 +15,14 @@ from spsp_bridge.safety import limit_accel, limit_speed
 
 class HolonomicBody:
     def __init__(
-        self, x: float, y: float, yaw: float, max_accel: float = 20.0, max_speed: float = 3.0,
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        max_accel: float = 20.0,
+        max_speed: float = 3.0,
         command_timeout_s: float = 0.5,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.x, self.y, self.yaw = x, y, yaw
         self.vx = self.vy = self.wz = 0.0  # world frame
         self.max_accel, self.max_speed = max_accel, max_speed

@@ -18,8 +18,13 @@ class SafetyLimits:
     geofence_inset_m: float = 0.05  # the fence is the arena shrunk by this
 
     def __post_init__(self) -> None:
-        for name in ("max_speed_mps", "max_accel_mps2", "max_force", "command_timeout_s",
-                     "pose_timeout_s"):  # fmt: skip
+        for name in (
+            "max_speed_mps",
+            "max_accel_mps2",
+            "max_force",
+            "command_timeout_s",
+            "pose_timeout_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, not {value}")

@@ -120,11 +120,27 @@ def main(argv: list[str] | None = None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     bag = run_dir / "bag"
     command = [
-        "ros2", "run", "spsp_bringup", "swarm", "--task", args.task, "--robots", str(args.robots),
-        "--sheep", str(args.sheep), "--weights", str(weights), "--episodes", str(args.episodes),
-        "--mode", "realtime" if args.realtime else "lockstep", "--seed", str(args.seed),
-        "--record", str(bag),
-    ]  # fmt: skip
+        "ros2",
+        "run",
+        "spsp_bringup",
+        "swarm",
+        "--task",
+        args.task,
+        "--robots",
+        str(args.robots),
+        "--sheep",
+        str(args.sheep),
+        "--weights",
+        str(weights),
+        "--episodes",
+        str(args.episodes),
+        "--mode",
+        "realtime" if args.realtime else "lockstep",
+        "--seed",
+        str(args.seed),
+        "--record",
+        str(bag),
+    ]
     print(f"demo: {args.method} on {args.task} with {args.robots} robots, weights {weights}")
     code = subprocess.call(command)
     if code != 0:

@@ -54,11 +54,23 @@ def plan(args: argparse.Namespace) -> list[Child]:
         children = plan_bridge(args)
     else:
         sim_params = [
-            "-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
-            "-p", f"n_sheep:={args.sheep}", "-p", f"n_obstacles:={args.obstacles}",
-            "-p", f"seed:={args.seed}", "-p", f"mode:={args.mode}",
-            "-p", f"rate_hz:={float(args.rate_hz)}", "-p", f"episodes:={args.episodes}",
-        ]  # fmt: skip
+            "-p",
+            f"task:={args.task}",
+            "-p",
+            f"n_agents:={args.robots}",
+            "-p",
+            f"n_sheep:={args.sheep}",
+            "-p",
+            f"n_obstacles:={args.obstacles}",
+            "-p",
+            f"seed:={args.seed}",
+            "-p",
+            f"mode:={args.mode}",
+            "-p",
+            f"rate_hz:={float(args.rate_hz)}",
+            "-p",
+            f"episodes:={args.episodes}",
+        ]
         sim_params += ["-p", f"stats_path:={args.sim_stats}"]
         children = [Child("sim", ros2_run("spsp_sim", "sim_node", *sim_params))]
     # the bridge's robots are real (or fake) ones: always real time
@@ -90,14 +102,40 @@ def plan_policies(
     hosting a group of robots each; `params` for all of them (the real-time preset)."""
     extra = [a for k, v in params.items() for a in ("-p", f"{k}:={str(v).lower()}")]
     if processes == robots:
-        return [Child(f"robot_{i}", ros2_run(
-            "spsp_policy", "policy_node", "-r", f"__ns:={topics.robot_namespace(i)}",
-            "-p", f"robot_id:={i}", "-p", f"weights:={weights}", *extra,
-        )) for i in range(robots)]  # fmt: skip
-    return [Child(f"robots_{g[0]}-{g[-1]}", ros2_run(
-        "spsp_policy", "policy_container", "-p", f"robot_ids:=[{', '.join(map(str, g))}]",
-        "-p", f"weights:={weights}", *extra, "-r", f"policy_container:__node:={container(g)}",
-    )) for g in robot_groups(robots, processes)]  # fmt: skip
+        return [
+            Child(
+                f"robot_{i}",
+                ros2_run(
+                    "spsp_policy",
+                    "policy_node",
+                    "-r",
+                    f"__ns:={topics.robot_namespace(i)}",
+                    "-p",
+                    f"robot_id:={i}",
+                    "-p",
+                    f"weights:={weights}",
+                    *extra,
+                ),
+            )
+            for i in range(robots)
+        ]
+    return [
+        Child(
+            f"robots_{g[0]}-{g[-1]}",
+            ros2_run(
+                "spsp_policy",
+                "policy_container",
+                "-p",
+                f"robot_ids:=[{', '.join(map(str, g))}]",
+                "-p",
+                f"weights:={weights}",
+                *extra,
+                "-r",
+                f"policy_container:__node:={container(g)}",
+            ),
+        )
+        for g in robot_groups(robots, processes)
+    ]
 
 
 def container(group: list[int]) -> str:
@@ -110,9 +148,18 @@ def container(group: list[int]) -> str:
 def plan_bridge(args: argparse.Namespace) -> list[Child]:
     """The bridge, and unless --real-robots one fake robot driver per robot, placed where the
     simulator would place the robots of episode 1 (the layout file is written beside)."""
-    params = ["-p", f"task:={args.task}", "-p", f"n_agents:={args.robots}",
-              "-p", f"n_sheep:={args.sheep}", "-p", f"max_steps:={args.max_steps}",
-              "-p", f"arena_side_m:={float(args.arena_side_m)}"]  # fmt: skip
+    params = [
+        "-p",
+        f"task:={args.task}",
+        "-p",
+        f"n_agents:={args.robots}",
+        "-p",
+        f"n_sheep:={args.sheep}",
+        "-p",
+        f"max_steps:={args.max_steps}",
+        "-p",
+        f"arena_side_m:={float(args.arena_side_m)}",
+    ]
     if args.bridge_params:
         params += ["--params-file", str(args.bridge_params)]
     if args.real_robots:
@@ -120,14 +167,29 @@ def plan_bridge(args: argparse.Namespace) -> list[Child]:
             params += ["-p", f"entities_file:={args.entities}"]
         return [Child("bridge", ros2_run("spsp_bridge", "bridge_node", *params))]
     starts, entities = fake_layout(args)
-    children = [Child("bridge", ros2_run("spsp_bridge", "bridge_node", *params,
-                                         "-p", f"entities_file:={entities}"))]  # fmt: skip
+    children = [
+        Child(
+            "bridge",
+            ros2_run("spsp_bridge", "bridge_node", *params, "-p", f"entities_file:={entities}"),
+        )
+    ]
     for i, (x, y) in enumerate(starts):
-        fake = ["-p", f"robot_id:={i}", "-p", f"x_m:={x}", "-p", f"y_m:={y}",
-                "-p", f"yaw_rad:={0.7 * i}",  # headings differ: body-frame cmd_vel matters
-                "-p", f"latency_s:={args.latency_ms / 1000.0}",
-                "-p", f"position_noise_m:={args.pose_noise_m}",
-                "-p", f"seed:={args.seed}"]  # fmt: skip
+        fake = [
+            "-p",
+            f"robot_id:={i}",
+            "-p",
+            f"x_m:={x}",
+            "-p",
+            f"y_m:={y}",
+            "-p",
+            f"yaw_rad:={0.7 * i}",  # headings differ: body-frame cmd_vel matters
+            "-p",
+            f"latency_s:={args.latency_ms / 1000.0}",
+            "-p",
+            f"position_noise_m:={args.pose_noise_m}",
+            "-p",
+            f"seed:={args.seed}",
+        ]
         children.append(Child(f"fake_robot_{i}", ros2_run("spsp_bridge", "fake_robot", *fake)))
     return children
 
@@ -365,8 +427,11 @@ def parser() -> argparse.ArgumentParser:
     )
     bridge = p.add_argument_group("robots (--backend bridge: the hardware bridge, not the sim)")
     bridge.add_argument("--backend", choices=["sim", "bridge"], default="sim")
-    bridge.add_argument("--real-robots", action="store_true",
-                        help="drive a real fleet: start no fake robot drivers")  # fmt: skip
+    bridge.add_argument(
+        "--real-robots",
+        action="store_true",
+        help="drive a real fleet: start no fake robot drivers",
+    )
     bridge.add_argument("--bridge-params", type=Path, help="ROS parameter YAML for the bridge")
     bridge.add_argument("--entities", type=Path, help="arena layout YAML (with --real-robots)")
     bridge.add_argument("--arena-side-m", type=float, default=2.0, help="real arena side, m")

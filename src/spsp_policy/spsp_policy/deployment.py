@@ -208,8 +208,9 @@ class BatchedBrains:
         obs = build_observations(
             state, self.observation_radius, self.interaction_radius, c.neighbours_k, commands
         )
-        return {i: perception_of(obs, state, slot_ids, i) if i in live else None
-                for i in self.brains}  # fmt: skip
+        return {
+            i: perception_of(obs, state, slot_ids, i) if i in live else None for i in self.brains
+        }
 
     @torch.no_grad()
     def encode(self, perceptions: dict[int, Perception]) -> dict[int, dict[str, Tensor]]:
@@ -219,8 +220,7 @@ class BatchedBrains:
         obs = next(iter(perceptions.values())).observation
         slots = [p.slot for p in perceptions.values()]
         encoded = self.net.encode(obs.map(lambda x: x[:, slots]))
-        return {i: {k: v[0, j] for k, v in encoded.items()}
-                for j, i in enumerate(perceptions)}  # fmt: skip
+        return {i: {k: v[0, j] for k, v in encoded.items()} for j, i in enumerate(perceptions)}
 
     @torch.no_grad()
     def interact(

@@ -140,8 +140,14 @@ def _run_mpe(
         raise ValueError(f"episodes ({spec.episodes}) must be a multiple of num_envs ({num_envs})")
     quota = spec.episodes // num_envs
     task, k = spec.make_task(net.config.num_actions), net.config.neighbours_k
-    env = BatchedSwarmEnv(task, num_envs, seed=spec.seed, latency=spec.latency(), neighbours_k=k,
-                          command_memory=net.config.command_memory)  # fmt: skip
+    env = BatchedSwarmEnv(
+        task,
+        num_envs,
+        seed=spec.seed,
+        latency=spec.latency(),
+        neighbours_k=k,
+        command_memory=net.config.command_memory,
+    )
     sampler = torch.Generator().manual_seed(spec.seed)
     obs = env.reset()
     done_count = torch.zeros(num_envs, dtype=torch.long)
@@ -387,9 +393,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--num-envs", type=int, default=50)
     parser.add_argument("--greedy", action="store_true", help="argmax actions, no sampling")
     parser.add_argument(
-        "--backend", choices=BACKENDS, default="mpe",
+        "--backend",
+        choices=BACKENDS,
+        default="mpe",
         help="mpe: the training physics; pymunk: the ROS sim node's world (same episodes)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--workers", type=int, default=1, help="pymunk backend: processes (same result)"
     )
@@ -398,10 +406,17 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     configure_simulation_process(1)
     spec = EvalSpec(
-        task=args.task, n_agents=args.n, n_sheep=args.m, n_obstacles=args.l,
-        episodes=args.episodes, seed=args.seed, num_envs=args.num_envs, greedy=args.greedy,
-        backend=args.backend, **latency_options(args),
-    )  # fmt: skip
+        task=args.task,
+        n_agents=args.n,
+        n_sheep=args.m,
+        n_obstacles=args.l,
+        episodes=args.episodes,
+        seed=args.seed,
+        num_envs=args.num_envs,
+        greedy=args.greedy,
+        backend=args.backend,
+        **latency_options(args),
+    )
     started = time.perf_counter()
     try:
         result = evaluate(args.policy, spec, args.workers)

@@ -269,8 +269,11 @@ class Exchange:
 
     def check_deadline(self) -> list[Event]:
         """Called often (a timer): past the round's deadline, complete it without the silent."""
-        if (self.pending is not None and self.request is None
-                and self.clock() - self.pending.started > self.timeout):  # fmt: skip
+        if (
+            self.pending is not None
+            and self.request is None
+            and self.clock() - self.pending.started > self.timeout
+        ):
             return self._advance(deadline_passed=True)
         return []
 

@@ -118,9 +118,22 @@ class _EmbedAttend(torch.autograd.Function):
             kernel = library().spsp_embed_attend_forward_f64
         q_stride = hidden if query.dim() == 2 else 0
         failed = kernel(
-            _ptr(features), _ptr(mask), _ptr(wt), _ptr(bias), _ptr(query), q_stride,
-            _ptr(offset), slope, rows, entities, feats, hidden, _ptr(pooled), _ptr(lse), threads,
-        )  # fmt: skip
+            _ptr(features),
+            _ptr(mask),
+            _ptr(wt),
+            _ptr(bias),
+            _ptr(query),
+            q_stride,
+            _ptr(offset),
+            slope,
+            rows,
+            entities,
+            feats,
+            hidden,
+            _ptr(pooled),
+            _ptr(lse),
+            threads,
+        )
         if failed:
             raise MemoryError("fused attention: out of memory")
         ctx.save_for_backward(features, mask, wt, bias, query, offset, pooled, lse)
@@ -146,11 +159,27 @@ class _EmbedAttend(torch.autograd.Function):
         if features.dtype == torch.float64:
             kernel = library().spsp_embed_attend_backward_f64
         failed = kernel(
-            _ptr(features), _ptr(mask), _ptr(wt), _ptr(bias), _ptr(query),
-            0 if shared else hidden, _ptr(offset), ctx.slope, rows, entities, feats, hidden,
-            _ptr(pooled), _ptr(lse), _ptr(grad), _ptr(d_wt), _ptr(d_bias), _ptr(d_query),
-            _ptr(d_offset), threads,
-        )  # fmt: skip
+            _ptr(features),
+            _ptr(mask),
+            _ptr(wt),
+            _ptr(bias),
+            _ptr(query),
+            0 if shared else hidden,
+            _ptr(offset),
+            ctx.slope,
+            rows,
+            entities,
+            feats,
+            hidden,
+            _ptr(pooled),
+            _ptr(lse),
+            _ptr(grad),
+            _ptr(d_wt),
+            _ptr(d_bias),
+            _ptr(d_query),
+            _ptr(d_offset),
+            threads,
+        )
         if failed:
             raise MemoryError("fused attention: out of memory")
         d_weight = d_wt.sum(0).t() if threads > 1 else d_wt[0].t()
@@ -260,11 +289,27 @@ class _DecoderL1(torch.autograd.Function):
         suffix = "f64" if z.dtype == torch.float64 else "f32"
         w_hh_t = w_hh.transpose(1, 2).contiguous()  # held: the kernel reads it
         failed = getattr(library(), f"spsp_vae_l1_{suffix}")(
-            _ptr(z), _ptr(target), _ptr(mask), _ptr(w_ih), _ptr(w_hh_t), _ptr(w_hh), _ptr(b),
+            _ptr(z),
+            _ptr(target),
+            _ptr(mask),
+            _ptr(w_ih),
+            _ptr(w_hh_t),
+            _ptr(w_hh),
+            _ptr(b),
             _ptr(w_rec),
-            _ptr(b_rec), rows, steps, factors, hidden, feats, _ptr(loss), _ptr(dxg),
-            _ptr(d_whh), _ptr(d_wrec), _ptr(d_brec), threads,
-        )  # fmt: skip
+            _ptr(b_rec),
+            rows,
+            steps,
+            factors,
+            hidden,
+            feats,
+            _ptr(loss),
+            _ptr(dxg),
+            _ptr(d_whh),
+            _ptr(d_wrec),
+            _ptr(d_brec),
+            threads,
+        )
         if failed:
             raise MemoryError("fused decoder: out of memory")
         if grads:
@@ -308,9 +353,12 @@ def decoder_l1(
     if target.requires_grad or not _lstm_supported(lstm) or not available(z):
         return decoder_l1_reference(z, target, mask, lstm, reconstruct)
     params = [
-        lstm.weight_ih_l0, lstm.weight_ih_l0_reverse, lstm.weight_hh_l0,
-        lstm.weight_hh_l0_reverse, reconstruct.weight,
-    ]  # fmt: skip
+        lstm.weight_ih_l0,
+        lstm.weight_ih_l0_reverse,
+        lstm.weight_hh_l0,
+        lstm.weight_hh_l0_reverse,
+        reconstruct.weight,
+    ]
     dtype = torch.float64 if all(t.dtype == torch.float64 for t in [z, *params]) else torch.float32
 
     def prepare(t: Tensor) -> Tensor:

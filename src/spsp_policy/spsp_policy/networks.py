@@ -161,8 +161,10 @@ class HeterogeneousGAT(nn.Module):
     def __init__(self, hidden: int, embed: bool = True, command_memory: int = 0) -> None:
         super().__init__()
         if command_memory and not embed:
-            raise ValueError("command_memory needs entity_embedding: the commands enter the own "
-                             "state's embedding, which the raw HGAT has not")  # fmt: skip
+            raise ValueError(
+                "command_memory needs entity_embedding: the commands enter the own "
+                "state's embedding, which the raw HGAT has not"
+            )
         node = hidden if embed else C.ENTITY_FEATURES
         self.embed_self = (
             nn.Sequential(nn.Linear(C.SELF_FEATURES, hidden), nn.ReLU()) if embed else None
@@ -171,10 +173,11 @@ class HeterogeneousGAT(nn.Module):
             nn.Linear(2 * command_memory, hidden, bias=False) if command_memory else None
         )
         self.embed = nn.ModuleList(
-            nn.Sequential(nn.Linear(C.ENTITY_FEATURES, hidden), nn.ReLU()) if embed
+            nn.Sequential(nn.Linear(C.ENTITY_FEATURES, hidden), nn.ReLU())
+            if embed
             else nn.Identity()
             for _ in C.GROUPS
-        )  # fmt: skip
+        )
         self.individual = nn.ModuleList(GraphAttention(node, hidden) for _ in C.GROUPS)
         self.group_score = nn.Linear(hidden, 1)
         self.out = nn.Linear(hidden + C.SELF_FEATURES, hidden)
@@ -252,8 +255,10 @@ class NetworkConfig:
         if self.command_memory < 0:
             raise ValueError(f"command_memory must be >= 0 (0: none), got {self.command_memory}")
         if self.command_memory and not self.entity_embedding:
-            raise ValueError("command_memory needs entity_embedding (the commands enter the own "
-                             "state's embedding)")  # fmt: skip
+            raise ValueError(
+                "command_memory needs entity_embedding (the commands enter the own "
+                "state's embedding)"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)

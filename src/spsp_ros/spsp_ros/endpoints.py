@@ -96,14 +96,18 @@ class RecorderGate:
             if now >= self.next_log:
                 self.next_log = now + 5.0
                 if unheard:
-                    log.info(f"waiting for {self.recorder} to subscribe to {len(unheard)} of "
-                             f"{len(wanted)} topics ({unheard[0]}, ...)")  # fmt: skip
+                    log.info(
+                        f"waiting for {self.recorder} to subscribe to {len(unheard)} of "
+                        f"{len(wanted)} topics ({unheard[0]}, ...)"
+                    )
                 else:
                     log.info(f"waiting until every subscriber has received {undelivered}")
             return True
         if unheard or undelivered:
-            log.warning(f"starting before {self.recorder} subscribed to {unheard} and received "
-                        f"{undelivered}: the bag may miss their first messages")  # fmt: skip
+            log.warning(
+                f"starting before {self.recorder} subscribed to {unheard} and received "
+                f"{undelivered}: the bag may miss their first messages"
+            )
         else:
             log.info(f"{self.recorder} subscribed to all {len(wanted)} topics")
         self.recorder = ""

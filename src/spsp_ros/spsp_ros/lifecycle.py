@@ -63,9 +63,14 @@ class _ITimerSpec(ctypes.Structure):
 
 
 class _SigEvent(ctypes.Structure):  # Linux `struct sigevent`, SIGEV_THREAD member (64 bytes)
-    _fields_ = [("value", ctypes.c_void_p), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
-                ("function", ctypes.c_void_p), ("attributes", ctypes.c_void_p),
-                ("pad", ctypes.c_int * 8)]  # fmt: skip
+    _fields_ = [
+        ("value", ctypes.c_void_p),
+        ("signo", ctypes.c_int),
+        ("notify", ctypes.c_int),
+        ("function", ctypes.c_void_p),
+        ("attributes", ctypes.c_void_p),
+        ("pad", ctypes.c_int * 8),
+    ]
 
 
 _SIGEV_THREAD, _CLOCK_MONOTONIC = 2, 1

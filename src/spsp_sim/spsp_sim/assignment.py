@@ -86,9 +86,16 @@ def batched_assignment(
         raise ValueError("row_potential must be C-contiguous (it is updated in place)")
     mean, worst = np.empty(batch), np.empty(batch)
     status = lib.spsp_batched_assignment(
-        cost.ctypes.data, row_ok.ctypes.data, col_ok.ctypes.data, batch, rows, cols,
-        row_potential.ctypes.data, mean.ctypes.data, worst.ctypes.data,
-    )  # fmt: skip
+        cost.ctypes.data,
+        row_ok.ctypes.data,
+        col_ok.ctypes.data,
+        batch,
+        rows,
+        cols,
+        row_potential.ctypes.data,
+        mean.ctypes.data,
+        worst.ctypes.data,
+    )
     if status != 0:
         raise MemoryError("batched assignment: out of memory")
     return mean, worst

@@ -45,9 +45,12 @@ def _enumerated_cells(p: Tensor, q: Tensor, visible: Tensor) -> tuple[Tensor, Te
     ok = det.abs() > _EPS
     safe_det = torch.where(ok, det, 1.0)
     vertices = torch.stack(
-        [(c1 * a2[..., 1] - c2 * a1[..., 1]) / safe_det,
-         (a1[..., 0] * c2 - a2[..., 0] * c1) / safe_det], dim=-1,
-    )  # fmt: skip  # [P, pairs, 2]
+        [
+            (c1 * a2[..., 1] - c2 * a1[..., 1]) / safe_det,
+            (a1[..., 0] * c2 - a2[..., 0] * c1) / safe_det,
+        ],
+        dim=-1,
+    )  # [P, pairs, 2]
     slack = (
         vertices[..., None, 0] * normals[:, None, :, 0]
         + vertices[..., None, 1] * normals[:, None, :, 1]

@@ -53,8 +53,9 @@ def _build(compiler: str, flags: Sequence[str], source: Path, target: Path) -> s
         try:
             done = subprocess.run(
                 [compiler, *flags, "-shared", "-fPIC", "-o", str(built), str(source), "-lm"],
-                capture_output=True, text=True,
-            )  # fmt: skip
+                capture_output=True,
+                text=True,
+            )
         except OSError as error:  # e.g. $CC names no program
             return str(error)[:200]
         if done.returncode != 0:

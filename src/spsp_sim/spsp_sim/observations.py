@@ -148,9 +148,13 @@ def build_observations(
     observer = torch.cat([pos, vel, torch.zeros_like(pos[..., :1])], dim=-1)
     agents = torch.cat([state.pos, state.vel, alive[..., None]], dim=-1)
     landmarks = torch.cat(
-        [state.landmark_pos, torch.zeros_like(state.landmark_pos),
-         state.landmark_exists.to(dtype)[..., None]], dim=-1,
-    )  # fmt: skip
+        [
+            state.landmark_pos,
+            torch.zeros_like(state.landmark_pos),
+            state.landmark_exists.to(dtype)[..., None],
+        ],
+        dim=-1,
+    )
     dist = state.distances()
     present = exists[:, :, None] & state.exists[:, None, :]
 
@@ -170,9 +174,13 @@ def build_observations(
         observer, agents[:, n:], others, observation_radius, present[..., n:], k
     )
     non_agent, non_agent_mask = _entity_features(
-        observer, landmarks, dist.agent_landmark[:, :n], observation_radius,
-        exists[:, :, None] & state.landmark_exists[:, None, :], k,
-    )  # fmt: skip
+        observer,
+        landmarks,
+        dist.agent_landmark[:, :n],
+        observation_radius,
+        exists[:, :, None] & state.landmark_exists[:, None, :],
+        k,
+    )
 
     return Observation(
         commands=command_features(commands, exists, dtype),

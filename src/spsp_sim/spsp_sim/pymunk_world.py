@@ -55,8 +55,12 @@ class PymunkSwarmWorld:
         self.space.collision_slop = 1e-4  # m; the default 0.1 is the size of a robot here
         h, t = C.ARENA_HALF_SIDE, _WALL_THICKNESS
         walls = self.space.static_body
-        for cx, cy, w, hh in ((h + t, 0, t, h + 2 * t), (-h - t, 0, t, h + 2 * t),
-                              (0, h + t, h + 2 * t, t), (0, -h - t, h + 2 * t, t)):  # fmt: skip
+        for cx, cy, w, hh in (
+            (h + t, 0, t, h + 2 * t),
+            (-h - t, 0, t, h + 2 * t),
+            (0, h + t, h + 2 * t, t),
+            (0, -h - t, h + 2 * t, t),
+        ):
             box = pymunk.Poly.create_box(walls, (2 * w, 2 * hh))
             box.body.position = (0, 0)
             verts = [(x + cx, y + cy) for x, y in box.get_vertices()]

@@ -220,9 +220,11 @@ def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
     hint = state.assignment_duals
     work = hint.detach().to("cpu", torch.float64).contiguous()
     mean, worst = batched_assignment(
-        cost.cpu().numpy(), state.exists[:, :n].cpu().numpy(),
-        state.landmark_exists.cpu().numpy(), work.numpy(),
-    )  # fmt: skip
+        cost.cpu().numpy(),
+        state.exists[:, :n].cpu().numpy(),
+        state.landmark_exists.cpu().numpy(),
+        work.numpy(),
+    )
     if work.data_ptr() != hint.data_ptr():
         hint.copy_(work)
     device, dtype = state.pos.device, state.pos.dtype
@@ -388,9 +390,13 @@ class WolvesPredation(Task):
 
 
 def make_task(
-    name: str, n_agents: Count, n_sheep: Count = 1, n_obstacles: Count = 2,
-    noop_action: bool = False, max_steps: int = C.MAX_EPISODE_STEPS,
-) -> Task:  # fmt: skip
+    name: str,
+    n_agents: Count,
+    n_sheep: Count = 1,
+    n_obstacles: Count = 2,
+    noop_action: bool = False,
+    max_steps: int = C.MAX_EPISODE_STEPS,
+) -> Task:
     """A task by name, as training, evaluation, the sim node and the bridge all choose it."""
     if name == "food":
         return FoodCollection(n_agents, noop_action=noop_action, max_steps=max_steps)

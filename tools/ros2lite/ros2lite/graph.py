@@ -96,8 +96,11 @@ def cli_node(
 
 def whole_graph(node: Node) -> Callable[[], tuple]:
     """A snapshot of the graph: its topics, services and nodes."""
-    return lambda: (node.get_topic_names_and_types(), node.get_service_names_and_types(),
-                    node.get_node_names_and_namespaces())  # fmt: skip
+    return lambda: (
+        node.get_topic_names_and_types(),
+        node.get_service_names_and_types(),
+        node.get_node_names_and_namespaces(),
+    )
 
 
 def settled(
@@ -133,8 +136,9 @@ def settled(
     return last
 
 
-def settle(node: Node, spin_time: float = DEFAULT_SPIN_TIME,
-           done: Callable[[], bool] | None = None) -> None:  # fmt: skip
+def settle(
+    node: Node, spin_time: float = DEFAULT_SPIN_TIME, done: Callable[[], bool] | None = None
+) -> None:
     """Spins until the whole graph is unchanged for SETTLE_S, `spin_time` at least and
     SETTLE_CAP_S longer at most; or until `done()` (say, the wanted topic has a publisher)."""
     ready = None if done is None else (lambda _: done())

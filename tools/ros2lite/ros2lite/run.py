@@ -63,8 +63,15 @@ def resolve(package: str, executable: str) -> Path:
 
 
 MSG_PREFIX = "[ros2run]:"
-FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGUSR1,
-             signal.SIGUSR2, signal.SIGCONT)  # fmt: skip
+FORWARDED = (
+    signal.SIGINT,
+    signal.SIGTERM,
+    signal.SIGHUP,
+    signal.SIGQUIT,
+    signal.SIGUSR1,
+    signal.SIGUSR2,
+    signal.SIGCONT,
+)
 _PR_SET_PDEATHSIG = 1
 
 
@@ -106,15 +113,20 @@ def run_child(command: list[str]) -> int:
             process.send_signal(signum)
 
     if shared:
-        handlers = {signal.SIGTERM: forward, signal.SIGINT: signal.SIG_IGN,
-                    signal.SIGQUIT: signal.SIG_IGN, signal.SIGHUP: signal.SIG_IGN}  # fmt: skip
+        handlers = {
+            signal.SIGTERM: forward,
+            signal.SIGINT: signal.SIG_IGN,
+            signal.SIGQUIT: signal.SIG_IGN,
+            signal.SIGHUP: signal.SIG_IGN,
+        }
     else:
         handlers = dict.fromkeys(FORWARDED, forward)
     previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()}
     try:
         try:
-            process = subprocess.Popen(command, process_group=None if shared else 0,
-                                       preexec_fn=_child_setup(previous))  # fmt: skip
+            process = subprocess.Popen(
+                command, process_group=None if shared else 0, preexec_fn=_child_setup(previous)
+            )
         except OSError as e:  # a --prefix command that is not there, say
             raise RuntimeError(f"{command[0]}: {e.strerror}") from None
         for signum in early:

@@ -126,8 +126,9 @@ class _Echo:
                 print("---Message data:---")
             sys.stdout.write(f"{value}\n---\n")
         elif self.csv and hasattr(value, "get_fields_and_field_types"):
-            text = message_to_csv(value, truncate_length=self.truncate_length,
-                                  no_arr=self.no_arr, no_str=self.no_str)  # fmt: skip
+            text = message_to_csv(
+                value, truncate_length=self.truncate_length, no_arr=self.no_arr, no_str=self.no_str
+            )
             if self.include_info:
                 text = f"{','.join(str(x) for x in info.values())},{text}"
             sys.stdout.write(text + "\n")
@@ -172,8 +173,15 @@ class _Subscription:
     they show up only after it was made (with no publisher seen, the preset was a guess: a
     transient-local publisher found later would never be heard by a volatile subscription)."""
 
-    def __init__(self, node: Node, topic: str, cls: Any, echo: _Echo, args: argparse.Namespace,
-                 qos: QoSProfile) -> None:  # fmt: skip
+    def __init__(
+        self,
+        node: Node,
+        topic: str,
+        cls: Any,
+        echo: _Echo,
+        args: argparse.Namespace,
+        qos: QoSProfile,
+    ) -> None:
         self.node, self.topic, self.cls, self.echo, self.args = node, topic, cls, echo, args
         self.qos = qos
         self.adapting = not node.get_publishers_info_by_topic(topic) and not _overridden(args)
@@ -187,9 +195,13 @@ class _Subscription:
             events = SubscriptionEventCallbacks(message_lost=_on_message_lost)
         try:
             return self.node.create_subscription(
-                self.cls, self.topic, self.echo.on_message, self.qos, event_callbacks=events,
+                self.cls,
+                self.topic,
+                self.echo.on_message,
+                self.qos,
+                event_callbacks=events,
                 raw=self.args.raw,
-            )  # fmt: skip
+            )
         except UnsupportedEventTypeError:
             return self.node.create_subscription(
                 self.cls, self.topic, self.echo.on_message, self.qos, raw=self.args.raw
@@ -200,8 +212,10 @@ class _Subscription:
             return
         self.node.destroy_timer(self.timer)
         adapted = graph.adapt_to_publishers(self.node, self.topic, self.qos)
-        if (adapted.reliability, adapted.durability) != (self.qos.reliability,
-                                                         self.qos.durability):  # fmt: skip
+        if (adapted.reliability, adapted.durability) != (
+            self.qos.reliability,
+            self.qos.durability,
+        ):
             self.node.destroy_subscription(self.handle)
             self.qos = adapted
             self.handle = self._create()
@@ -211,9 +225,15 @@ def _overridden(args: argparse.Namespace) -> bool:
     """Whether a --qos-* option other than the preset was given (then no adapting)."""
     return any(
         o is not None
-        for o in (args.qos_reliability, args.qos_durability, args.qos_depth, args.qos_history,
-                  args.qos_liveliness, args.qos_liveliness_lease_duration_seconds)
-    )  # fmt: skip
+        for o in (
+            args.qos_reliability,
+            args.qos_durability,
+            args.qos_depth,
+            args.qos_history,
+            args.qos_liveliness,
+            args.qos_liveliness_lease_duration_seconds,
+        )
+    )
 
 
 def _echo(args: argparse.Namespace) -> int:

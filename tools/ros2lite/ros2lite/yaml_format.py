@@ -143,8 +143,9 @@ def message_to_yaml(
     )
 
 
-def _csv_value(value: Any, slot: Any, truncate_length: int | None, no_arr: bool,
-               no_str: bool) -> str:  # fmt: skip
+def _csv_value(
+    value: Any, slot: Any, truncate_length: int | None, no_arr: bool, no_str: bool
+) -> str:
     if isinstance(value, (list, tuple, array.array, numpy.ndarray)):
         if no_arr and slot is not None:
             return _array_placeholder(value, slot)

@@ -75,8 +75,14 @@ class BridgeNode(Node):
         declare("entities_file", "")
         declare("rate_hz", 1.0 / C.DT)
         defaults = SafetyLimits()
-        for name in ("max_speed_mps", "max_accel_mps2", "max_force", "command_timeout_s",
-                     "pose_timeout_s", "geofence_inset_m"):  # fmt: skip
+        for name in (
+            "max_speed_mps",
+            "max_accel_mps2",
+            "max_force",
+            "command_timeout_s",
+            "pose_timeout_s",
+            "geofence_inset_m",
+        ):
             declare(name, float(getattr(defaults, name)))
         declare("velocity_window_s", 0.1)
         declare("velocity_filter_alpha", 0.5)
@@ -136,21 +142,27 @@ class BridgeNode(Node):
                 Twist, topics.robot_pattern(str(p("cmd_vel_pattern")), i, name), qos.CMD_VEL
             )
             self.create_subscription(
-                PoseStamped, topics.robot_pattern(str(p("pose_pattern")), i, name),
-                lambda msg, i=i: self.on_pose(i, msg), qos.POSE,
-            )  # fmt: skip
+                PoseStamped,
+                topics.robot_pattern(str(p("pose_pattern")), i, name),
+                lambda msg, i=i: self.on_pose(i, msg),
+                qos.POSE,
+            )
             if i in self.prey:
                 continue  # the bridge steers the prey itself
             self.create_subscription(
-                ForceCommand, topics.robot_topic(i, topics.COMMAND),
-                lambda msg, i=i: self.on_command(i, msg), qos.COMMAND,
-            )  # fmt: skip
+                ForceCommand,
+                topics.robot_topic(i, topics.COMMAND),
+                lambda msg, i=i: self.on_command(i, msg),
+                qos.COMMAND,
+            )
         for entity in self.entities:
             if entity.pose_topic is not None:
                 self.create_subscription(
-                    PoseStamped, entity.pose_topic,
-                    lambda msg, e=entity: self.on_entity_pose(e, msg), qos.POSE,
-                )  # fmt: skip
+                    PoseStamped,
+                    entity.pose_topic,
+                    lambda msg, e=entity: self.on_entity_pose(e, msg),
+                    qos.POSE,
+                )
         self.create_subscription(Bool, topics.ESTOP, self.on_estop, qos.ESTOP)
         self.states_pub = self.create_publisher(RobotStateArray, topics.STATES, qos.STATES)
         self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, qos.ENTITIES)

@@ -54,9 +54,13 @@ class FakeRobot(Node):
         self.body_frame = p("twist_frame") == "body"
         self.frame_id = str(p("frame_id"))
         self.body = HolonomicBody(
-            float(p("x_m")), float(p("y_m")), float(p("yaw_rad")), float(p("max_accel_mps2")),
-            float(p("max_speed_mps")), float(p("command_timeout_s")),
-        )  # fmt: skip
+            float(p("x_m")),
+            float(p("y_m")),
+            float(p("yaw_rad")),
+            float(p("max_accel_mps2")),
+            float(p("max_speed_mps")),
+            float(p("command_timeout_s")),
+        )
         self.latency = float(p("latency_s"))
         self.noise, self.yaw_noise = float(p("position_noise_m")), float(p("yaw_noise_rad"))
         self.drop = float(p("drop_probability"))
@@ -66,9 +70,11 @@ class FakeRobot(Node):
             PoseStamped, topics.robot_pattern(str(p("pose_pattern")), robot_id, name), qos.POSE
         )
         self.create_subscription(
-            Twist, topics.robot_pattern(str(p("cmd_vel_pattern")), robot_id, name),
-            self.on_cmd_vel, qos.CMD_VEL,
-        )  # fmt: skip
+            Twist,
+            topics.robot_pattern(str(p("cmd_vel_pattern")), robot_id, name),
+            self.on_cmd_vel,
+            qos.CMD_VEL,
+        )
         self.dt = 1.0 / float(p("rate_hz"))
         self.last = time.monotonic()
         self.create_timer(self.dt, self.on_timer)

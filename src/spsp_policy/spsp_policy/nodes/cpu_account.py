@@ -53,6 +53,7 @@ class CpuAccount:
             "seconds": {k: v - seconds.get(k, 0.0) for k, v in self.seconds.items()},
             "process_cpu_s": time.process_time() - process,
             "main_thread_cpu_s": time.thread_time() - thread,
-            "wall_s": time.monotonic() - wall, **extra,
-        }  # fmt: skip
+            "wall_s": time.monotonic() - wall,
+            **extra,
+        }
         Path(path).write_text(json.dumps(record))

@@ -27,9 +27,15 @@ SNAPSHOTS = "snapshots"  # run_dir/snapshots/policy-u<update>.safetensors, never
 # Arguments that may change between the invocations of one run (run_dir: a run may be moved).
 # total_env_steps is not among them: it sets the learning-rate schedule.
 RESUMABLE = {
-    "progress", "tensorboard", "checkpoint_every", "threads", "stop_after_updates", "run_dir",
-    "ranks", "snapshot_every",
-}  # fmt: skip
+    "progress",
+    "tensorboard",
+    "checkpoint_every",
+    "threads",
+    "stop_after_updates",
+    "run_dir",
+    "ranks",
+    "snapshot_every",
+}
 
 T = TypeVar("T")
 

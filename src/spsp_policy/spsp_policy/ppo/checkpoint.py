@@ -54,8 +54,11 @@ class Run(Protocol):
 def checkpoint_state(trainer: Run) -> dict[str, Any]:
     """Everything a resumed run needs to continue exactly where this one stands. Every rank
     calls it (each contributes its shards); only rank 0's copy is written."""
-    shards = [state for rank in trainer.dist.gather([s.state() for s in trainer.shards])
-              for state in rank]  # fmt: skip
+    shards = [
+        state
+        for rank in trainer.dist.gather([s.state() for s in trainer.shards])
+        for state in rank
+    ]
     state = {
         "args": dataclasses.asdict(trainer.args),
         "net": trainer.net.state_dict(),
@@ -100,16 +103,20 @@ def save_checkpoint(trainer: Run) -> None:
             if every and trainer.update % every == 0:
                 name = f"policy-u{trainer.update:05d}.safetensors"
                 (run_dir / SNAPSHOTS).mkdir(exist_ok=True)
-                moves += _policy_moves(write_policy(trainer, f"{STAGING}/{name}"),
-                                       run_dir / SNAPSHOTS / name)  # fmt: skip
+                moves += _policy_moves(
+                    write_policy(trainer, f"{STAGING}/{name}"), run_dir / SNAPSHOTS / name
+                )
             moves += _policy_moves(write_policy(trainer, f"{STAGING}/{POLICY}"), run_dir / POLICY)
             torch.save(state, staging / CHECKPOINT)
             moves.append((staging / CHECKPOINT, run_dir / CHECKPOINT))
             for staged, final in moves:
                 staged.replace(final)
         except OSError as err:
-            kept = (f"the previous checkpoint, at update {trainer.saved_update}, is intact"
-                    if trainer.saved_update else "the run has no checkpoint yet")  # fmt: skip
+            kept = (
+                f"the previous checkpoint, at update {trainer.saved_update}, is intact"
+                if trainer.saved_update
+                else "the run has no checkpoint yet"
+            )
             raise CheckpointWriteError(
                 f"could not write a checkpoint to {run_dir} ({err}); {kept}"
             ) from err

@@ -60,9 +60,14 @@ class Batch:
 
         obs = rollout.obs.map(merge)
         return cls(
-            obs, merge(rollout.actions), merge(rollout.logprobs), merge(rollout.values),
-            merge(advantages), merge(returns), obs.agent_mask.float(),
-        )  # fmt: skip
+            obs,
+            merge(rollout.actions),
+            merge(rollout.logprobs),
+            merge(rollout.values),
+            merge(advantages),
+            merge(returns),
+            obs.agent_mask.float(),
+        )
 
 
 def stack_steps(steps: list[Step], rewards: list[Tensor], next_value: Tensor) -> Rollout:
@@ -100,10 +105,13 @@ def episode_stats(rollouts: list[Rollout], dist: Dist, device: torch.device) -> 
         sums += torch.stack([count, reward.sum(), length.sum(), success.sum()])
     dist.all_reduce(sums)
     if not sums[0].item():
-        return dict(episodes=0.0, episode_reward=math.nan, episode_length=math.nan,
-                    success_rate=math.nan)  # fmt: skip
+        return dict(
+            episodes=0.0, episode_reward=math.nan, episode_length=math.nan, success_rate=math.nan
+        )
     reward, length, success = (sums[1:] / sums[0]).tolist()
     return dict(
-        episodes=sums[0].item(), episode_reward=reward, episode_length=length,
+        episodes=sums[0].item(),
+        episode_reward=reward,
+        episode_length=length,
         success_rate=success,
-    )  # fmt: skip
+    )

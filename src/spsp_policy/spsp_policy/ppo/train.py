@@ -295,8 +295,10 @@ def train(args: Args) -> Trainer:
     if checkpoint.exists():
         load_checkpoint(trainer, checkpoint)
     if args.bf16 and not trainer.bf16 and dist.main:  # said before the progress bar draws
-        print(f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
-              flush=True)  # fmt: skip
+        print(
+            f"{trainer.device.type} without native bfloat16 matmuls: training in float32",
+            flush=True,
+        )
     if dist.main:  # a folder that cannot be made is said now, not after the first updates
         try:
             trainer.run_dir.mkdir(parents=True, exist_ok=True)
