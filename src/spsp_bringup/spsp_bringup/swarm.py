@@ -17,6 +17,9 @@ printed as they come (from /swarm/episode); the summary says, from the sim's sta
 robot-ticks were played without their robot. Ctrl-C (or the sim node finishing its episodes)
 stops every process with SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every
 child exited cleanly and no robot that dropped out was still out of play at the end.
+
+One file (over 400 lines): the launcher's options, the command lines it builds for each
+backend and the summary rule read together; the processes' lifecycle is `spsp_ros.lifecycle`'s.
 """
 
 from __future__ import annotations

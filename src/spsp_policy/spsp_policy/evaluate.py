@@ -22,6 +22,9 @@ alike with and without them (their draws have a stream of their own).
         --episodes 500 --backend pymunk --workers 2
     python -m spsp_policy.evaluate --policy weights/spsp-food-6.safetensors --task food --n 6 \\
         --episodes 200 --delay 1
+
+One file (over 400 lines) so that the evaluation protocol of Table 1 and Fig. 3 (the spec,
+both backends' episode loops, the metrics and the command line) reads in one place.
 """
 
 from __future__ import annotations

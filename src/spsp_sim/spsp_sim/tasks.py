@@ -4,6 +4,9 @@ This is the task logic both backends share (the batched torch simulator and the 
 they differ only in how a step's physics is integrated. Every function is batched over
 environments and reads counts from masks, so any n, m, l works, and counts may differ between
 environments of one batch.
+
+Both tasks in one file (over 400 lines), as VMAS keeps a scenario's reset, observation and
+reward together: they share the layout and reward helpers.
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@ echo prints `yaml_format.echo_text` per message; its QoS follows ros2cli's rule:
 `--qos-profile` preset (sensor_data), with reliability and durability adapted to what every
 publisher offers unless a `--qos-*` override is given. hz prints ros2cli's rate blocks,
 measured on the node clock (ROS time) or, with --wall-time, the system clock.
+
+One file (over 400 lines) because echo and hz share the QoS rule, the subscription helpers and
+the clock handling, and list is a few lines on top.
 """
 
 from __future__ import annotations

@@ -20,6 +20,10 @@ velocity (the watchdog). Real robots cannot be teleported, so a run is one episo
 success (or after `max_steps`, if set), every robot is stopped, and the node exits. The states
 it scored last go out once more with `terminal = true` (as the sim's do before a reset), so a
 bag of the run holds its outcome.
+
+One file (over 400 lines): the per-tick path from poses to commands (frames, velocity
+estimate, safety rules, episode bookkeeping) reads top to bottom; each rule's arithmetic is a
+ROS-free module of spsp_bridge.
 """
 
 from __future__ import annotations

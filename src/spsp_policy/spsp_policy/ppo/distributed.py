@@ -184,7 +184,7 @@ def end_rank() -> NoReturn:
     Gloo's worker threads hold on to their last collectives (and so to tensors) until the
     process group is freed, which a normal exit leaves to finalization's garbage collection;
     freeing those tensors then needs the GIL, which finalization no longer hands out, and the
-    process aborts (SIGABRT, about 1 two-rank run in 13 here, after the checkpoint is written).
+    process aborts (SIGABRT) after the checkpoint is written.
     """
     if td.is_initialized():
         td.destroy_process_group()

@@ -7,6 +7,8 @@ normalizers in shards.py, the ranks in distributed.py.
 Every agent shares one network; each agent's reward, value and advantage are its own. The
 num_envs environments are S shards (one by default in a single process), each stepped by one
 rank; every minibatch is one of the global batch, its normalizers summed over every shard.
+
+Over 400 lines because the update is kept in one function, as CleanRL's loop is.
 """
 
 from __future__ import annotations

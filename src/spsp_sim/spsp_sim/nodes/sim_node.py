@@ -35,6 +35,9 @@ the robots out of play at the end; the launcher's summary reports both.
 
 The states after an episode's last step, its outcome, are published (and so recorded) with
 `terminal = true` before the reset; no command answers them.
+
+One file (over 400 lines): the lockstep and real-time step rules, the robots' drop-out and
+rejoin and the start-up gate are one state machine over the same per-robot records.
 """
 
 from __future__ import annotations
