@@ -20,48 +20,92 @@ simulation, `ros2 run spsp_bringup swarm --processes P` splits the robots over P
 The robots share one network, so `weights` is live on the container node (the launcher names
 each `policy_container_<first>_<last>`): `ros2 param set /policy_container_0_49 weights
 new.safetensors` swaps the network of all its robots at the same tick start, with the checks of
-`policy_node.LiveWeights`. Set on a hosted robot's node, it is refused with a reason that names
-the container; after a swap the container sets its robots' `weights` to the new file, so
-`ros2 param get /robot_7/policy weights` says what robot 7 runs.
+`spsp_policy.live_weights.LiveWeights`. Set on a hosted robot's node (`HostedRobot`), it is
+refused with a reason that names the container; after a swap the container sets its robots'
+`weights` to the new file, so `ros2 param get /robot_7/policy weights` says what robot 7 runs.
 """
 
 from __future__ import annotations
 
 import torch
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
-from spsp_policy.deployment import BatchedBrains, vector_problem, warm_up
+from spsp_policy.deployment import BatchedBrains, RobotBrain, vector_problem, warm_up
 from spsp_policy.exchange import Vector
+from spsp_policy.live_weights import LiveWeights, PolicySwap, learner_role
 from spsp_policy.nodes.cpu_account import CpuAccount
-from spsp_policy.nodes.policy_node import (
+from spsp_policy.nodes.robot_node import (
     POLICY_PARAMETERS,
-    LiveWeights,
-    PolicyNode,
-    PolicySwap,
+    PolicyParameters,
+    RobotNode,
     declare_policy_parameters,
     fixed,
     heard_both_ways,
-    learner_role,
-    live_learners,
     run_policy_process,
     warn_non_finite,
+    watch_weights,
 )
 from spsp_policy.policy_io import load_policy
+from spsp_policy.readiness import live_learners
 from spsp_ros import qos, topics
 from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
 from spsp_sim.reports import assemble_state
 
 
+class HostedRobot(RobotNode):
+    """One robot of a container, `/robot_<id>/policy`: its own parameters (the container's
+    policy parameters) and publishers; its container's network, batch, subscriptions and
+    timer. Its rounds are deferred: the container computes them in batches."""
+
+    def __init__(self, host: PolicyContainer, robot_id: int) -> None:
+        self.host = host  # `load_brain`, called by RobotNode's constructor, takes its brain
+        overrides = [Parameter("robot_id", value=robot_id), *host.parameters]
+        namespace = topics.robot_namespace(robot_id)
+        super().__init__(namespace=namespace, overrides=overrides, deferred=True, cpu=host.cpu)
+        self.log_start(" (in a container)")
+
+    def load_brain(self, params: PolicyParameters) -> RobotBrain:
+        """The container's brain for this robot; its `weights` is set on the container."""
+        self.add_on_set_parameters_callback(self.refuse_weights)
+        return self.host.batch.brains[self.robot_id]
+
+    @property
+    def entities_seen(self) -> bool:
+        return self.host.entities_seen
+
+    def share(self, vector: Vector) -> None:
+        """Its hosted neighbours have it now; the others over DDS."""
+        self.host.deliver(self, vector)
+
+    def hears_neighbours(self) -> bool:
+        return self.host.hears_neighbours(self)
+
+    def refuse_weights(self, params: list[Parameter]) -> SetParametersResult:
+        """A hosted robot shares its container's network: its `weights` is set there (the
+        container then sets every hosted robot's, to say what they run)."""
+        if self.host.swapping or all(p.name != "weights" for p in params):
+            return SetParametersResult(successful=True)
+        name = self.host.get_fully_qualified_name()
+        reason = (
+            f"robot {self.robot_id} shares one network with robots {sorted(self.host.robots)} "
+            f"in {name}: set weights there (ros2 param set {name} weights FILE)"
+        )
+        self.get_logger().warning(f"weights refused: {reason}")
+        return SetParametersResult(successful=False, reason=reason)
+
+
 class PolicyContainer(Node):
-    """The robots of `robot_ids`, each its own hosted `PolicyNode`; this node holds what they
-    share (subscriptions, the timer, the batch) and drives them."""
+    """The robots of `robot_ids`, each its own `HostedRobot` node; this node holds what they
+    share (subscriptions, the timer, the batch, the live `weights`) and drives them."""
 
     def __init__(self) -> None:
         super().__init__("policy_container")
-        self.declare_parameter("robot_ids", Parameter.Type.INTEGER_ARRAY,
-                               fixed("the robots it hosts"))  # fmt: skip
+        self.declare_parameter(
+            "robot_ids", Parameter.Type.INTEGER_ARRAY, fixed("the robots it hosts")
+        )
         try:
             ids = self.get_parameter("robot_ids").value
         except Exception:  # rclpy raises when an array parameter was declared but not given
@@ -73,18 +117,11 @@ class PolicyContainer(Node):
             raise ValueError(f"robot_ids must be distinct and >= 0, got {ids}")
         params = declare_policy_parameters(self)
         self.net, record = load_policy(params.weights)
-        self.batch = BatchedBrains(
-            self.net, ids, learner_role(record, params.role),
-            float(params.observation_radius), float(params.interaction_radius),
-        )  # fmt: skip
+        d_o, d_i = float(params.observation_radius), float(params.interaction_radius)
+        self.batch = BatchedBrains(self.net, ids, learner_role(record, params.role), d_o, d_i)
         # the first tick's cost paid now, before any hosted robot reports ready
-        warm_s = warm_up(
-            self.net,
-            record.get("task", {}),
-            self.batch.brains[ids[0]].learner_role,
-            float(params.observation_radius),
-            float(params.interaction_radius),
-        )
+        role = self.batch.brains[ids[0]].learner_role
+        warm_s = warm_up(self.net, record.get("task", {}), role, d_o, d_i)
         self.get_logger().info(f"robots {ids}: warm-up tick {warm_s:.2f} s")
         self.parameters = [Parameter(n, value=getattr(params, n)) for n in POLICY_PARAMETERS]
         self.swapping = False  # setting the hosted robots' `weights` after a swap
@@ -93,15 +130,16 @@ class PolicyContainer(Node):
         self.landmarks: list[Landmark] = []
         self.held_states: RobotStateArray | None = None
         self.outbox: list[tuple[int, Vector]] = []  # hosted robots' vectors not yet handed out
-        self.robots = {i: PolicyNode(host=self, robot_id=i) for i in ids}
+        self.cpu = CpuAccount()  # CPU by part, written at exit (benchmarks); its robots' too
+        self.robots = {i: HostedRobot(self, i) for i in ids}
         self.hosted = list(self.robots.values())  # `ros_node` spins and destroys them too
         self.remote_subs: dict[int, object] = {}
-        # CPU by part, written at exit (benchmarks)
         self.declare_parameter("stats_path", "", fixed("where to write CPU use at exit"))
         self.stats_path = str(self.get_parameter("stats_path").value)
-        self.weights = LiveWeights(self, params.weights, self.net, record, params.role,
-                                   self.tick_in_progress)  # fmt: skip
-        self.cpu = CpuAccount()
+        self.weights = LiveWeights(
+            params.weights, self.net, record, params.role, self.tick_in_progress
+        )
+        watch_weights(self, self.weights)
         if self.stats_path:
             self.account()
         self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
@@ -112,8 +150,12 @@ class PolicyContainer(Node):
     def account(self) -> None:
         """Count the CPU time of the callbacks and of the parts inside them (`stats_path`)."""
         cpu = self.cpu
-        for kind, name in (("states", "on_states"), ("vectors", "on_remote_vector"),
-                           ("timer", "on_timer"), ("entities", "on_entities")):  # fmt: skip
+        for kind, name in (
+            ("states", "on_states"),
+            ("vectors", "on_remote_vector"),
+            ("timer", "on_timer"),
+            ("entities", "on_entities"),
+        ):
             setattr(self, name, cpu.wrap(kind, getattr(self, name)))
         self.account_batch()
         for robot in self.robots.values():
@@ -122,8 +164,11 @@ class PolicyContainer(Node):
 
     def account_batch(self) -> None:
         """Count the batch's parts (again for each new policy's batch)."""
-        for kind, name in (("observation", "perceive"), ("forward", "encode"),
-                           ("forward", "interact")):  # fmt: skip
+        for kind, name in (
+            ("observation", "perceive"),
+            ("forward", "encode"),
+            ("forward", "interact"),
+        ):
             setattr(self.batch, name, self.cpu.wrap(kind, getattr(self.batch, name)))
 
     def write_stats(self) -> None:
@@ -150,11 +195,13 @@ class PolicyContainer(Node):
         for rid in learners:
             if rid not in self.robots and rid not in self.remote_subs:
                 self.remote_subs[rid] = self.create_subscription(
-                    SemanticVector, topics.robot_topic(rid, topics.SEMANTIC),
-                    self.on_remote_vector, qos.SEMANTIC,
-                )  # fmt: skip
+                    SemanticVector,
+                    topics.robot_topic(rid, topics.SEMANTIC),
+                    self.on_remote_vector,
+                    qos.SEMANTIC,
+                )
         live = live_learners(reports, learners)
-        acting = [r for r in self.robots.values() if r.observe(msg, reports, learners, live)]
+        acting = [r for r in self.robots.values() if r.observe(msg, reports, live)]
         if not acting:
             return
         if msg.episode != self.entities_episode:
@@ -167,18 +214,21 @@ class PolicyContainer(Node):
             robot.dispatch(robot.exchange.prepare(msg.episode))
         state, slot_ids = assemble_state(reports, self.landmarks, self.batch_role)
         perceptions = self.batch.perceive(state, slot_ids)
-        perceived = {r.robot_id: perceptions[r.robot_id] for r in acting
-                     if perceptions[r.robot_id] is not None}  # fmt: skip
+        perceived = {
+            r.robot_id: perceptions[r.robot_id]
+            for r in acting
+            if perceptions[r.robot_id] is not None
+        }
         encoded = self.batch.encode(perceived)
         for robot in acting:
             rid = robot.robot_id
-            robot.dispatch(robot.exchange.start_perceived(msg.tick, perceived.get(rid),
-                                                          encoded.get(rid)))  # fmt: skip
+            events = robot.exchange.start_perceived(msg.tick, perceived.get(rid), encoded.get(rid))
+            robot.dispatch(events)
         self.flush()
 
     def tick_in_progress(self) -> int | None:
-        return max((t for r in self.robots.values() if (t := r.tick_in_progress()) is not None),
-                   default=None)  # fmt: skip
+        ticks = [r.tick_in_progress() for r in self.robots.values()]
+        return max((t for t in ticks if t is not None), default=None)
 
     def swap_policy(self, tick: int, swap: PolicySwap) -> None:
         """Every hosted robot runs the new network from `tick` on, all at once: the ticks
@@ -188,13 +238,17 @@ class PolicyContainer(Node):
         self.flush()
         old = self.batch
         self.net = swap.net
-        self.batch = BatchedBrains(swap.net, list(self.robots), self.batch_role,
-                                   old.observation_radius, old.interaction_radius)  # fmt: skip
+        self.batch = BatchedBrains(
+            swap.net,
+            list(self.robots),
+            self.batch_role,
+            old.observation_radius,
+            old.interaction_radius,
+        )
         if self.stats_path:
             self.account_batch()
         for rid, robot in self.robots.items():
-            robot.brain = self.batch.brains[rid]
-            robot.exchange.use(robot.brain)
+            robot.use(self.batch.brains[rid])
         self.swapping = True  # their `weights` says what they run (refused to anyone else)
         try:
             for robot in self.robots.values():
@@ -207,8 +261,8 @@ class PolicyContainer(Node):
         """A vector of another process's robot: checked and converted once, for all."""
         if vector_problem(msg.h_o, self.net.config.hidden) is not None:
             for robot in self.robots.values():  # each refuses it, with its warning
-                robot.dispatch(robot.exchange.receive(msg.tick, msg.round, msg.sender_id,
-                                                      msg.h_o))  # fmt: skip
+                events = robot.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o)
+                robot.dispatch(events)
             return
         values = torch.tensor(msg.h_o, dtype=torch.float32)
         for robot in self.robots.values():
@@ -227,18 +281,20 @@ class PolicyContainer(Node):
         return next(iter(self.batch.brains.values())).learner_role
 
     # --- what hosted robots ask of it -------------------------------------------------------
-    def deliver(self, sender: PolicyNode, vector: Vector) -> None:
+    def deliver(self, sender: HostedRobot, vector: Vector) -> None:
         """A hosted robot's vector (it went out on DDS as well), for the other hosted robots:
         queued, and handed to them all at once by `flush`. A non-finite one (NaN weights?)
         is kept from them, as other processes' robots refuse it."""
         if bool(torch.isfinite(vector.values).all()):
             self.outbox.append((sender.robot_id, vector))
 
-    def hears_neighbours(self, node: PolicyNode) -> bool:
+    def hears_neighbours(self, node: HostedRobot) -> bool:
         """Every live learner of another process whose node is up is heard by this process,
         and each such process listens to `node` (hosted neighbours hear each other here)."""
-        subs = [self.remote_subs[j] for j in node.live_learners
-                if j not in self.robots and j in self.remote_subs]  # fmt: skip
+        live = node.readiness.live_learners
+        subs = [
+            self.remote_subs[j] for j in live if j not in self.robots and j in self.remote_subs
+        ]
         return heard_both_ways(self, subs, node.semantic_pub)
 
     def flush(self) -> None:
