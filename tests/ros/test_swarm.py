@@ -16,13 +16,14 @@ from pathlib import Path
 import pytest
 import torch
 from ament_index_python.packages import get_package_prefix
+from sim_landmarks import world_landmarks
 
 from spsp_bringup.swarm import robot_groups
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
 from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
-from spsp_ros.convert import Landmark, reports_from_message, states_message
+from spsp_ros.convert import reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.reports import assemble_state
@@ -207,7 +208,7 @@ def reference_actions(
         for step in range(ticks):
             tick += 1
             reports = reports_from_message(states_message(world.state, tick, Time(), episode))
-            landmarks = _landmarks(world)
+            landmarks = world_landmarks(world)
             state, slot_ids = assemble_state(reports, landmarks, C.ROLE_SHEEP)
             if memory:
                 remembered = world.observe().commands
@@ -230,18 +231,6 @@ def reference_actions(
         tick += 1  # the terminal states
         world.reset()
     return out, decided
-
-
-def _landmarks(world: PymunkSwarmWorld):
-    s = world.state
-    return [
-        Landmark(
-            int(s.landmark_kind[0, k]),
-            *s.landmark_pos[0, k].tolist(),
-            float(s.landmark_radius[0, k]),
-        )
-        for k in range(s.landmark_pos.shape[1])
-    ]
 
 
 @pytest.mark.parametrize("processes", [None, 1, 2], ids=["P=N", "P=1", "P=2"])

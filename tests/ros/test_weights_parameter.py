@@ -27,7 +27,8 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from test_swarm import ROBOTS, Swarm, _landmarks
+from sim_landmarks import world_landmarks
+from test_swarm import ROBOTS, Swarm
 
 from spsp_bringup.swarm import container, plan_policies, robot_groups
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray
@@ -181,7 +182,7 @@ def _reference(schedule: Schedule, episodes: int, seed: int) -> Rollout:
     tick = 1
     while len(out.episodes) < episodes:
         reports = reports_from_message(states_message(world.state, tick, Time()))
-        state, slot_ids = assemble_state(reports, _landmarks(world), C.ROLE_SHEEP)
+        state, slot_ids = assemble_state(reports, world_landmarks(world), C.ROLE_SHEEP)
         actions = out.actions[tick] = swarm_rollout_actions(brains(tick, True), state, slot_ids)
         moved = [i for i, plan in schedule.items() if plan[-1][0] <= tick and i not in out.visible]
         if moved:  # what the robots would have done without a swap, until it shows
@@ -276,7 +277,7 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         commands: list[tuple[int, int]] = []
         node.publish_vector = lambda v: published.append((v.tick, v.round, v.values))
         node.publish_command = lambda tick, action: commands.append((tick, action))
-        node.ready_sent = True  # in the swarm (the ready handshake needs peers)
+        node.readiness.ready_sent = True  # in the swarm (the ready handshake needs peers)
         world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=SEED)
         entities = entities_message(world.state, 1, Time())
         node.on_entities(entities)
