@@ -31,7 +31,7 @@ from sim_landmarks import world_landmarks
 from test_swarm import ROBOTS, Swarm
 
 from spsp_bringup.swarm import container, plan_policies, robot_groups
-from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray
+from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, SemanticVector
 from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.policy_io import load_policy
 from spsp_ros import qos, topics
@@ -68,14 +68,20 @@ class ParameterProbe:
         self.node.create_subscription(EpisodeStatus, topics.EPISODE, self.on_episode, qos.EPISODE)
         self.node.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
         self.commanded: dict[int, int] = {}  # robot -> the latest tick it commanded
+        self.started: dict[int, int] = {}  # robot -> the latest tick of its vectors
         for i in range(ROBOTS):
             self.node.create_subscription(
                 ForceCommand, topics.robot_topic(i, topics.COMMAND),
                 lambda msg: self.commanded.__setitem__(msg.id, msg.tick), qos.COMMAND,
             )  # fmt: skip
+            vectors = topics.robot_topic(i, topics.SEMANTIC)
+            self.node.create_subscription(SemanticVector, vectors, self.on_vector, qos.SEMANTIC)
 
     def on_states(self, msg: RobotStateArray) -> None:
         self.tick = msg.tick
+
+    def on_vector(self, msg: SemanticVector) -> None:
+        self.started[msg.sender_id] = max(msg.tick, self.started.get(msg.sender_id, 0))
 
     def on_episode(self, msg: EpisodeStatus) -> None:
         if msg.done:
@@ -210,10 +216,11 @@ def assert_parity(actions: dict, expected: dict) -> None:
 
 def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, probe) -> None:
     """transfer-food-3 -> transfer-food-6 on robot 1 alone, mid-run, while its neighbours'
-    processes are stopped (so that, when it has neighbours then, it is set in the middle of a
-    tick's rounds): accepted, logged with the tick it takes effect at, the next one, and from
-    that tick on robot 1's commands are the new network's (the run's actions are those of a
-    rollout that swaps robot 1 there, and differ from the old one's)."""
+    processes are stopped and it waits in a tick's rounds for their vectors: accepted, logged
+    with the tick in progress, which finishes first, and the tick it takes effect at, the
+    next one, and from that tick on robot 1's commands are the new network's (the run's
+    actions are those of a rollout that swaps robot 1 there, and differ from the old
+    one's)."""
     # UDP only: a process stopped in a shared-memory transfer can hold up its readers' ports,
     # which stalled the sim at random points; over UDP a stopped process is merely silent
     ros_env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
@@ -226,7 +233,14 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
                                 >= max(probe.tick, 5))  # fmt: skip
         for proc in held:
             proc.send_signal(signal.SIGSTOP)
-        time.sleep(1.0)  # (it waits up to 10 s)
+
+        def in_rounds() -> bool:  # robot 1 started a tick that no robot commanded
+            return probe.started.get(1, 0) > max(probe.commanded.get(i, 0) for i in range(ROBOTS))
+
+        # robot 1 finishes the tick it has every vector of, and the next one's rounds need
+        # vectors of robots 0 and 2: it waits for them there (up to 10 s a round)
+        assert probe.spin_until(in_rounds), (probe.started, probe.commanded)
+        waiting = probe.started[1]
         result = probe.set(["/robot_1/policy"], "weights", str(NEW))["/robot_1/policy"]
         current = probe.get("/robot_1/policy", "weights")
     finally:
@@ -250,8 +264,9 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
         assert "now running" not in swarm.logs[other], swarm.logs[other]
     expected = reference({0: [(1, OLD)], 1: [(1, OLD), (tick, NEW)], 2: [(1, OLD)]}, EPISODES)
     assert tick < max(expected.actions) - 10, tick  # mid-run, with ticks to show it
-    if accepted[2] is not None:  # set in that tick's rounds: they finished on the old network
-        assert tick == min(t for t in expected.actions if t > int(accepted[2])), accepted[0]
+    # set in that tick's rounds: they finished on the old network, the swap came after
+    assert accepted[2] is not None and int(accepted[2]) == waiting, (accepted[0], waiting)
+    assert tick == min(t for t in expected.actions if t > int(accepted[2])), accepted[0]
     assert 1 in expected.visible, "both policies chose alike after the swap: no evidence"
     assert_parity(actions, expected.actions)
 
@@ -262,7 +277,6 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
     """A policy node in this process, fed its messages one by one, is given the new file in the
     middle of tick 1's rounds: the call succeeds, tick 1's remaining rounds and its command are
     the old network's (vector for vector), and tick 2 is the new network's from its round 0."""
-    from spsp_msgs.msg import SemanticVector
     from spsp_policy.nodes.policy_node import PolicyNode
     from spsp_ros.convert import entities_message, landmarks_from_message
 
