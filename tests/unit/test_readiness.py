@@ -84,13 +84,14 @@ def joined(live: tuple[int, ...] = (0, 1, 2)) -> tuple[Readiness, FakeClock, Fak
 
 def test_the_first_report_waits_for_the_sim_the_settling_time_and_the_neighbours() -> None:
     ready, clock = readiness()
-    graph = FakeGraph(listeners=0, heard=False)
+    graph = FakeGraph(listeners=0)
     assert not ready.observe(SWARM, [0, 1, 2])  # not in the swarm yet: watch, do not act
     assert ready.check(graph) is None  # nothing takes its commands yet
     graph.listeners = 1
     clock.now += SETTLE_S / 2
     assert ready.check(graph) is None  # discovery time: a duplicate would show first
     clock.now += SETTLE_S / 2
+    graph.heard = False
     assert ready.check(graph) is None and graph.asked[-1] == "neighbours"  # not heard yet
     graph.heard = True
     assert ready.check(graph) == Ready()
