@@ -241,8 +241,9 @@ def test_lockstep_swarm_matches_in_process_rollout(
     weights = policy_file(tmp_path, policy)
     # with command memory a second episode: its robots start with none remembered
     episodes = 2 if load_policy(weights)[0].config.command_memory else 1
-    swarm = Swarm(ros_env, weights, seed=3, episodes=episodes, command_timeout_s=30.0,
-                  processes=processes)  # fmt: skip
+    swarm = Swarm(
+        ros_env, weights, seed=3, episodes=episodes, command_timeout_s=30.0, processes=processes
+    )
     try:
         log = swarm.wait_sim(timeout=240)
     finally:
@@ -398,12 +399,14 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
         gone = swarm.wait_for(lambda r: "ids" in r and 2 not in r["ids"], timeout=120)
         assert gone is not None
         swarm.start_robot(2)  # the node comes back: a new process, as after a crash
-        back = swarm.wait_for(lambda r: r.get("states", 0) > gone["states"]
-                              and 2 in r["ids"], timeout=120)  # fmt: skip
+        back = swarm.wait_for(
+            lambda r: r.get("states", 0) > gone["states"] and 2 in r["ids"], timeout=120
+        )
         assert back is not None
         # the recorder may match the new node's publisher a few ticks late: wait for a command
-        acted = swarm.wait_for(lambda r: r.get("id") == 2 and r.get("tick", 0) >= back["states"],
-                               timeout=120)  # fmt: skip
+        acted = swarm.wait_for(
+            lambda r: r.get("id") == 2 and r.get("tick", 0) >= back["states"], timeout=120
+        )
         swarm.wait_for_states(back["states"] + 10, timeout=120)
     finally:
         actions, _ = swarm.stop()
@@ -416,8 +419,19 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
 
 
 def _swarm_command(weights: Path, *extra: str) -> list[str]:
-    return ["ros2", "run", "spsp_bringup", "swarm", "--robots", "2", "--weights", str(weights),
-            "--episodes", "1", *extra]  # fmt: skip
+    return [
+        "ros2",
+        "run",
+        "spsp_bringup",
+        "swarm",
+        "--robots",
+        "2",
+        "--weights",
+        str(weights),
+        "--episodes",
+        "1",
+        *extra,
+    ]
 
 
 def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) -> None:
@@ -567,10 +581,12 @@ def test_policy_node_refuses_a_negative_robot_id(ros_env, tmp_path: Path) -> Non
 
 @pytest.mark.parametrize(
     ("ids", "message"),
-    [("[]", "parameter 'robot_ids' is empty"),
-     ("[1, 1]", "robot_ids must be distinct and >= 0, got [1, 1]"),
-     ("[-1, 2]", "robot_ids must be distinct and >= 0, got [-1, 2]")],
-)  # fmt: skip
+    [
+        ("[]", "parameter 'robot_ids' is empty"),
+        ("[1, 1]", "robot_ids must be distinct and >= 0, got [1, 1]"),
+        ("[-1, 2]", "robot_ids must be distinct and >= 0, got [-1, 2]"),
+    ],
+)
 def test_policy_container_refuses_bad_robot_ids(
     ros_env, tmp_path: Path, ids: str, message: str
 ) -> None:
@@ -602,13 +618,23 @@ def test_misconfigured_robots_exit_2_and_the_swarm_carries_on(ros_env, tmp_path:
         build_network(NetworkConfig(method="spsp", hidden=32)),
         {"task": {"name": "wolves"}},
     )
-    swarm = Swarm(ros_env, weights, seed=1, episodes=0, late=(2,), startup_timeout_s=15.0,
-                  neighbour_timeout_s=0.5)  # fmt: skip
+    swarm = Swarm(
+        ros_env,
+        weights,
+        seed=1,
+        episodes=0,
+        late=(2,),
+        startup_timeout_s=15.0,
+        neighbour_timeout_s=0.5,
+    )
     bad: dict[str, subprocess.Popen] = {}
     try:
         assert swarm.wait_for_states(3, timeout=120)
-        for name, robot, file in (("outside", 7, weights), ("taken", 1, weights),
-                                  ("wolf", 2, wolves)):  # fmt: skip
+        for name, robot, file in (
+            ("outside", 7, weights),
+            ("taken", 1, weights),
+            ("wolf", 2, wolves),
+        ):
             bad[name] = subprocess.Popen(
                 [
                     executable("spsp_policy", "policy_node"),

@@ -71,9 +71,11 @@ class ParameterProbe:
         self.started: dict[int, int] = {}  # robot -> the latest tick of its vectors
         for i in range(ROBOTS):
             self.node.create_subscription(
-                ForceCommand, topics.robot_topic(i, topics.COMMAND),
-                lambda msg: self.commanded.__setitem__(msg.id, msg.tick), qos.COMMAND,
-            )  # fmt: skip
+                ForceCommand,
+                topics.robot_topic(i, topics.COMMAND),
+                lambda msg: self.commanded.__setitem__(msg.id, msg.tick),
+                qos.COMMAND,
+            )
             vectors = topics.robot_topic(i, topics.SEMANTIC)
             self.node.create_subscription(SemanticVector, vectors, self.on_vector, qos.SEMANTIC)
 
@@ -133,13 +135,15 @@ class PlannedSwarm(Swarm):
     once `probe` reaches their parameter services, so that a lockstep run (70 ticks a second)
     is not half over before the probe can set anything."""
 
-    def __init__(self, env: dict[str, str], weights: Path, processes: int,
-                 probe: ParameterProbe) -> None:  # fmt: skip
+    def __init__(
+        self, env: dict[str, str], weights: Path, processes: int, probe: ParameterProbe
+    ) -> None:
         groups = robot_groups(ROBOTS, processes)
         children = plan_policies(ROBOTS, processes, str(weights), {"neighbour_timeout_s": 10.0})
         self.planned = {g[0]: c for g, c in zip(groups, children, strict=True)}
-        self.nodes = [f"/{container(g)}" if processes < ROBOTS else f"/robot_{g[0]}/policy"
-                      for g in groups]  # fmt: skip
+        self.nodes = [
+            f"/{container(g)}" if processes < ROBOTS else f"/robot_{g[0]}/policy" for g in groups
+        ]
         self.probe = probe
         super().__init__(env, weights, seed=SEED, episodes=EPISODES, command_timeout_s=30.0)
 
@@ -147,9 +151,12 @@ class PlannedSwarm(Swarm):
         if i in self.planned:
             child = self.planned[i]
             self.procs[child.name] = subprocess.Popen(
-                child.argv, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                child.argv,
+                env=self.env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
                 text=True,
-            )  # fmt: skip
+            )
         if i == ROBOTS - 1:  # all started (Swarm starts the sim next)
             self.probe.wait_for([*self.nodes, "/robot_0/policy"])
 
@@ -179,8 +186,10 @@ def _reference(schedule: Schedule, episodes: int, seed: int) -> Rollout:
 
     def brains(tick: int, swapped: bool) -> dict[int, RobotBrain]:
         """Each robot's brain at `tick` (not `swapped`: its first policy's)."""
-        chosen = {i: [p for t, p in plan if t <= tick][-1] if swapped else plan[0][1]
-                  for i, plan in schedule.items()}  # fmt: skip
+        chosen = {
+            i: [p for t, p in plan if t <= tick][-1] if swapped else plan[0][1]
+            for i, plan in schedule.items()
+        }
         return {i: RobotBrain(nets[p], i, C.ROLE_SHEEP) for i, p in chosen.items()}
 
     world = PymunkSwarmWorld(FoodCollection(ROBOTS), seed=seed)
@@ -229,8 +238,9 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
     try:
         # robots 0 and 2 have answered the tick the probe knows of: they are stopped before
         # the next, whose rounds robot 1 then starts and cannot finish without their vectors
-        assert probe.spin_until(lambda: min(probe.commanded.get(i, 0) for i in (0, 2))
-                                >= max(probe.tick, 5))  # fmt: skip
+        assert probe.spin_until(
+            lambda: min(probe.commanded.get(i, 0) for i in (0, 2)) >= max(probe.tick, 5)
+        )
         for proc in held:
             proc.send_signal(signal.SIGSTOP)
 
@@ -253,9 +263,11 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
     assert (result.successful, result.reason) == (True, ""), result
     assert current == str(NEW)
     robot = swarm.logs["robot_1"]
-    accepted = re.search(rf"weights {NEW} accepted \(transfer\): it runs from the next tick, in "
-                         rf"place of transfer from {OLD}( \(which finishes tick (\d+) first\))?\n",
-                         robot)  # fmt: skip
+    accepted = re.search(
+        rf"weights {NEW} accepted \(transfer\): it runs from the next tick, in "
+        rf"place of transfer from {OLD}( \(which finishes tick (\d+) first\))?\n",
+        robot,
+    )
     assert accepted, robot
     (tick,) = swap_ticks(robot, NEW)
     assert f"episode {EPISODES}:" in log and "silent" not in log, log
@@ -300,10 +312,13 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         def tick_of(tick: int, robot_1: Path) -> tuple[list[dict], int]:
             """Every robot's vector of each round (the last: the output) and robot 1's action."""
             msg = states_message(world.state, tick, Time())
-            state, ids = assemble_state(reports_from_message(msg), landmarks_from_message(
-                entities), C.ROLE_SHEEP)  # fmt: skip
-            brains = {i: RobotBrain(nets[robot_1 if i == 1 else OLD], i, C.ROLE_SHEEP)
-                      for i in range(ROBOTS)}  # fmt: skip
+            state, ids = assemble_state(
+                reports_from_message(msg), landmarks_from_message(entities), C.ROLE_SHEEP
+            )
+            brains = {
+                i: RobotBrain(nets[robot_1 if i == 1 else OLD], i, C.ROLE_SHEEP)
+                for i in range(ROBOTS)
+            }
             seen = {i: b.perceive(state, ids) for i, b in brains.items()}
             rounds = [{i: brains[i].encode(p)["message"] for i, p in seen.items()}]
             for r in range(brains[1].rounds):
@@ -313,8 +328,9 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
 
         def neighbours_send(tick: int, round_: int, vectors: dict) -> None:
             for j in (0, 2):
-                node.on_semantic(SemanticVector(tick=tick, round=round_, sender_id=j,
-                                                h_o=vectors[j].tolist()))  # fmt: skip
+                node.on_semantic(
+                    SemanticVector(tick=tick, round=round_, sender_id=j, h_o=vectors[j].tolist())
+                )
 
         old, old_action = tick_of(1, OLD)
         new, _ = tick_of(1, NEW)
@@ -345,13 +361,21 @@ BAD = [
     ("missing.safetensors", "missing.safetensors: no such weights file"),
     ("garbage.safetensors", "garbage.safetensors: not a readable safetensors file"),
     ("no_config.safetensors", "no_config.json is missing beside it"),
-    (str(WEIGHTS / "transfer-wolves-3-1.safetensors"),
-     "was trained on the wolves task; this node runs a food policy for sheep robots"),
+    (
+        str(WEIGHTS / "transfer-wolves-3-1.safetensors"),
+        "was trained on the wolves task; this node runs a food policy for sheep robots",
+    ),
     ("", "weights is empty"),
-]  # fmt: skip
-READ_ONLY = [("robot_id", 2), ("role", "wolf"), ("interaction_radius", 9.0),
-             ("observation_radius", 0.1), ("neighbour_timeout_s", 0.01),
-             ("previous_vectors", True), ("stats_path", "/tmp/x.json")]  # fmt: skip
+]
+READ_ONLY = [
+    ("robot_id", 2),
+    ("role", "wolf"),
+    ("interaction_radius", 9.0),
+    ("observation_radius", 0.1),
+    ("neighbour_timeout_s", 0.01),
+    ("previous_vectors", True),
+    ("stats_path", "/tmp/x.json"),
+]
 
 
 def test_bad_files_and_fixed_parameters_are_refused_and_the_old_policy_runs_on(
@@ -384,7 +408,8 @@ def test_bad_files_and_fixed_parameters_are_refused_and_the_old_policy_runs_on(
     assert not typed.successful and "Wrong parameter type" in typed.reason, typed
     for name, result in fixed.items():
         assert not result.successful and result.reason == (
-            f"Trying to set a read-only parameter: {name}."), (name, result)  # fmt: skip
+            f"Trying to set a read-only parameter: {name}."
+        ), (name, result)
     assert kept == {"weights": str(OLD), "robot_id": 1, "interaction_radius": 2.0}, kept
     assert running and "now running" not in swarm.logs["robot_1"], swarm.logs["robot_1"]
     assert f"episode {EPISODES}:" in log and "silent" not in log, log
@@ -439,10 +464,27 @@ def test_the_launcher_switches_its_containers_from_spsp_to_transfer(ros_env, pro
     # took 9 of 16 episodes once, so the run is long and the check asks for 4 episodes after
     episodes, spsp = 32, WEIGHTS / "spsp-food-3.safetensors"
     launcher = subprocess.Popen(
-        ["ros2", "run", "spsp_bringup", "swarm", "--robots", str(ROBOTS), "--processes", "2",
-         "--weights", str(spsp), "--episodes", str(episodes), "--seed", "1"],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [
+            "ros2",
+            "run",
+            "spsp_bringup",
+            "swarm",
+            "--robots",
+            str(ROBOTS),
+            "--processes",
+            "2",
+            "--weights",
+            str(spsp),
+            "--episodes",
+            str(episodes),
+            "--seed",
+            "1",
+        ],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     nodes = ["/policy_container_0_1", "/policy_container_2_2"]
     try:
         probe.wait_for(nodes)
@@ -483,8 +525,19 @@ def test_ros2_param_set_swaps_a_running_policy_node_or_says_why_not(
     """The user's own command: `ros2 param set /robot_0/policy weights FILE` (ros2lite's)."""
     from cli_process import ros2
 
-    node = spawn(str(ROS2), "run", "spsp_policy", "policy_node", "--ros-args", "-r",
-                 "__ns:=/robot_0", "-p", "robot_id:=0", "-p", f"weights:={OLD}")  # fmt: skip
+    node = spawn(
+        str(ROS2),
+        "run",
+        "spsp_policy",
+        "policy_node",
+        "--ros-args",
+        "-r",
+        "__ns:=/robot_0",
+        "-p",
+        "robot_id:=0",
+        "-p",
+        f"weights:={OLD}",
+    )
     node.wait_for("err", lambda line: "transfer policy from" in line)
     good = ros2(ros_env, "param", "set", "/robot_0/policy", "weights", str(NEW))
     assert (good.returncode, good.stdout) == (0, "Set parameter successful\n"), good.stderr
