@@ -51,10 +51,22 @@ def load(path: Path = FILE) -> dict[str, float]:
 
 
 def save(measured: Mapping[str, float], path: Path = FILE) -> None:
-    """Merges this run's times into the file (a partial run updates only what it ran), one line
-    per test, sorted, so that its diffs read."""
-    merged = {**load(path), **{k: round(v, 1) for k, v in measured.items()}}
+    """Writes this run's times into the file, one line per test, sorted, so that its diffs read.
+    A file this run ran has exactly this run's tests; the other files' entries are kept (a
+    partial run updates only what it ran), but not those of a file that no longer exists."""
+    root = path.resolve().parent.parent
+    ran = {_file(node_id) for node_id in measured}
+    kept = {
+        node_id: seconds
+        for node_id, seconds in load(path).items()
+        if _file(node_id) not in ran and (root / _file(node_id)).is_file()
+    }
+    merged = {**kept, **{k: round(v, 1) for k, v in measured.items()}}
     text = json.dumps(dict(sorted(merged.items())), indent=0)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(text + "\n")
     tmp.replace(path)
+
+
+def _file(node_id: str) -> str:
+    return node_id.split("::", 1)[0]

@@ -29,7 +29,10 @@ def test_no_file_keeps_the_collection_order(tmp_path: Path) -> None:
 
 
 def test_a_partial_run_updates_only_what_it_ran(tmp_path: Path) -> None:
-    path = tmp_path / "durations.json"
-    durations.save({"a": 1.04, "b": 2.0}, path)
-    durations.save({"b": 7.26}, path)
-    assert durations.load(path) == {"a": 1.0, "b": 7.3}
+    (tmp_path / "tests").mkdir()
+    path = tmp_path / "tests" / "durations.json"
+    for name in ("a.py", "b.py"):
+        (tmp_path / name).write_text("")
+    durations.save({"a.py::x": 1.04, "a.py::old": 3.0, "b.py::y": 2.0, "gone.py::z": 1.0}, path)
+    durations.save({"a.py::x": 7.26}, path)  # ran a.py alone: its old test is gone
+    assert durations.load(path) == {"a.py::x": 7.3, "b.py::y": 2.0}
