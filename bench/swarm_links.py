@@ -12,8 +12,9 @@ episode length in ticks, the ticks per second sustained, how often the sim dropp
 robot, the longest stall (no new tick, or a robot without a command), and the target: lossy
 S% within 5 points of clean.
 
-    sudo python bench/swarm_links.py [--episodes 20] [--modes lockstep realtime-wait realtime]
-        [--heartbeat-ms default 100] [--weights weights/transfer-food-3.safetensors]
+    sudo -E env PATH=$PATH python bench/swarm_links.py [--episodes 20]
+        [--modes lockstep realtime-wait realtime] [--heartbeat-ms default 100]
+        [--weights weights/transfer-food-3.safetensors]
     python bench/swarm_links.py --markdown docs/benchmarks.md   # also rewrite its section
 
 Needs root (it makes network namespaces) and iproute2.
