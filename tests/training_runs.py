@@ -1,5 +1,5 @@
-"""A training run stopped after its first update and resumed, beside the same run uninterrupted:
-the exact-resume check that the trainer's tests share."""
+"""The trainer tests' tiny run (TINY), and the exact-resume check they share: a run stopped after
+its first update and resumed, beside the same run uninterrupted."""
 
 from __future__ import annotations
 
@@ -9,6 +9,22 @@ from pathlib import Path
 import torch
 
 from spsp_policy.ppo import Args, Trainer, train
+
+# a run of a few seconds: 3 updates of 8 environments x 16 steps, 2 agents, a checkpoint each
+TINY = Args(
+    method="transfer",
+    task="food",
+    n_agents=2,
+    hidden=16,
+    num_envs=8,
+    num_steps=16,
+    num_minibatches=2,
+    update_epochs=2,
+    progress=False,
+    tensorboard=False,
+    checkpoint_every=1,
+    total_env_steps=3 * 8 * 16,
+)
 
 
 def straight_and_resumed(args: Args, root: Path) -> tuple[Trainer, Trainer]:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from training_runs import TINY as TINY_RUN
 from training_runs import straight_and_resumed
 
 from spsp_policy.deployment import BatchedBrains, RobotBrain, swarm_rollout_actions
@@ -113,21 +114,7 @@ def test_the_pymunk_world_remembers_as_the_batched_env() -> None:
     assert world.reset().commands.abs().sum() == 0
 
 
-TINY = Args(
-    method="transfer",
-    task="food",
-    n_agents=2,
-    hidden=16,
-    num_envs=8,
-    num_steps=16,
-    num_minibatches=2,
-    update_epochs=2,
-    progress=False,
-    tensorboard=False,
-    checkpoint_every=1,
-    total_env_steps=3 * 8 * 16,
-    command_memory=2,
-)
+TINY = replace(TINY_RUN, command_memory=2)
 
 
 @pytest.mark.parametrize("shards", [1, 2])

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from training_runs import straight_and_resumed
+from training_runs import TINY, straight_and_resumed
 
 from spsp_policy.evaluate import EvalSpec, evaluate, run_episodes
 from spsp_policy.networks import NetworkConfig, build_network
@@ -16,20 +16,6 @@ from spsp_policy.policy_io import load_policy, save_policy, trained_latency
 from spsp_policy.ppo import Args, parse_args, train
 from spsp_sim.latency import LatencyConfig
 
-TINY = Args(
-    method="transfer",
-    task="food",
-    n_agents=2,
-    hidden=16,
-    num_envs=8,
-    num_steps=16,
-    num_minibatches=2,
-    update_epochs=2,
-    progress=False,
-    tensorboard=False,
-    checkpoint_every=1,
-    total_env_steps=3 * 8 * 16,
-)
 LATENT = replace(
     TINY,
     delay_ticks=(0.0, 2.0),
