@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from spsp_policy.inference import traced_encoder
 from spsp_policy.networks import SwarmPolicy
 from spsp_sim import constants as C
 from spsp_sim.observations import Observation, build_observations
@@ -139,6 +140,7 @@ class RobotBrain:
         self.robot_id, self.learner_role = robot_id, learner_role
         self.observation_radius, self.interaction_radius = observation_radius, interaction_radius
         self.memory = CommandMemory(net.config.command_memory)
+        self.encoder = traced_encoder(self.net)  # batch one: a trace of the plain ops
 
     @property
     def rounds(self) -> int:
@@ -159,7 +161,7 @@ class RobotBrain:
     def encode(self, perception: Perception) -> dict[str, Tensor]:
         """This robot's message (and, for SPSP, its semantic factors) from its own observation."""
         own = perception.observation.map(lambda x: x[:, perception.slot : perception.slot + 1])
-        return {k: v[0, 0] for k, v in self.net.encode(own).items()}
+        return {k: v[0, 0] for k, v in self.encoder(own).items()}
 
     @torch.no_grad()
     def interact(self, round_: int, own: Tensor, neighbours: list[Tensor]) -> Tensor:

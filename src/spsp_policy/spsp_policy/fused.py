@@ -26,7 +26,10 @@ from __future__ import annotations
 import ctypes
 import os
 import platform
+import threading
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -81,10 +84,29 @@ def library() -> ctypes.CDLL | None:
     return lib
 
 
+_plain = threading.local()  # `plain_ops` blocks open on this thread
+
+
+@contextmanager
+def plain_ops() -> Iterator[None]:
+    """Run the ops as their `*_reference` inside this block (this thread only).
+
+    For `torch.jit.trace` (`spsp_policy.inference`): a kernel is a ctypes call, which a trace
+    cannot see, so it would record the kernel's output of the example input as a constant."""
+    depth = getattr(_plain, "depth", 0)
+    _plain.depth = depth + 1
+    try:
+        yield
+    finally:
+        _plain.depth = depth
+
+
 def available(tensor: Tensor) -> bool:
     """Whether the fused kernels run for tensors like `tensor` (else the ops run their
     `*_reference`)."""
     if os.environ.get("SPSP_FUSED", "1") == "0" or tensor.device.type != "cpu":
+        return False
+    if getattr(_plain, "depth", 0):
         return False
     return library() is not None
 
