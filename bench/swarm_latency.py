@@ -5,12 +5,17 @@ up to 24 robots) and with the robots in 2 and in 1 policy_container processes, i
 food-collection episode (50 ticks) in lockstep and prints, from the sim node's own
 measurements: the tick latency (states published -> last robot's command received) p50 and
 p99, the ticks per second sustained, the resident memory of all policy processes together,
-and issue 14's targets where a row has one. The policy is an untrained SPSP network of the
-shipped size: the cost of a tick does not depend on what the weights learned.
+per robot the CPU time of a tick and the memory (what a robot's own computer must have), and
+issues 14's and 34's targets where a row has one. The policy is an untrained SPSP network of
+the shipped size: the cost of a tick does not depend on what the weights learned.
 
     python bench/swarm_latency.py [--robots 3 6 12 24 48 100] [--processes N 2 1] [--method spsp]
-        [--executor events single]
+        [--executor events single] [--json rows.json] [--before rows.json]
     python bench/swarm_latency.py --markdown docs/benchmarks.md   # also rewrite its section
+
+`--before` compares with the rows of another run (`--json`), such as this script run with an
+older checkout's install sourced (`source ../old/env.sh; python bench/swarm_latency.py --json
+before.json`): same machine, one after the other.
 
 With two executors (`spsp_ros.lifecycle`) each size runs with both, one after the other, so the
 rows compare on the same machine state.
@@ -135,14 +140,19 @@ def run(
                 p.kill()
     data = json.loads(stats.read_text())
     latency = sorted(data["tick_latency_s"])
+    cpu = cpu_breakdown(cpu_files, data["ticks"])
+    rss = sum(memory) if memory else float("nan")
     return {
-        "cpu": cpu_breakdown(cpu_files, data["ticks"]),
+        "cpu": cpu,
         "robots": robots,
         "processes": processes,
+        "executor": executor,
         "p50_ms": 1e3 * statistics.median(latency),
         "p99_ms": 1e3 * latency[min(len(latency) - 1, int(0.99 * len(latency)))],
         "ticks_per_s": data["ticks"] / data["wall_s"],
-        "rss_mib": sum(memory) if memory else float("nan"),
+        "rss_mib": rss,
+        "cpu_ms_per_robot": cpu.get("total", float("nan")) / robots,
+        "mib_per_robot": rss / robots,
     }
 
 
@@ -164,9 +174,16 @@ def cpu_breakdown(files: list[Path], ticks: int) -> dict[str, float]:
     return {k: 1e3 * v / ticks for k, v in out.items()}
 
 
-# issue 14's targets: (robots, processes at most, or None: one per robot) -> ticks/s, p99 ms
-TARGETS = {(24, None): (10.0, 100.0), (24, 2): (20.0, 50.0), (100, 2): (5.0, 250.0)}
+# issues 14's and 34's targets: (robots, processes at most, or None: one per robot) -> ticks/s,
+# p99 ms (None: no p99 target)
+TARGETS = {
+    (12, None): (25.0, None),
+    (24, None): (10.0, 100.0),
+    (24, 2): (20.0, 50.0),
+    (100, 2): (5.0, 250.0),
+}
 MEMORY_TARGET_MIB = {100: 2048.0}  # all policy processes together
+CPU_CUT = 4.0  # issue 34: a robot's CPU per tick at 24 robots, one process each, 4x less
 
 
 def target(robots: int, processes: int) -> tuple[float, float] | None:
@@ -180,8 +197,10 @@ def verdict(r: dict) -> str:
     parts = []
     goal = target(r["robots"], r["processes"])
     if goal is not None:
-        ok = r["ticks_per_s"] >= goal[0] and r["p99_ms"] <= goal[1]
-        parts.append(f">= {goal[0]:g} ticks/s, p99 <= {goal[1]:g} ms: {'met' if ok else 'missed'}")
+        rate, p99 = goal
+        ok = r["ticks_per_s"] >= rate and (p99 is None or r["p99_ms"] <= p99)
+        text = f">= {rate:g} ticks/s" + (f", p99 <= {p99:g} ms" if p99 is not None else "")
+        parts.append(f"{text}: {'met' if ok else 'missed'}")
     memory = MEMORY_TARGET_MIB.get(r["robots"])
     if memory is not None and r["processes"] <= 2:
         ok = r["rss_mib"] <= memory
@@ -201,9 +220,10 @@ def measure(args: argparse.Namespace) -> None:
         print(f"{args.method}, lockstep, one episode (50 ticks) per row, {os.cpu_count()} cores\n")
         print(
             "| robots | policy processes | executor | tick latency p50 (ms) | p99 (ms) | "
-            "ticks/s | RSS of the policy processes (MiB) | target |"
+            "ticks/s | RSS of the policy processes (MiB) | CPU per robot-tick (ms) | "
+            "MiB per robot | target |"
         )
-        print("|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         rows = []
         for robots in args.robots:
             for processes in sorted(
@@ -217,11 +237,47 @@ def measure(args: argparse.Namespace) -> None:
                     print(
                         f"| {robots} | {each} | {executor} | {r['p50_ms']:.1f} | "
                         f"{r['p99_ms']:.1f} | {r['ticks_per_s']:.1f} | {r['rss_mib']:,.0f} | "
+                        f"{r['cpu_ms_per_robot']:.2f} | {r['mib_per_robot']:.0f} | "
                         f"{verdict(r)} |",
                         flush=True,
                     )
                     rows.append(r)
         print_breakdown(rows)
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=1))
+        if args.before:
+            before = json.loads(args.before.read_text())
+            print("\nBefore (the rows of `--before`, another run on this machine):")
+            print_breakdown(before)
+            print_comparison(before, rows)
+
+
+def key(r: dict) -> tuple[int, int, str]:
+    return r["robots"], r["processes"], r.get("executor", "events")
+
+
+def print_comparison(before: list[dict], after: list[dict]) -> None:
+    """CPU per robot-tick and memory per robot, before and after, with issue 34's target."""
+    old = {key(r): r for r in before}
+    print(
+        "\n| robots | policy processes | CPU per robot-tick before (ms) | after (ms) | "
+        "cut | MiB per robot before | after | target |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in after:
+        b = old.get(key(r))
+        if b is None:
+            continue
+        cut = b["cpu_ms_per_robot"] / r["cpu_ms_per_robot"]
+        goal = "-"
+        if r["robots"] == 24 and r["processes"] == r["robots"]:
+            goal = f"{CPU_CUT:g}x less: {'met' if cut >= CPU_CUT else 'missed'}"
+        each = "1 per robot" if r["processes"] == r["robots"] else str(r["processes"])
+        print(
+            f"| {r['robots']} | {each} | {b['cpu_ms_per_robot']:.2f} | "
+            f"{r['cpu_ms_per_robot']:.2f} | {cut:.1f}x | {b['mib_per_robot']:.0f} | "
+            f"{r['mib_per_robot']:.0f} | {goal} |"
+        )
 
 
 def print_breakdown(rows: list[dict]) -> None:
@@ -268,6 +324,10 @@ def main() -> None:
         "--domain", type=int, default=110, help="private ROS_DOMAIN_ID (tests use 60-100)"
     )
     parser.add_argument("--executor", nargs="+", choices=KINDS, default=["events"])
+    parser.add_argument("--json", type=Path, help="also write the rows to this file")
+    parser.add_argument(
+        "--before", type=Path, help="compare with the rows of an earlier run (its --json)"
+    )
     report.add_markdown_option(parser)
     args = parser.parse_args()
     threads = f"policy processes at 1 torch thread each; this process at {torch.get_num_threads()}"

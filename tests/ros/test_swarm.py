@@ -23,6 +23,7 @@ from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.networks import NetworkConfig, build_network
 from spsp_policy.policy_io import load_policy, save_policy
 from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
+from spsp_ros import topics
 from spsp_ros.convert import reports_from_message, states_message
 from spsp_sim import constants as C
 from spsp_sim.pymunk_world import PymunkSwarmWorld
@@ -30,6 +31,7 @@ from spsp_sim.reports import assemble_state
 from spsp_sim.tasks import FoodCollection
 
 RECORDER = Path(__file__).with_name("record_commands.py")
+GARBAGE = Path(__file__).with_name("garbage_peer.py")
 ROBOTS = 3
 
 
@@ -252,6 +254,50 @@ def test_lockstep_swarm_matches_in_process_rollout(
     expected, decided = reference_actions(weights, 3, C.MAX_EPISODE_STEPS, episodes)
     assert len(expected) >= 10
     assert decided > 0 or policy != "transfer-memory"
+    assert sorted(actions) == sorted(expected)
+    for tick, per_robot in expected.items():
+        assert actions[tick] == per_robot, f"tick {tick}"
+
+
+@pytest.mark.parametrize("processes", [None, 2], ids=["P=N", "P=2"])
+def test_malformed_vectors_are_ignored_with_a_warning_and_the_actions_stay(
+    ros_env, tmp_path: Path, processes: int | None
+) -> None:
+    """A raw publisher sends bytes that are no SemanticVector (truncated, a bad header, a
+    string past the end, nothing) on robot 1's vector topic from the swarm's start on: the
+    nodes that read it (raw, through the CDR codec) warn and drop each one, and every action of
+    three episodes is still the in-process rollout's. TRANSFER: three rounds of vectors decide
+    its actions."""
+    weights = policy_file(tmp_path, "transfer")
+    peer = subprocess.Popen(
+        [sys.executable, str(GARBAGE), topics.robot_topic(1, topics.SEMANTIC), "SemanticVector"],
+        env=ros_env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert json.loads(peer.stdout.readline()) == {"started": True}
+        swarm = Swarm(
+            ros_env, weights, seed=3, episodes=3, command_timeout_s=30.0, processes=processes
+        )
+        try:
+            # once the swarm plays (a robot waits for every publisher on a neighbour's topic
+            # to listen to it before it reports ready: see garbage_peer.py)
+            assert swarm.wait_for_states(1, timeout=120)
+            peer.stdin.write("go\n")
+            peer.stdin.flush()
+            log = swarm.wait_sim(timeout=240)
+        finally:
+            actions, _ = swarm.stop()
+        assert json.loads(peer.stdout.readline()) == {"ready": True}  # it was heard
+    finally:
+        peer.send_signal(signal.SIGINT)
+        peer.communicate(timeout=20)
+    assert "episode 3:" in log, log
+    reader = "robot_0" if processes is None else "robots_2-2"  # hears robot 1 over DDS
+    assert "malformed semantic vector ignored" in swarm.logs[reader], swarm.logs[reader]
+    expected, _ = reference_actions(weights, 3, C.MAX_EPISODE_STEPS, episodes=3)
     assert sorted(actions) == sorted(expected)
     for tick, per_robot in expected.items():
         assert actions[tick] == per_robot, f"tick {tick}"

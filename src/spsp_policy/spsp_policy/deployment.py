@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -35,13 +37,14 @@ from spsp_sim.state import SwarmState
 from spsp_sim.tasks import make_task
 
 
-def vector_problem(values: list[float], size: int) -> str | None:
+def vector_problem(values: Sequence[float] | np.ndarray, size: int) -> str | None:
     """Why a neighbour's vector cannot be used (wrong length, NaN, infinite), or None."""
     if len(values) != size:
         return f"has {len(values)} values, this network exchanges {size}"
     # one float64 sum of float32 values cannot overflow: it is finite iff every value is
     # (a NaN or an infinity carries through), at a fraction of a per-value check's cost
-    if not math.isfinite(sum(values)):
+    total = values.sum(dtype=np.float64) if isinstance(values, np.ndarray) else sum(values)
+    if not math.isfinite(total):
         return "holds NaN or infinite values"
     return None
 

@@ -43,6 +43,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -233,14 +234,21 @@ class Exchange:
             self.stored[(tick, round_)] = self.stored.get((tick, round_), 0) + 1
         self.latest = {k: (t, v) for k, (t, v) in self.latest.items() if v.shape[-1] == self.size}
 
-    def receive(self, tick: int, round_: int, sender: int, values: Sequence[float]) -> list[Event]:
-        """A neighbour's vector of (`tick`, `round_`); the rounds it completes."""
+    def receive(
+        self, tick: int, round_: int, sender: int, values: Sequence[float] | np.ndarray
+    ) -> list[Event]:
+        """A neighbour's vector of (`tick`, `round_`), as floats or a float32 array (the CDR
+        codec's, taken over as it is); the rounds it completes."""
         if tick + STALE_TICKS < self.last_tick:
             return []  # too old to matter
         problem = vector_problem(values, self.size)
         if problem is not None:  # leave the neighbour out rather than crash the robot
             return [Refused(tick, sender, problem, self._warn_refused())]
-        self._store(tick, round_, sender, torch.tensor(values, dtype=torch.float32))
+        if isinstance(values, np.ndarray) and values.dtype == np.float32:
+            vector = torch.from_numpy(values)
+        else:
+            vector = torch.tensor(values, dtype=torch.float32)
+        self._store(tick, round_, sender, vector)
         if self.pending is not None and tick == self.pending.tick:
             return self._advance()
         return []

@@ -6,6 +6,12 @@ Robot ids are agent slots of the simulated world: learners first, then the scrip
 `RobotReport` and `Landmark` are plain records; the learning core turns them into its
 `SwarmState` (`spsp_sim.reports.assemble_state`). A simulated world's state is read here by its
 tensor fields (`WorldState`), so this layer imports nothing of the learning core.
+
+The policy nodes' per-tick traffic goes through the CDR codec (`spsp_ros.cdr`), bytes in and
+out, never rclpy message objects: `read_states` and `read_vector` read what a `raw=True`
+subscription hands over, `vector_bytes` and `command_bytes` what `Publisher.publish` sends as
+it is. At 24 robots a process reads 23 vectors and one 24-robot states message per tick, which
+rclpy turned into some 200 Python objects.
 """
 
 from __future__ import annotations
@@ -13,11 +19,20 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
+import numpy as np
 from builtin_interfaces.msg import Time
 
-from spsp_msgs.msg import RobotState, RobotStateArray, StaticEntities, StaticEntity
+from spsp_msgs.msg import (
+    ForceCommand,
+    RobotState,
+    RobotStateArray,
+    SemanticVector,
+    StaticEntities,
+    StaticEntity,
+)
+from spsp_ros.cdr import Codec
 from spsp_ros.topics import ARENA_FRAME
 
 
@@ -91,6 +106,100 @@ def reports_from_message(msg: RobotStateArray) -> list[RobotReport]:
         RobotReport(r.id, r.role, r.alive, *_xy(r.position), *_xy(r.velocity), r.radius)
         for r in msg.states
     ]
+
+
+@dataclass(frozen=True)
+class States:
+    """A states message as the policy nodes read it (`read_states`)."""
+
+    tick: int
+    episode: int
+    terminal: bool
+    reports: list[RobotReport]
+
+
+class VectorIn(NamedTuple):
+    """A neighbour's semantic vector as the policy nodes read it (`read_vector`; a tuple: 23
+    a tick to make, where a frozen dataclass's constructor costs 5 us)."""
+
+    sender_id: int
+    tick: int
+    round: int
+    h_o: np.ndarray  # float32
+
+
+_STATES = Codec(RobotStateArray)
+_VECTOR = Codec(SemanticVector)
+_COMMAND = Codec(ForceCommand)
+
+
+def read_states(data: bytes) -> States:
+    """A serialized states message (`raw=True`); `cdr.CdrError` if it is not one."""
+    msg = _STATES.decode(data)
+    reports = [
+        RobotReport(
+            r["id"],
+            r["role"],
+            r["alive"],
+            r["position"]["x"],
+            r["position"]["y"],
+            r["velocity"]["x"],
+            r["velocity"]["y"],
+            r["radius"],
+        )
+        for r in msg["states"]
+    ]
+    return States(msg["tick"], msg["episode"], msg["terminal"], reports)
+
+
+def read_vector(data: bytes) -> VectorIn:
+    """A serialized SemanticVector (`raw=True`); `cdr.CdrError` if it is not one."""
+    msg = _VECTOR.decode(data)
+    return VectorIn(msg["sender_id"], msg["tick"], msg["round"], msg["h_o"])
+
+
+def _header(stamp: tuple[int, int]) -> dict:
+    return {"stamp": {"sec": stamp[0], "nanosec": stamp[1]}, "frame_id": ARENA_FRAME}
+
+
+def vector_bytes(
+    stamp: tuple[int, int],
+    sender_id: int,
+    role: int,
+    tick: int,
+    round_: int,
+    position: tuple[float, float],
+    h_o: np.ndarray,
+    factors: dict[str, np.ndarray],
+) -> bytes:
+    """A SemanticVector, serialized; `stamp` (sec, nanosec), `factors` by field name."""
+    return _VECTOR.encode(
+        {
+            "header": _header(stamp),
+            "sender_id": sender_id,
+            "role": role,
+            "tick": tick,
+            "round": round_,
+            "sender_position": {"x": position[0], "y": position[1]},
+            "h_o": h_o,
+            **factors,
+        }
+    )
+
+
+def command_bytes(
+    stamp: tuple[int, int], robot_id: int, tick: int, action: int, force: tuple[float, float]
+) -> bytes:
+    """A ForceCommand, serialized (`action` ForceCommand.ACTION_NONE: a ready report)."""
+    return _COMMAND.encode(
+        {
+            "header": _header(stamp),
+            "id": robot_id,
+            "tick": tick,
+            "action": action,
+            "force": {"x": force[0], "y": force[1]},
+        }
+    )
 
 
 def landmarks_from_message(msg: StaticEntities) -> list[Landmark]:

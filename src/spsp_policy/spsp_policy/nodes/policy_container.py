@@ -45,13 +45,15 @@ from spsp_policy.nodes.robot_node import (
     fixed,
     heard_both_ways,
     run_policy_process,
+    warn_malformed,
     warn_non_finite,
     watch_weights,
 )
 from spsp_policy.policy_io import load_policy
 from spsp_policy.readiness import live_learners
 from spsp_ros import qos, topics
-from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
+from spsp_ros.cdr import CdrError
+from spsp_ros.convert import Landmark, States, landmarks_from_message, read_states, read_vector
 from spsp_sim.reports import assemble_state
 
 
@@ -128,7 +130,7 @@ class PolicyContainer(Node):
         timeout = float(params.neighbour_timeout_s)
         self.entities_seen, self.entities_episode = False, 0
         self.landmarks: list[Landmark] = []
-        self.held_states: RobotStateArray | None = None
+        self.held_states: States | None = None
         self.outbox: list[tuple[int, Vector]] = []  # hosted robots' vectors not yet handed out
         self.cpu = CpuAccount()  # CPU by part, written at exit (benchmarks); its robots' too
         self.robots = {i: HostedRobot(self, i) for i in ids}
@@ -142,7 +144,10 @@ class PolicyContainer(Node):
         watch_weights(self, self.weights)
         if self.stats_path:
             self.account()
-        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        # the per-tick topics as bytes, read by the CDR codec (spsp_ros.convert)
+        self.create_subscription(
+            RobotStateArray, topics.STATES, self.on_states, qos.STATES, raw=True
+        )
         self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
         self.create_timer(min(0.02, timeout / 5), self.on_timer)
         self.get_logger().info(f"hosting robots {ids} in one process")
@@ -186,10 +191,18 @@ class PolicyContainer(Node):
         self.entities_episode, self.entities_seen = msg.episode, True
         held, self.held_states = self.held_states, None
         if held is not None:
-            self.on_states(held)
+            self.take_states(held)
 
-    def on_states(self, msg: RobotStateArray) -> None:
-        reports = reports_from_message(msg)
+    def on_states(self, data: bytes) -> None:
+        try:
+            states = read_states(data)
+        except CdrError as err:
+            warn_malformed(self, "states", err)
+            return
+        self.take_states(states)
+
+    def take_states(self, msg: States) -> None:
+        reports = msg.reports
         warn_non_finite(self, msg.tick, reports)
         learners = [r.robot_id for r in reports if r.role == self.batch_role]
         for rid in learners:
@@ -199,9 +212,10 @@ class PolicyContainer(Node):
                     topics.robot_topic(rid, topics.SEMANTIC),
                     self.on_remote_vector,
                     qos.SEMANTIC,
+                    raw=True,
                 )
         live = live_learners(reports, learners)
-        acting = [r for r in self.robots.values() if r.observe(msg, reports, live)]
+        acting = [r for r in self.robots.values() if r.observe(msg, live)]
         if not acting:
             return
         if msg.episode != self.entities_episode:
@@ -257,14 +271,19 @@ class PolicyContainer(Node):
             self.swapping = False
         self.get_logger().info(f"tick {tick}: robots {sorted(self.robots)} {swap.line}")
 
-    def on_remote_vector(self, msg: SemanticVector) -> None:
+    def on_remote_vector(self, data: bytes) -> None:
         """A vector of another process's robot: checked and converted once, for all."""
+        try:
+            msg = read_vector(data)
+        except CdrError as err:
+            warn_malformed(self, "semantic vector", err)
+            return
         if vector_problem(msg.h_o, self.net.config.hidden) is not None:
             for robot in self.robots.values():  # each refuses it, with its warning
                 events = robot.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o)
                 robot.dispatch(events)
             return
-        values = torch.tensor(msg.h_o, dtype=torch.float32)
+        values = torch.from_numpy(msg.h_o)
         for robot in self.robots.values():
             robot.exchange.take(msg.tick, msg.round, msg.sender_id, values)
         for robot in self.robots.values():

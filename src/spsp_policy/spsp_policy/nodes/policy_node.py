@@ -42,13 +42,21 @@ from spsp_policy.nodes.robot_node import (
     RobotNode,
     heard_both_ways,
     run_policy_process,
+    warn_malformed,
     warn_non_finite,
     watch_weights,
 )
 from spsp_policy.policy_io import load_policy
 from spsp_policy.readiness import live_learners
 from spsp_ros import qos, topics
-from spsp_ros.convert import Landmark, landmarks_from_message, reports_from_message
+from spsp_ros.cdr import CdrError
+from spsp_ros.convert import (
+    Landmark,
+    States,
+    landmarks_from_message,
+    read_states,
+    read_vector,
+)
 from spsp_sim.reports import assemble_state
 
 
@@ -61,13 +69,16 @@ class PolicyNode(RobotNode):
         super().__init__(namespace=None, overrides=[], deferred=False, cpu=CpuAccount())
         if self.stats_path:
             self.account(self.cpu)
-        self.create_subscription(RobotStateArray, topics.STATES, self.on_states, qos.STATES)
+        # the per-tick topics as bytes, read by the CDR codec (spsp_ros.convert)
+        self.create_subscription(
+            RobotStateArray, topics.STATES, self.on_states, qos.STATES, raw=True
+        )
         self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
         self.neighbour_subs: dict[int, object] = {}
         self.landmarks: list[Landmark] = []
         self.entities_seen = False
         self.entities_episode = 0
-        self.held_states: RobotStateArray | None = None  # states of an episode whose entities
+        self.held_states: States | None = None  # states of an episode whose entities
         # have not arrived yet (two topics: no ordering between them)
         # deadlines and the ready check only: vectors drive the rounds
         self.create_timer(min(0.02, self.timeout / 5), self.on_timer)
@@ -130,10 +141,15 @@ class PolicyNode(RobotNode):
         self.entities_seen = True
         held, self.held_states = self.held_states, None
         if held is not None:
-            self.on_states(held)
+            self.take_states(held)
 
-    def on_semantic(self, msg: SemanticVector) -> None:
-        self.dispatch(self.exchange.receive(msg.tick, msg.round, msg.sender_id, msg.h_o))
+    def on_semantic(self, data: bytes) -> None:
+        try:
+            v = read_vector(data)
+        except CdrError as err:
+            warn_malformed(self, "semantic vector", err)
+            return
+        self.dispatch(self.exchange.receive(v.tick, v.round, v.sender_id, v.h_o))
 
     def ensure_subscriptions(self, robot_ids: list[int]) -> None:
         for rid in robot_ids:
@@ -143,23 +159,32 @@ class PolicyNode(RobotNode):
                     topics.robot_topic(rid, topics.SEMANTIC),
                     self.on_semantic,
                     qos.SEMANTIC,
+                    raw=True,
                 )
 
-    def on_states(self, msg: RobotStateArray) -> None:
-        reports = reports_from_message(msg)
-        warn_non_finite(self, msg.tick, reports)
+    def on_states(self, data: bytes) -> None:
+        try:
+            states = read_states(data)
+        except CdrError as err:
+            warn_malformed(self, "states", err)
+            return
+        self.take_states(states)
+
+    def take_states(self, states: States) -> None:
+        reports = states.reports
+        warn_non_finite(self, states.tick, reports)
         learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
         self.ensure_subscriptions(learners)
-        if not self.observe(msg, reports, live_learners(reports, learners)):
+        if not self.observe(states, live_learners(reports, learners)):
             return
-        if msg.episode != self.entities_episode:
-            self.held_states = msg
+        if states.episode != self.entities_episode:
+            self.held_states = states
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
         swap = self.weights.take()
         if swap is not None:
-            self.swap_policy(msg.tick, swap)
-        self.dispatch(self.exchange.start(msg.tick, state, slot_ids, msg.episode))
+            self.swap_policy(states.tick, swap)
+        self.dispatch(self.exchange.start(states.tick, state, slot_ids, states.episode))
 
     def swap_policy(self, tick: int, swap: PolicySwap) -> None:
         """Run the new policy from `tick` on. A tick still in progress (real time: newer

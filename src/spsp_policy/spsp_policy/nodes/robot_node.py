@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
-from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector
+from spsp_msgs.msg import ForceCommand, SemanticVector
 from spsp_policy.deployment import RobotBrain
 from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
 from spsp_policy.live_weights import ROLE_NAMES, LiveWeights
@@ -29,6 +29,8 @@ from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.policy_io import PolicyFileError
 from spsp_policy.readiness import Duplicate, Readiness, Ready
 from spsp_ros import qos, topics
+from spsp_ros.cdr import CdrError
+from spsp_ros.convert import States, command_bytes, vector_bytes
 from spsp_ros.endpoints import participants
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
@@ -128,6 +130,15 @@ def heard_both_ways(node: Node, subs: list[Subscription], pub: Publisher) -> boo
     return needed <= listening and pub.get_subscription_count() >= len(needed)
 
 
+def warn_malformed(node: Node, what: str, err: CdrError) -> None:
+    """A message that is not what its type says (a raw publisher's bytes): dropped, said."""
+    node.get_logger().warning(f"malformed {what} ignored: {err}", throttle_duration_sec=2.0)
+
+
+def stamp_of(node: Node) -> tuple[int, int]:
+    return node.get_clock().now().seconds_nanoseconds()
+
+
 def warn_non_finite(node: Node, tick: int, reports: list) -> None:
     bad = [r.robot_id for r in reports if not r.finite]
     if bad:
@@ -207,15 +218,15 @@ class RobotNode(Node):
         return pending.tick if pending is not None else None
 
     # --- inputs --------------------------------------------------------------------------
-    def observe(self, msg: RobotStateArray, reports: list, live: list[int]) -> bool:
+    def observe(self, states: States, live: list[int]) -> bool:
         """Take in a states message (`live`: its live learners): who is in play,
         misconfigurations; whether this robot acts on it (in the swarm, a new tick, not an
         outcome)."""
-        if msg.tick > 0:
+        if states.tick > 0:
             self.cpu.mark()
-        if not self.readiness.observe(reports, live):
+        if not self.readiness.observe(states.reports, live):
             return False
-        return not msg.terminal and self.exchange.wants(msg.tick)  # an outcome asks nothing
+        return not states.terminal and self.exchange.wants(states.tick)  # an outcome: none
 
     def on_timer(self) -> None:
         if self.readiness.states_seen and self.entities_seen:
@@ -236,9 +247,8 @@ class RobotNode(Node):
         if isinstance(answer, Duplicate):
             self.get_logger().warning(answer.warning, throttle_duration_sec=10.0)
         elif isinstance(answer, Ready):
-            ready = ForceCommand(id=self.robot_id, tick=0, action=ForceCommand.ACTION_NONE)
-            ready.header.stamp = self.get_clock().now().to_msg()
-            self.command_pub.publish(ready)
+            none = ForceCommand.ACTION_NONE
+            self.command_pub.publish(command_bytes(stamp_of(self), self.robot_id, 0, none, (0, 0)))
 
     def dispatch(self, events: list[Event]) -> None:
         """Publish (or log) what the exchange answered, in its order."""
@@ -261,29 +271,31 @@ class RobotNode(Node):
                 )
 
     def publish_vector(self, vector: Vector) -> None:
-        msg = SemanticVector()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = topics.ARENA_FRAME
-        msg.sender_id, msg.role = self.robot_id, self.brain.learner_role
-        msg.tick, msg.round = vector.tick, vector.round
-        msg.sender_position.x, msg.sender_position.y = vector.position
-        msg.h_o = vector.values.tolist()
-        for field, key in FACTOR_FIELDS.items():
-            if key in vector.factors:
-                setattr(msg, field, vector.factors[key].tolist())
-        self.semantic_pub.publish(msg)
+        """The vector as a SemanticVector's bytes (`spsp_ros.convert`: no message object)."""
+        factors = {
+            field: vector.factors[key].numpy()
+            for field, key in FACTOR_FIELDS.items()
+            if key in vector.factors
+        }
+        data = vector_bytes(
+            stamp_of(self),
+            self.robot_id,
+            self.brain.learner_role,
+            vector.tick,
+            vector.round,
+            vector.position,
+            vector.values.numpy(),
+            factors,
+        )
+        self.semantic_pub.publish(data)
 
     def publish_command(self, tick: int, action: int) -> None:
-        msg = ForceCommand()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = topics.ARENA_FRAME
-        msg.id, msg.tick = self.robot_id, tick
+        force = (0.0, 0.0)
         if action >= 0:
             dx, dy = C.ACTION_DIRECTIONS[action]
             accel = self.accel()
-            msg.force.x, msg.force.y = dx * accel * C.MASS, dy * accel * C.MASS
-        msg.action = action
-        self.command_pub.publish(msg)
+            force = (dx * accel * C.MASS, dy * accel * C.MASS)
+        self.command_pub.publish(command_bytes(stamp_of(self), self.robot_id, tick, action, force))
 
     def accel(self) -> float:
         return C.WOLF.accel if self.brain.learner_role == C.ROLE_WOLF else C.FOOD_SHEEP.accel
