@@ -166,3 +166,41 @@ def test_a_refused_file_forgets_the_one_checked_before_it(tmp_path: Path) -> Non
     assert weights.check(good) is None
     refused(weights, str(tmp_path / "missing.safetensors"))
     assert weights.accept([good]) is None and weights.take() is None
+
+
+# --- readied before its first tick ----------------------------------------------------------
+
+
+def test_a_checked_file_is_readied_once_and_one_that_cannot_run_here_is_refused(
+    tmp_path: Path,
+) -> None:
+    """`prepare` (a policy node: the new encoder's trace for the last states) runs inside the
+    check, not in the first tick; what fails there refuses the file, the old one running on."""
+    old, new = policy(tmp_path, "old"), policy(tmp_path, "new")
+    readied = []
+    net, record = load_policy(old)
+    weights = LiveWeights(old, net, record, "", Ticks(), readied.append)
+    assert weights.check(new) is None
+    assert [n.config.method for n in readied] == ["spsp"] and readied[0] is weights.checked.net
+
+    def cannot(net) -> None:
+        raise ValueError("observations with 24 slots for a network with neighbours_k = 8")
+
+    weights = LiveWeights(old, net, record, "", Ticks(), cannot)
+    refusal = weights.check(new)
+    assert isinstance(refusal, Refusal) and "neighbours_k = 8" in refusal.reason
+    assert weights.checked is None and weights.take() is None
+
+
+def test_prepare_traces_the_encoder_for_the_states_layout() -> None:
+    from spsp_policy.deployment import RobotBrain
+    from spsp_sim.tasks import make_task
+
+    torch.manual_seed(0)
+    net = build_network(NetworkConfig(method="spsp", hidden=HIDDEN))
+    state = make_task("food", 5).sample(1, torch.Generator().manual_seed(0))
+    brain = RobotBrain(net, 2, C.ROLE_SHEEP)
+    assert brain.encoder.traced_layouts == 0
+    brain.prepare(state, list(range(state.pos.shape[1])))
+    assert brain.encoder.traced_layouts == 1
+    assert brain.memory.commands == []  # nothing else changed

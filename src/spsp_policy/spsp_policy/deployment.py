@@ -160,6 +160,14 @@ class RobotBrain:
         )
         return perception_of(obs, state, slot_ids, self.robot_id)
 
+    def prepare(self, state: SwarmState, slot_ids: list[int]) -> None:
+        """Make what the encoder needs for observations like this state's (its trace for their
+        layout, `spsp_policy.inference`), so that the first tick of a swarm, or of a new
+        policy, does not pay for it; nothing else changes."""
+        perception = self.perceive(state, slot_ids)
+        if perception is not None:
+            self.encode(perception)
+
     @torch.no_grad()
     def encode(self, perception: Perception) -> dict[str, Tensor]:
         """This robot's message (and, for SPSP, its semantic factors) from its own observation."""

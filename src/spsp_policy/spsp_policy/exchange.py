@@ -250,7 +250,7 @@ class Exchange:
             vector = torch.tensor(values, dtype=torch.float32)
         self._store(tick, round_, sender, vector)
         if self.pending is not None and tick == self.pending.tick:
-            return self._advance()
+            return self.poll()  # counts first: most vectors of a round complete nothing
         return []
 
     def take(self, tick: int, round_: int, sender: int, vector: Tensor) -> None:

@@ -68,10 +68,13 @@ class LiveWeights:
         record: dict,
         role: str,
         in_progress: Callable[[], int | None],
+        prepare: Callable[[SwarmPolicy], None] = lambda net: None,
     ) -> None:
         """`path`, `net`, `record`: the policy loaded at start; `role`: the `role` parameter;
-        `in_progress()`: the tick whose rounds the node is in, if any (for the log)."""
-        self.role, self.in_progress = role, in_progress
+        `in_progress()`: the tick whose rounds the node is in, if any (for the log);
+        `prepare(net)`: readies a new file's network once it passed the checks (its first tick
+        then costs what any tick does)."""
+        self.role, self.in_progress, self.prepare = role, in_progress, prepare
         self.path, self.net, self.task = path, net, task_of(record)
         self.learner_role = learner_role(record, role)
         self.checked: PolicySwap | None = None  # passed the checks, not yet set by rclpy
@@ -96,10 +99,13 @@ class LiveWeights:
     def check(self, value: object) -> Refusal | None:
         """A new value of `weights` (the parameter's validation): its file is loaded and
         checked now, and held for `accept`; None if it passed, else why not. The call blocks
-        the caller while the file loads (10-20 ms for the shipped files)."""
+        the caller while the file loads (10-20 ms for the shipped files) and `prepare` runs
+        (a policy node traces the encoder: 0.1-0.3 s)."""
         self.checked = None
         try:
-            self.checked = self.load(str(value))
+            swap = self.load(str(value))
+            self.prepare(swap.net)
+            self.checked = swap
         except Exception as err:  # a robot refuses a file it cannot run, whatever the cause
             if isinstance(err, PolicyFileError):
                 reason = str(err)

@@ -36,6 +36,7 @@ from __future__ import annotations
 from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import RobotBrain, warm_up
 from spsp_policy.live_weights import LiveWeights, PolicySwap, learner_role
+from spsp_policy.networks import SwarmPolicy
 from spsp_policy.nodes.cpu_account import CpuAccount
 from spsp_policy.nodes.robot_node import (
     PolicyParameters,
@@ -96,7 +97,10 @@ class PolicyNode(RobotNode):
             float(params.interaction_radius),
         )
         role = params.role
-        self.weights = LiveWeights(params.weights, net, record, role, self.tick_in_progress)
+        self.layout: tuple[object, list[int]] | None = None  # the last states (SwarmState, ids)
+        self.weights = LiveWeights(
+            params.weights, net, record, role, self.tick_in_progress, self.prepare
+        )
         watch_weights(self, self.weights)
         self.warm_up_s = warm_up(
             net,
@@ -106,6 +110,18 @@ class PolicyNode(RobotNode):
             brain.interaction_radius,
         )
         return brain
+
+    def prepare(self, net: SwarmPolicy) -> None:
+        """Ready a new policy file's network for the last states seen (`LiveWeights`)."""
+        if self.layout is not None:
+            brain = self.brain
+            RobotBrain(
+                net,
+                self.robot_id,
+                brain.learner_role,
+                brain.observation_radius,
+                brain.interaction_radius,
+            ).prepare(*self.layout)
 
     def account(self, cpu: CpuAccount) -> None:
         """Count the CPU time of this node's callbacks and of the parts inside them."""
@@ -175,12 +191,18 @@ class PolicyNode(RobotNode):
         warn_non_finite(self, states.tick, reports)
         learners = [r.robot_id for r in reports if r.role == self.brain.learner_role]
         self.ensure_subscriptions(learners)
-        if not self.observe(states, live_learners(reports, learners)):
+        acts = self.observe(states, live_learners(reports, learners))
+        joining = not acts and not self.readiness.ready_sent  # not in the swarm yet
+        if not acts and not joining:
             return
         if states.episode != self.entities_episode:
-            self.held_states = states
+            self.held_states = states  # taken again once the entities come
             return
         state, slot_ids = assemble_state(reports, self.landmarks, self.brain.learner_role)
+        self.layout = (state, slot_ids)
+        if joining:  # what its first tick's encoder needs (the trace), made before it is ready
+            self.brain.prepare(state, slot_ids)
+            return
         swap = self.weights.take()
         if swap is not None:
             self.swap_policy(states.tick, swap)
