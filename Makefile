@@ -40,8 +40,9 @@ demo: setup
 
 ## bench: every benchmark, figures printed as markdown tables (installs the bench extras); each
 ## rewrites its own section of docs/benchmarks.md (table, command, date, machine);
-## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency)
-BENCH ?= sim_throughput ppo_throughput swarm_latency
+## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency, cdr_codec,
+## policy_memory)
+BENCH ?= sim_throughput ppo_throughput swarm_latency cdr_codec policy_memory
 BENCH_PAGE ?= docs/benchmarks.md
 bench:
 	@tools/bootstrap.sh bench

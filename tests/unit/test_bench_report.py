@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = ("sim_throughput", "ppo_throughput", "swarm_latency")
+SCRIPTS = ("sim_throughput", "ppo_throughput", "swarm_latency", "cdr_codec", "policy_memory")
 
 
 def _load_report():

@@ -32,6 +32,7 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 KINDS = ("events", "single")
 
@@ -103,10 +104,21 @@ def exit_after(seconds: float, status: int = 0) -> Callable[[], None]:
     return lambda: delete(timer)
 
 
+SLICE_S = 0.05  # the longest `spin_until` runs callbacks before it looks at its conditions
+
+
 def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> None:
-    """Run callbacks until `done()`, Ctrl-C / SIGTERM or shutdown, in short slices."""
+    """Run callbacks until `done()`, Ctrl-C / SIGTERM or shutdown, in slices of SLICE_S.
+
+    The events executor runs a slice in C++ (`spin_until_future_complete` of a future that
+    never completes): its `spin_once` returns to Python after every callback, which cost a
+    policy node of a 24-robot swarm the Python loop's overhead 25 times a tick."""
+    never = Future()
     while rclpy.ok() and not done() and not _STOP.is_set():
-        executor.spin_once(timeout_sec=0.05)
+        if isinstance(executor, Executor):  # the classic one (SPSP_EXECUTOR=single)
+            executor.spin_once(timeout_sec=SLICE_S)
+        else:
+            executor.spin_until_future_complete(never, timeout_sec=SLICE_S)
 
 
 @contextmanager
