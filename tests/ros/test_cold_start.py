@@ -43,7 +43,10 @@ def test_the_demo_on_an_empty_cache_solves_every_episode(
     )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-6000:]
-    assert list(cache.glob("spsp_fused_*.so")), f"the nodes built no kernels in {cache}"
+    # cold indeed: the sim built its assignment solver into the empty cache; the policy nodes
+    # (a batch of one: traced plain ops, spsp_policy.inference) need no kernels
+    assert list(cache.glob("spsp_assignment_*.so")), f"nothing was built in {cache}"
+    assert not list(cache.glob("spsp_fused_*.so")), "a policy node built the fused kernels"
     assert "treated as gone" not in out, out[-6000:]
     solved = re.findall(r"^episode (\d+): S=(\d)", done.stdout, flags=re.MULTILINE)
     assert solved == [(str(k), "1") for k in range(1, EPISODES + 1)], out[-6000:]

@@ -27,6 +27,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.serialization import serialize_message
 from sim_landmarks import world_landmarks
 from test_swarm import ROBOTS, Swarm
 
@@ -286,9 +287,10 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
 def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
     ros_env, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A policy node in this process, fed its messages one by one, is given the new file in the
-    middle of tick 1's rounds: the call succeeds, tick 1's remaining rounds and its command are
-    the old network's (vector for vector), and tick 2 is the new network's from its round 0."""
+    """A policy node in this process, fed its messages one by one (as the bytes its raw
+    subscriptions take), is given the new file in the middle of tick 1's rounds: the call
+    succeeds, tick 1's remaining rounds and its command are the old network's (vector for
+    vector), and tick 2 is the new network's from its round 0."""
     from spsp_policy.nodes.policy_node import PolicyNode
     from spsp_ros.convert import entities_message, landmarks_from_message
 
@@ -328,13 +330,14 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
 
         def neighbours_send(tick: int, round_: int, vectors: dict) -> None:
             for j in (0, 2):
-                node.on_semantic(
-                    SemanticVector(tick=tick, round=round_, sender_id=j, h_o=vectors[j].tolist())
+                vector = SemanticVector(
+                    tick=tick, round=round_, sender_id=j, h_o=vectors[j].tolist()
                 )
+                node.on_semantic(serialize_message(vector))
 
         old, old_action = tick_of(1, OLD)
         new, _ = tick_of(1, NEW)
-        node.on_states(states_message(world.state, 1, Time()))
+        node.on_states(serialize_message(states_message(world.state, 1, Time())))
         neighbours_send(1, 0, old[0])  # round 0 done: robot 1 waits for round 1's vectors
         assert node.exchange.waiting_for() == [0, 2]
         (result,) = node.set_parameters([Parameter("weights", value=str(NEW))])
@@ -348,7 +351,7 @@ def test_a_swap_set_in_the_middle_of_a_tick_waits_for_the_next(
         assert commands == [(1, old_action)]
         world.step(torch.tensor([0, old_action, 0]))
         published.clear()
-        node.on_states(states_message(world.state, 2, Time()))
+        node.on_states(serialize_message(states_message(world.state, 2, Time())))
         swapped, _ = tick_of(2, NEW)
         assert published and torch.equal(published[0][2], swapped[0][1])
     finally:

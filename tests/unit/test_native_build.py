@@ -63,10 +63,12 @@ def test_a_failing_compiler_leaves_no_library_file(tmp_path: Path) -> None:
 def test_a_policy_warm_up_builds_the_kernels_before_the_first_tick(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path, name: str
 ) -> None:
-    """A policy node's warm-up (run before it reports ready) is what builds the fused kernels
-    on an empty cache, so that its first tick does not."""
+    """A policy process's warm-up (run before it reports ready) makes what its ticks need, so
+    that its first tick does not: a policy node's encoder trace (it needs no kernels: a robot's
+    computer needs no C compiler), a container's fused kernels, built into an empty cache."""
     from spsp_policy import fused
     from spsp_policy.deployment import warm_up
+    from spsp_policy.inference import traced_encoder
     from spsp_policy.policy_io import load_policy
     from spsp_sim import constants as C
 
@@ -75,7 +77,12 @@ def test_a_policy_warm_up_builds_the_kernels_before_the_first_tick(
     monkeypatch.setenv("SPSP_CACHE_DIR", str(tmp_path))
     fused.library.cache_clear()
     try:
+        # a policy_node: its batch-one encoder is a trace of plain ops, made now; no kernels
         assert warm_up(net, record["task"], role) > 0
+        assert traced_encoder(net).traced_layouts == 1
+        assert not list(tmp_path.glob("spsp_fused_*.so"))
+        # a policy_container: its batched passes run the kernels, built now into the cache
+        assert warm_up(net, record["task"], role, batched=True) > 0
         assert fused.library.cache_info().currsize == 1  # the kernels were asked for
         assert list(tmp_path.glob("spsp_fused_*.so"))  # and built into the empty cache
     finally:

@@ -289,13 +289,17 @@ def warm_up(
     learner_role: int,
     observation_radius: float = C.OBSERVATION_RADIUS,
     interaction_radius: float = C.INTERACTION_RADIUS,
+    batched: bool = False,
 ) -> float:
     """Seconds one tick of the whole swarm took (observations, encode, every interaction
-    round, the heads) on a start layout of `task` (a policy record's `task`: name and sizes).
+    round, the heads) on a start layout of `task` (a policy record's `task`: name and sizes),
+    computed as a policy node does (each robot its own `RobotBrain`) or, `batched`, as a
+    policy_container does (`BatchedBrains`).
 
-    A policy node runs it before it reports ready: what loads on first use (the native
-    kernels, torch's first-call set-up) is paid here, not inside the first tick, where it once
-    took longer than the sim's command timeout.
+    A policy process runs it before it reports ready: what loads on first use is paid here,
+    not inside the first tick, where it once took longer than the sim's command timeout: a
+    node's encoder trace (`spsp_policy.inference`), a container's fused kernels (built on
+    first use into an empty cache).
     """
     started = time.monotonic()
     sizes = {k: task[k] for k in ("n_sheep", "n_obstacles") if k in task}
@@ -303,10 +307,19 @@ def warm_up(
     state = layout.sample(1, torch.Generator().manual_seed(0))
     slot_ids = list(range(state.pos.shape[1]))
     learners = [i for i in slot_ids[: state.num_learners] if int(state.role[0, i]) == learner_role]
-    brains = {
-        i: RobotBrain(net, i, learner_role, observation_radius, interaction_radius)
-        for i in learners
-    }
-    if brains:
+    if learners and batched:
+        batch = BatchedBrains(net, learners, learner_role, observation_radius, interaction_radius)
+        live = {i: p for i, p in batch.perceive(state, slot_ids).items() if p is not None}
+        vectors = {i: e["message"] for i, e in batch.encode(live).items()}
+        for round_ in range(net.interaction_rounds):
+            rows = [(vectors[i], [vectors[j] for j in p.neighbours]) for i, p in live.items()]
+            last = round_ + 1 == net.interaction_rounds
+            done = batch.interact(round_, rows, [last] * len(rows))
+            vectors = {i: h for i, (h, _) in zip(live, done, strict=True)}
+    elif learners:
+        brains = {
+            i: RobotBrain(net, i, learner_role, observation_radius, interaction_radius)
+            for i in learners
+        }
         swarm_rollout_actions(brains, state, slot_ids)
     return time.monotonic() - started

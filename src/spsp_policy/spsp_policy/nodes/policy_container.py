@@ -123,7 +123,7 @@ class PolicyContainer(Node):
         self.batch = BatchedBrains(self.net, ids, learner_role(record, params.role), d_o, d_i)
         # the first tick's cost paid now, before any hosted robot reports ready
         role = self.batch.brains[ids[0]].learner_role
-        warm_s = warm_up(self.net, record.get("task", {}), role, d_o, d_i)
+        warm_s = warm_up(self.net, record.get("task", {}), role, d_o, d_i, batched=True)
         self.get_logger().info(f"robots {ids}: warm-up tick {warm_s:.2f} s")
         self.parameters = [Parameter(n, value=getattr(params, n)) for n in POLICY_PARAMETERS]
         self.swapping = False  # setting the hosted robots' `weights` after a swap
