@@ -1,5 +1,7 @@
 """spsp_ros.cdr against rclpy's own serialization (no DDS): every field both ways, alignment after
-strings of every length, big-endian input, and a CdrError naming the field for malformed bytes."""
+strings of every length, big-endian input, and a CdrError naming the field for malformed bytes.
+
+Over 400 lines: one file per module under test, and the codec's cases are many small ones."""
 
 from __future__ import annotations
 

@@ -28,6 +28,9 @@ offset; nothing is allocated from a length the buffer cannot hold. Types the cod
 (wide strings, char, long double) are refused when the codec is built, naming the field.
 
     python -m spsp_ros.cdr spsp_msgs/msg/SemanticVector   # print the code generated for a type
+
+Over 400 lines: the type model, the layout of aligned runs and the two code writers (decode,
+encode) share every detail of the wire format and read best side by side.
 """
 
 from __future__ import annotations
