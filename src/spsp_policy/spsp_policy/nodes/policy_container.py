@@ -44,15 +44,14 @@ from spsp_policy.nodes.robot_node import (
     declare_policy_parameters,
     fixed,
     heard_both_ways,
+    read_or_warn,
     run_policy_process,
-    warn_malformed,
     warn_non_finite,
     watch_weights,
 )
 from spsp_policy.policy_io import load_policy
 from spsp_policy.readiness import live_learners
 from spsp_ros import qos, topics
-from spsp_ros.cdr import CdrError
 from spsp_ros.convert import Landmark, States, landmarks_from_message, read_states, read_vector
 from spsp_sim.reports import assemble_state
 
@@ -194,12 +193,9 @@ class PolicyContainer(Node):
             self.take_states(held)
 
     def on_states(self, data: bytes) -> None:
-        try:
-            states = read_states(data)
-        except CdrError as err:
-            warn_malformed(self, "states", err)
-            return
-        self.take_states(states)
+        states = read_or_warn(self, read_states, data, "states")
+        if states is not None:
+            self.take_states(states)
 
     def take_states(self, msg: States) -> None:
         reports = msg.reports
@@ -273,10 +269,8 @@ class PolicyContainer(Node):
 
     def on_remote_vector(self, data: bytes) -> None:
         """A vector of another process's robot: checked and converted once, for all."""
-        try:
-            msg = read_vector(data)
-        except CdrError as err:
-            warn_malformed(self, "semantic vector", err)
+        msg = read_or_warn(self, read_vector, data, "semantic vector")
+        if msg is None:
             return
         if vector_problem(msg.h_o, self.net.config.hidden) is not None:
             for robot in self.robots.values():  # each refuses it, with its warning

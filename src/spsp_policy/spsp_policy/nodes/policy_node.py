@@ -42,15 +42,14 @@ from spsp_policy.nodes.robot_node import (
     PolicyParameters,
     RobotNode,
     heard_both_ways,
+    read_or_warn,
     run_policy_process,
-    warn_malformed,
     warn_non_finite,
     watch_weights,
 )
 from spsp_policy.policy_io import load_policy
 from spsp_policy.readiness import live_learners
 from spsp_ros import qos, topics
-from spsp_ros.cdr import CdrError
 from spsp_ros.convert import (
     Landmark,
     States,
@@ -160,12 +159,9 @@ class PolicyNode(RobotNode):
             self.take_states(held)
 
     def on_semantic(self, data: bytes) -> None:
-        try:
-            v = read_vector(data)
-        except CdrError as err:
-            warn_malformed(self, "semantic vector", err)
-            return
-        self.dispatch(self.exchange.receive(v.tick, v.round, v.sender_id, v.h_o))
+        v = read_or_warn(self, read_vector, data, "semantic vector")
+        if v is not None:
+            self.dispatch(self.exchange.receive(v.tick, v.round, v.sender_id, v.h_o))
 
     def ensure_subscriptions(self, robot_ids: list[int]) -> None:
         for rid in robot_ids:
@@ -179,12 +175,9 @@ class PolicyNode(RobotNode):
                 )
 
     def on_states(self, data: bytes) -> None:
-        try:
-            states = read_states(data)
-        except CdrError as err:
-            warn_malformed(self, "states", err)
-            return
-        self.take_states(states)
+        states = read_or_warn(self, read_states, data, "states")
+        if states is not None:
+            self.take_states(states)
 
     def take_states(self, states: States) -> None:
         reports = states.reports

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import torch
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -35,6 +36,7 @@ from spsp_ros.endpoints import participants
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 
+T = TypeVar("T")
 # SemanticVector field <- the encoder's output of that name (round 0 only)
 FACTOR_FIELDS = {
     "z_disentangled": "z_disentangled",
@@ -130,9 +132,14 @@ def heard_both_ways(node: Node, subs: list[Subscription], pub: Publisher) -> boo
     return needed <= listening and pub.get_subscription_count() >= len(needed)
 
 
-def warn_malformed(node: Node, what: str, err: CdrError) -> None:
-    """A message that is not what its type says (a raw publisher's bytes): dropped, said."""
-    node.get_logger().warning(f"malformed {what} ignored: {err}", throttle_duration_sec=2.0)
+def read_or_warn(node: Node, read: Callable[[bytes], T], data: bytes, what: str) -> T | None:
+    """`read(data)` of a raw subscription's bytes; None, with a throttled warning, for bytes
+    that are not what the topic's type says (a raw publisher's garbage): dropped, said."""
+    try:
+        return read(data)
+    except CdrError as err:
+        node.get_logger().warning(f"malformed {what} ignored: {err}", throttle_duration_sec=2.0)
+        return None
 
 
 def stamp_of(node: Node) -> tuple[int, int]:
