@@ -261,6 +261,11 @@ def latency_ablations() -> list[Run]:
 # as n grows.
 RT = "spsp-rt"
 RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
+# a stage that goes on from its predecessor's better snapshot, not its last (greedy, n = 18,
+# 300 episodes of an unseen seed, without / with a one-tick delay): spsp-rt-food-18 u150
+# 38.7 +- 5.5 / 26.7 +- 5.0, u300 23.0 +- 4.7 / 15.0 +- 4.0 (its start, spsp-rt-food-12's
+# u300, 30.7 +- 5.2 at n = 18)
+RT_START = {24: 150}
 
 
 def rt_curriculum() -> list[Run]:
@@ -285,8 +290,16 @@ def rt_curriculum() -> list[Run]:
     ]
     before = runs[-1].name
     for n, updates in list(RT_UPDATES.items())[1:]:
+        start = str(runs[-1].snapshot(RT_START[n])) if n in RT_START else None
         runs.append(
-            Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, after=before, ship_as=SAME)
+            Run(
+                f"{RT}-food-{n}",
+                (*food(RT, n), *LATENCY_1),
+                updates,
+                after=before,
+                init=start,
+                ship_as=SAME,
+            )
         )
         before = runs[-1].name
     return runs
