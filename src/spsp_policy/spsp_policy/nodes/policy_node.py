@@ -113,14 +113,14 @@ class PolicyNode(RobotNode):
     def prepare(self, net: SwarmPolicy) -> None:
         """Ready a new policy file's network for the last states seen (`LiveWeights`)."""
         if self.layout is not None:
-            brain = self.brain
-            RobotBrain(
-                net,
-                self.robot_id,
-                brain.learner_role,
-                brain.observation_radius,
-                brain.interaction_radius,
-            ).prepare(*self.layout)
+            self.brain_for(net).prepare(*self.layout)
+
+    def brain_for(self, net: SwarmPolicy) -> RobotBrain:
+        """A brain for `net` with the running one's robot, role and radii (a new policy's)."""
+        old = self.brain
+        return RobotBrain(
+            net, self.robot_id, old.learner_role, old.observation_radius, old.interaction_radius
+        )
 
     def account(self, cpu: CpuAccount) -> None:
         """Count the CPU time of this node's callbacks and of the parts inside them."""
@@ -205,16 +205,7 @@ class PolicyNode(RobotNode):
         """Run the new policy from `tick` on. A tick still in progress (real time: newer
         states came first) ends first, with the old network, as it would have anyway."""
         self.dispatch(self.exchange.finish())
-        old = self.brain
-        self.use(
-            RobotBrain(
-                swap.net,
-                self.robot_id,
-                old.learner_role,
-                old.observation_radius,
-                old.interaction_radius,
-            )
-        )
+        self.use(self.brain_for(swap.net))
         if self.stats_path:
             self.account_brain(self.cpu)
         self.get_logger().info(f"tick {tick}: {swap.line}")
