@@ -3,7 +3,10 @@ arrival time, until SIGINT. `netlab.runs.progress` reads it back.
 
     python tools/netlab/netlab/recorder.py PATH ROBOTS
 
-It prints {"ready": true} once subscribed.
+It prints {"ready": true} once subscribed, then {"matched": true} once it has discovered every
+robot's command publisher: over lossy links discovery can lag seconds behind the sim's (a lost
+discovery sample waits for the built-in writers' slower repair), and a command the recorder
+has not matched yet would read as a robot's silence.
 """
 
 from __future__ import annotations
@@ -39,15 +42,19 @@ def record(path: Path, robots: int) -> None:
             write({"robot": msg.id, "tick": msg.tick})
 
         node.create_subscription(RobotStateArray, topics.STATES, on_states, qos.STATES)
-        for i in range(robots):
-            topic = topics.robot_topic(i, topics.COMMAND)
+        commands = [topics.robot_topic(i, topics.COMMAND) for i in range(robots)]
+        for topic in commands:
             node.create_subscription(ForceCommand, topic, on_command, qos.COMMAND)
         print(json.dumps({"ready": True}), flush=True)
+        matched = False
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
             # rclpy.spin waits without a timeout and can lose a SIGINT that comes as its wait
             # begins (tests/ros/spin.py): short waits let the KeyboardInterrupt out
             while rclpy.ok(context=node.context):
                 rclpy.spin_once(node, timeout_sec=0.1)
+                if not matched and all(node.count_publishers(t) for t in commands):
+                    matched = True
+                    print(json.dumps({"matched": True}), flush=True)
     rclpy.try_shutdown()
 
 
