@@ -252,6 +252,7 @@ def latency_ablations() -> list[Run]:
             init=init,
         ),
         *rt_curriculum(),
+        *rt_step_size(),
     ]
 
 
@@ -303,6 +304,21 @@ def rt_curriculum() -> list[Run]:
         )
         before = runs[-1].name
     return runs
+
+
+def rt_step_size() -> list[Run]:
+    """Is the n = 24 stage's decline a step size too big for 24 robots' samples? Its training
+    success fell from 10% to 0-4% over its first 25 updates, as spsp-rt-food-18 lost from u150
+    to u300; the same start at a third of the learning rate, one variable changed."""
+    stage = next(r for r in rt_curriculum() if r.name == f"{RT}-food-24")
+    return [
+        Run(
+            f"lr1e-4-{RT}-food-24",
+            (*stage.flags, "--learning-rate", "1e-4"),
+            150,
+            init=stage.init,
+        )
+    ]
 
 
 # The ablations' better variant ships under its own name (RESULTS.md, Ablations), so it gets
