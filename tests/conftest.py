@@ -21,6 +21,7 @@ from pathlib import Path
 import durations
 import pytest
 from process_leaks import processes_with
+from ros2lite import daemon as ros2_daemon
 
 TESTS = Path(__file__).resolve().parent
 
@@ -119,6 +120,8 @@ def ros_env(ros_domain_id: int, tmp_path: Path) -> Iterator[dict[str, str]]:
     env["PYTHONFAULTHANDLER"] = "1"  # a hung child killed by SIGABRT prints its threads' stacks
     env.pop("ROS_LOCALHOST_ONLY", None)
     yield env
+    # a graph verb started the domain's ros2 daemon (as ros2cli's do): it goes with the test
+    ros2_daemon.shutdown(env)
     entry = f"ROS_LOG_DIR={env['ROS_LOG_DIR']}"
     deadline = time.monotonic() + 10.0  # a child that was just stopped may still be exiting
     while (leaked := processes_with(entry)) and time.monotonic() < deadline:

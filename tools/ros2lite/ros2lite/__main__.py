@@ -23,7 +23,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ros2",
         description="ros2 is an extensible command-line tool for ROS 2 (ros2lite "
-        f"{__version__}: run, topic, node, param, interface, bag).",
+        f"{__version__}: daemon, run, topic, node, param, interface, bag).",
     )
     commands = parser.add_subparsers(title="Commands", dest="command", metavar="")
     commands.required = True
@@ -32,8 +32,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
         run.add_parser(commands)
         return parser
-    from . import bag, interface, node, param, run, topic
+    from . import bag, daemon, interface, node, param, run, topic
 
+    daemon.add_parser(commands)
     run.add_parser(commands)
     topic.add_parser(commands)
     bag.add_parser(commands)

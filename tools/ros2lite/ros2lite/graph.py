@@ -14,6 +14,7 @@ as soon as it is there.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import time
@@ -37,6 +38,8 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.validate_full_topic_name import validate_full_topic_name
+
+from . import daemon
 
 # ros2cli's DirectNode spins 0.5 s; discovery takes 0.2-1.2 s on a loaded 2-core machine here.
 DEFAULT_SPIN_TIME = 1.0
@@ -62,11 +65,83 @@ def add_direct_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_strategy_arguments(parser: argparse.ArgumentParser) -> None:
-    """ros2cli's NodeStrategy options: DirectNode's and --no-daemon (ros2lite never has one)."""
+    """ros2cli's NodeStrategy options: DirectNode's and --no-daemon."""
     add_direct_arguments(parser)
     parser.add_argument(
         "--no-daemon", action="store_true", help="Do not spawn nor use an already running daemon"
     )
+
+
+class Direct:
+    """A verb's own node as the graph it asks: discovery starts when it is made."""
+
+    daemon = None
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.discovery_started = time.monotonic()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.node, name)
+
+    def spin(self, timeout: float) -> None:
+        rclpy.spin_once(self.node, timeout_sec=timeout)
+
+    def ok(self) -> bool:
+        return rclpy.ok()
+
+    def last_change(self) -> float:
+        return self.discovery_started
+
+
+class FromDaemon:
+    """The daemon's graph (`ros2lite.daemon`), asked like a node: it has been discovering since
+    the daemon started, and knows when its graph last changed."""
+
+    node = None
+
+    def __init__(self, client: daemon.DaemonClient) -> None:
+        self.daemon = client
+        self.discovery_started = float(client.status()["started"])
+
+    def __getattr__(self, name: str) -> Any:
+        if name not in daemon.GRAPH_METHODS and name not in daemon.ACTION_METHODS:
+            raise AttributeError(name)
+        return lambda *args: self.daemon.request(name, *args)
+
+    def spin(self, timeout: float) -> None:
+        time.sleep(timeout)
+
+    def ok(self) -> bool:
+        return True
+
+    def last_change(self) -> float:
+        return float(self.daemon.status()["changed"])
+
+
+GraphSource = Direct | FromDaemon
+
+
+@contextmanager
+def graph_node(args: argparse.Namespace) -> Iterator[GraphSource]:
+    """ros2cli's NodeStrategy: the running daemon's graph unless `--no-daemon`; else the verb's
+    own node, and a daemon spawned for the next verb."""
+    if not getattr(args, "no_daemon", False):
+        client = daemon.connect()
+        if client is not None:
+            try:
+                yield FromDaemon(client)
+            finally:
+                client.close()
+            return
+        with contextlib.suppress(OSError, RuntimeError):  # no daemon: this verb still runs
+            daemon.spawn()
+    with cli_node(use_sim_time=getattr(args, "use_sim_time", False)) as node:
+        yield Direct(node)
+
+
+def source_of(node: Node | GraphSource) -> GraphSource:
+    return node if isinstance(node, Direct | FromDaemon) else Direct(node)
 
 
 @contextmanager
@@ -104,7 +179,7 @@ def whole_graph(node: Node) -> Callable[[], tuple]:
 
 
 def settled(
-    node: Node,
+    node: Node | GraphSource,
     snapshot: Callable[[], T],
     spin_time: float,
     ready: Callable[[T], bool] | None = None,
@@ -117,19 +192,21 @@ def settled(
     with the snapshot unchanged, for `ready_quiet_s` (TARGET_SETTLE_S: the endpoints of a node
     come with it; 0: at once).
     """
+    g = source_of(node)
     start = time.monotonic()
+    origin = min(start, g.discovery_started)  # the daemon's discovery began before this verb
     last = snapshot()
-    changed_at = start
-    while rclpy.ok():
+    changed_at = min(start, g.last_change())
+    while g.ok():
         now = time.monotonic()
         if now - start >= spin_time + SETTLE_CAP_S:
             break
         if ready is None:
-            if now - start >= spin_time and now - changed_at >= SETTLE_S:
+            if now - origin >= spin_time and now - changed_at >= SETTLE_S:
                 break
         elif ready(last) and now - changed_at >= ready_quiet_s:
             break
-        rclpy.spin_once(node, timeout_sec=POLL_S)
+        g.spin(POLL_S)
         current = snapshot()
         if current != last:
             last, changed_at = current, time.monotonic()

@@ -1,18 +1,21 @@
 """`ros2 node list | info`, and the node lookups that `param` shares, as ros2node has them.
 
-ros2cli asks its daemon, which has watched the graph all along; ros2lite has none, so a listing
-spins until the graph has settled (`graph.settled`), and a lookup of one node returns as soon
-as that node shows up, giving up after a bounded wait.
+As ros2cli, they ask the daemon's graph (`ros2lite.daemon`), which has watched the graph all
+along, or with `--no-daemon` (or before the first daemon is up) a node of their own. Either way
+a listing waits until the graph has settled (`graph.settled`: at once on a daemon's settled
+graph), and a lookup of one node returns as soon as that node shows up, giving up after a
+bounded wait.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+from functools import partial
 from typing import Any, NamedTuple
 
-import rclpy
 from rclpy.node import HIDDEN_NODE_PREFIX, Node
 
 from . import graph
@@ -62,15 +65,19 @@ def node_names(node: Node, include_hidden: bool = False) -> list[NodeName]:
     ]
 
 
-def wait_for_node(node: Node, full_name: str, include_hidden: bool, timeout: float) -> bool:
-    """True as soon as `full_name` is in the graph; False after `timeout` seconds without it."""
-    deadline = time.monotonic() + timeout
-    while rclpy.ok():
-        if full_name in {n.full_name for n in node_names(node, include_hidden)}:
+def wait_for_node(
+    node: Node | graph.GraphSource, full_name: str, include_hidden: bool, timeout: float
+) -> bool:
+    """True as soon as `full_name` is in the graph; False after `timeout` seconds without it
+    (ros2cli's wait_for: 0 looks once, a negative timeout waits for ever)."""
+    g = graph.source_of(node)
+    deadline = time.monotonic() + (timeout if timeout >= 0 else math.inf)
+    while g.ok():
+        if full_name in {n.full_name for n in node_names(g, include_hidden)}:
             return True
         if time.monotonic() >= deadline:
             return False
-        rclpy.spin_once(node, timeout_sec=graph.POLL_S)
+        g.spin(graph.POLL_S)
     return False
 
 
@@ -82,7 +89,7 @@ def _sorted_names(node: Node, include_hidden: bool) -> list[NodeName]:
 
 
 def _list(args: argparse.Namespace) -> int:
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+    with graph.graph_node(args) as node:
         names = graph.settled(node, lambda: _sorted_names(node, args.all), args.spin_time)
     if args.count_nodes:
         print(len(names))
@@ -123,13 +130,20 @@ def _endpoints(node: Node, remote: NodeName, include_hidden: bool) -> list[list[
     )
 
     name, namespace = remote.name, remote.namespace
+    if isinstance(node, graph.FromDaemon):
+        servers = node.get_action_server_names_and_types_by_node
+        clients = node.get_action_client_names_and_types_by_node
+    else:
+        node = graph.source_of(node).node
+        servers = partial(get_action_server_names_and_types_by_node, node)
+        clients = partial(get_action_client_names_and_types_by_node, node)
     queries = [
         node.get_subscriber_names_and_types_by_node,
         node.get_publisher_names_and_types_by_node,
         node.get_service_names_and_types_by_node,
         node.get_client_names_and_types_by_node,
-        lambda n, ns: get_action_server_names_and_types_by_node(node, n, ns),
-        lambda n, ns: get_action_client_names_and_types_by_node(node, n, ns),
+        servers,
+        clients,
     ]
     return [_filtered(query(name, namespace), include_hidden) for query in queries]
 
@@ -140,7 +154,7 @@ def _print_names_and_types(names_and_types: list[TopicInfo]) -> None:
 
 def _info(args: argparse.Namespace) -> int:
     remote = parse_node_name(args.node_name)
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+    with graph.graph_node(args) as node:
 
         def snapshot() -> tuple[int, list[list[TopicInfo]]]:
             full_names = [n.full_name for n in node_names(node, args.include_hidden)]

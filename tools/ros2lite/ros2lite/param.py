@@ -10,16 +10,21 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import time
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType
-from rclpy.node import Node
+from rcl_interfaces.srv import (
+    DescribeParameters,
+    GetParameters,
+    ListParameters,
+    SetParameters,
+)
 from rclpy.parameter import get_parameter_value
-from rclpy.parameter_client import AsyncParameterClient
 
-from . import graph
+from . import daemon, graph
 from .node import (
     NodeName,
     absolute_node_name,
@@ -43,32 +48,58 @@ _TYPE_STRINGS = {
 }
 
 
-def _client(node: Node, node_name: str) -> AsyncParameterClient:
-    """A parameter client whose services are up, with ros2param's error when they are not."""
-    client = AsyncParameterClient(node, node_name)
-    if not client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S):
+class ServiceMissing(RuntimeError):
+    """A node's parameter service did not show up within SERVICE_TIMEOUT_S."""
+
+
+def _request(g: graph.GraphSource, node_name: str, service: str, srv: Any, request: Any) -> Any:
+    """One call of the node's parameter service `service`: through the daemon's node (which
+    has discovered it already), or the verb's own; its response, ServiceMissing, or
+    RuntimeError with ros2param's text."""
+    name = f"{node_name}/{service}"
+    if g.daemon is not None:
+        try:
+            return g.daemon.call(name, srv, request, SERVICE_TIMEOUT_S)
+        except daemon.DaemonError as e:
+            if e.kind == "LookupError":
+                raise ServiceMissing(node_name) from None
+            raise RuntimeError(
+                f"Exception while calling service of node {node_name}: {e}"
+            ) from None
+    client = g.node.create_client(srv, name)
+    try:
+        if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
+            raise ServiceMissing(node_name)
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(g.node, future)
+        if future.result() is None:
+            raise RuntimeError(
+                f"Exception while calling service of node {node_name}: {future.exception()}"
+            )
+        return future.result()
+    finally:
+        g.node.destroy_client(client)
+
+
+def _call(g: graph.GraphSource, node_name: str, service: str, srv: Any, request: Any) -> Any:
+    """`_request`, with ros2param's error when the service is not there."""
+    try:
+        return _request(g, node_name, service, srv, request)
+    except ServiceMissing:
         raise RuntimeError(
             f"Wait for service timed out waiting for parameter services for node {node_name}"
-        )
-    return client
+        ) from None
 
 
-def _call(node: Node, node_name: str, future: Any) -> Any:
-    rclpy.spin_until_future_complete(node, future)
-    response = future.result()
-    if response is None:
-        raise RuntimeError(
-            f"Exception while calling service of node {node_name}: {future.exception()}"
-        )
-    return response
-
-
-def _require_node(node: Node, args: argparse.Namespace) -> None:
-    """Waits for the node asked for to be in the graph: ros2cli's spin and --timeout, plus the
-    time discovery from scratch may take (ros2cli's daemon has seen the node already)."""
+def _require_node(g: graph.GraphSource, args: argparse.Namespace) -> None:
+    """Waits for the node asked for to be in the graph: ros2cli's --timeout (0: look once, < 0:
+    for ever), plus what is left of the time discovery from scratch may take (none on a
+    daemon's settled graph: it has seen the node already)."""
     full_name = absolute_node_name(args.node_name) or ""
-    timeout = args.spin_time + graph.SETTLE_CAP_S + args.timeout
-    if not wait_for_node(node, full_name, args.include_hidden_nodes, timeout):
+    discovering = time.monotonic() - g.discovery_started
+    grace = max(0.0, args.spin_time + graph.SETTLE_CAP_S - discovering)
+    timeout = -1.0 if args.timeout < 0 else grace + args.timeout
+    if not wait_for_node(g, full_name, args.include_hidden_nodes, timeout):
         raise RuntimeError("Node not found")
 
 
@@ -77,53 +108,54 @@ def _require_node(node: Node, args: argparse.Namespace) -> None:
 
 def _list(args: argparse.Namespace) -> int:
     full_name = absolute_node_name(args.node_name)
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        names = graph.settled(
-            node,
-            lambda: sorted(node_names(node, args.include_hidden_nodes)),
-            args.spin_time,
-            ready=lambda found: full_name is None or full_name in {n.full_name for n in found},
-        )
-        if full_name:
-            names = [n for n in names if n.full_name == full_name]
-            if not names:
-                raise RuntimeError("Node not found")
+    with graph.graph_node(args) as g:
+        if full_name is None:  # every node: a listing, so discovery must have settled
+            names = graph.settled(
+                g, lambda: sorted(node_names(g, args.include_hidden_nodes)), args.spin_time
+            )
+        else:
+            _require_node(g, argparse.Namespace(**{**vars(args), "timeout": 0}))
+            found = node_names(g, args.include_hidden_nodes)
+            names = [n for n in found if n.full_name == full_name]
         regex = re.compile(args.filter[0]) if args.filter is not None else None
 
-        futures: dict[NodeName, Any] = {}
+        responses: dict[NodeName, Any] = {}
+        request = ListParameters.Request(prefixes=args.param_prefixes)
         for name in names:
-            client = AsyncParameterClient(node, name.full_name)
-            if not client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S):
-                futures[name] = None
-                continue
-            future = client.list_parameters(prefixes=args.param_prefixes)
-            rclpy.spin_until_future_complete(node, future)
-            futures[name] = future
+            try:
+                responses[name] = _request(
+                    g, name.full_name, "list_parameters", ListParameters, request
+                )
+            except ServiceMissing:
+                responses[name] = None
+            except RuntimeError as e:
+                responses[name] = e
 
-        for name in sorted(futures):
-            future = futures[name]
-            if future is None:
+        for name in sorted(responses):
+            response = responses[name]
+            if response is None:
                 print(  # ros2param prints the NodeName tuple here
                     f"Wait for service timed out waiting for parameter services for node {name}"
                 )
                 continue
-            if future.result() is None:
-                print(
-                    f"Exception while calling service of node '{name.full_name}': "
-                    f"{future.exception()}",
-                    file=sys.stderr,
-                )
+            if isinstance(response, RuntimeError):
+                print(response, file=sys.stderr)
                 continue
-            sorted_names = sorted(future.result().result.names)
+            sorted_names = sorted(response.result.names)
             if regex is not None:
                 sorted_names = [n for n in sorted_names if regex.match(n)]
             if not args.node_name and sorted_names:
                 print(f"{name.full_name}:")
             types: dict[str, str] = {}
             if args.param_type:
-                client = _client(node, name.full_name)
-                response = _call(node, name.full_name, client.describe_parameters(sorted_names))
-                types = {d.name: _TYPE_STRINGS[d.type] for d in response.descriptors}
+                described = _call(
+                    g,
+                    name.full_name,
+                    "describe_parameters",
+                    DescribeParameters,
+                    DescribeParameters.Request(names=sorted_names),
+                )
+                types = {d.name: _TYPE_STRINGS[d.type] for d in described.descriptors}
             for parameter in sorted_names:
                 if args.param_type:
                     print(f"  {parameter} (type: {types[parameter]})")
@@ -168,10 +200,11 @@ def _label_and_value(pvalue: Any) -> tuple[str, Any]:
 
 
 def _get(args: argparse.Namespace) -> int:
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        _require_node(node, args)
-        client = _client(node, args.node_name)  # as given: ros2param's messages show it so
-        response = _call(node, args.node_name, client.get_parameters([args.parameter_name]))
+    with graph.graph_node(args) as g:
+        _require_node(g, args)
+        request = GetParameters.Request(names=[args.parameter_name])
+        # the name as given: ros2param's messages show it so
+        response = _call(g, args.node_name, "get_parameters", GetParameters, request)
     if not response.values:
         raise RuntimeError("Parameter not set")
     label, value = _label_and_value(response.values[0])
@@ -189,10 +222,11 @@ def _get(args: argparse.Namespace) -> int:
 
 def _set(args: argparse.Namespace) -> int:
     parameter = ParameterMsg(name=args.parameter_name, value=get_parameter_value(args.value))
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        _require_node(node, args)
-        client = _client(node, args.node_name)  # as given: ros2param's messages show it so
-        response = _call(node, args.node_name, client.set_parameters([parameter]))
+    with graph.graph_node(args) as g:
+        _require_node(g, args)
+        request = SetParameters.Request(parameters=[parameter])
+        # the name as given: ros2param's messages show it so
+        response = _call(g, args.node_name, "set_parameters", SetParameters, request)
     if len(response.results) != 1:
         raise RuntimeError(f"Expected one result, got {len(response.results)}")
     result = response.results[0]

@@ -234,10 +234,10 @@ def _info(args: argparse.Namespace) -> int:
         subscriptions = sorted(str(i) for i in node.get_subscriptions_info_by_topic(topic))
         return types, publishers, subscriptions
 
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
-        types, _, _ = graph.settled(
-            node, snapshot, args.spin_time, ready=lambda s: s[0] is not None
-        )
+    with graph.graph_node(args) as node:
+        # counts are only right once discovery has settled: the topic being there is not
+        # enough (under load its endpoints arrive over seconds, `graph.SETTLE_S`)
+        types, _, _ = graph.settled(node, snapshot, args.spin_time)
         if types is None:
             raise RuntimeError(f"Unknown topic '{topic}'")
         end = "\n\n" if args.verbose else "\n"

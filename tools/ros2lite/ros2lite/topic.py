@@ -73,7 +73,7 @@ def qos_from_args(node: Node, topic: str, args: argparse.Namespace) -> QoSProfil
 
 
 def _list(args: argparse.Namespace) -> int:
-    with graph.cli_node(use_sim_time=args.use_sim_time) as node:
+    with graph.graph_node(args) as node:
         topics = graph.visible(graph.settled_topics(node, args.spin_time), args.include_hidden)
         counts = {
             name: (node.count_publishers(name), node.count_subscribers(name)) for name, _ in topics
