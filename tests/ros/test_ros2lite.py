@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from cli_process import ROOT, ROS2, STEP_TIMEOUT_S, Process, ros2, ros2_each
+from cli_process import AT_ONCE, ROOT, ROS2, STEP_TIMEOUT_S, Process, ros2, ros2_each
 from msg_samples import message_to_dict, sample_message, spsp_message_types
 from ros2lite import graph
 from ros2lite.yaml_format import echo_text, message_to_yaml
@@ -210,17 +210,26 @@ def swarm_topics(robots: int) -> set[str]:
     return per_robot | swarm | {"/parameter_events", "/rosout"}
 
 
-def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
+def swarm_nodes(robots: int) -> set[str]:
+    """The nodes of `ros2 run spsp_bringup swarm` (one process per robot)."""
+    return {f"/robot_{i}/policy" for i in range(robots)} | {"/sim", "/swarm_launcher"}
+
+
+def test_listings_see_all_of_a_six_robot_swarm_every_time(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
-    weights = ROOT / "weights" / "transfer-food-6.safetensors"
+    """topic list, param list and topic info (issue 35: param list printed nothing, topic info
+    wrong counts, under load), TRIES times each through the daemon the first one starts, and
+    AT_ONCE times each with --no-daemon."""
+    robots = 6
+    weights = ROOT / "weights" / f"transfer-food-{robots}.safetensors"
     swarm = spawn(
         str(ROS2),
         "run",
         "spsp_bringup",
         "swarm",
         "--robots",
-        "6",
+        str(robots),
         "--weights",
         str(weights),
         "--episodes",
@@ -229,13 +238,30 @@ def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
         "realtime",
     )
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
-    expected = swarm_topics(6)
-    # 60 s guards against a hang only: a listing settles within 7 s of its start, but with both
-    # cores taken (a test under artificial load beside it, under `-n`) one took 30 s
-    for i, done in enumerate(ros2_each(ros_env, [("topic", "list")] * TRIES, timeout=60)):
-        assert done.returncode == 0, done.stderr
-        missing = expected - set(done.stdout.split())
-        assert not missing, f"listing {i + 1} of {TRIES} missed {sorted(missing)}"
+    topics, nodes = swarm_topics(robots), swarm_nodes(robots)
+    # the sim publishes the states; every policy node takes them
+    info = (
+        f"Type: spsp_msgs/msg/RobotStateArray\nPublisher count: 1\nSubscription count: {robots}\n"
+    )
+
+    def missing(expected: set[str], found: set[str]) -> str:
+        return f"missed {sorted(expected - found)}" if expected - found else ""
+
+    checks: dict[tuple[str, ...], Callable[[str], str]] = {
+        ("topic", "list"): lambda out: missing(topics, set(out.split())),
+        ("param", "list"): lambda out: missing(nodes, set(re.findall(r"^(/\S*):$", out, re.M))),
+        ("topic", "info", "/swarm/states"): lambda out: "" if out == info else f"printed {out!r}",
+    }
+    for daemon_or_not, tries in (((), TRIES), (("--no-daemon",), AT_ONCE)):
+        for verb, check in checks.items():
+            command = (*verb, *daemon_or_not)
+            # 60 s guards against a hang only: a listing without the daemon settles within 7 s
+            # of its start, but with both cores taken (a test under artificial load beside it,
+            # under `-n`) one took 30 s
+            for i, done in enumerate(ros2_each(ros_env, [command] * tries, timeout=60)):
+                assert done.returncode == 0, done.stderr
+                wrong = check(done.stdout)
+                assert not wrong, f"{' '.join(command)}: {i + 1} of {tries}: {wrong}"
 
 
 def test_hz_reports_the_rate_and_exits_cleanly_on_ctrl_c(

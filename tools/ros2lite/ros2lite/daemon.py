@@ -270,12 +270,13 @@ def spawn(env: Mapping[str, str] | None = None, timeout: float | None = None) ->
     """Start a daemon in its own session (it outlives the verb); False if one is running.
     With `timeout`, wait that long for it to answer (RuntimeError if it does not)."""
     env = dict(os.environ if env is None else env)
+    socket_path(env)  # its directory's errors first, in words
     if is_running(env):
         return False
     idle = env.get("ROS2LITE_DAEMON_TIMEOUT", str(IDLE_TIMEOUT_S))
     package_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-    subprocess.Popen(
+    child = subprocess.Popen(
         [sys.executable, "-m", "ros2lite.daemon", "--timeout", idle],
         env=env,
         stdin=subprocess.DEVNULL,
@@ -287,6 +288,8 @@ def spawn(env: Mapping[str, str] | None = None, timeout: float | None = None) ->
     if timeout is not None:
         deadline = time.monotonic() + timeout
         while not is_running(env):
+            if child.poll() not in (None, 1):  # 1: another one holds the lock, and serves
+                raise RuntimeError(f"the ros2 daemon exited with {child.returncode}")
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the ros2 daemon did not start within {timeout:g} s")
             time.sleep(0.05)
@@ -336,11 +339,9 @@ class Daemon:
         self.snapshot = self.graph()
 
     def graph(self) -> tuple:
-        return (
-            self.node.get_topic_names_and_types(),
-            self.node.get_service_names_and_types(),
-            self.node.get_node_names_and_namespaces(),
-        )
+        from .graph import shown_graph
+
+        return shown_graph(self.node)
 
     def watch(self) -> None:
         """Note when the graph changes; stop when idle."""

@@ -169,13 +169,24 @@ def cli_node(
         rclpy.try_shutdown()
 
 
-def whole_graph(node: Node) -> Callable[[], tuple]:
-    """A snapshot of the graph: its topics, services and nodes."""
-    return lambda: (
-        node.get_topic_names_and_types(),
-        node.get_service_names_and_types(),
-        node.get_node_names_and_namespaces(),
+def shown_graph(node: Node | GraphSource) -> tuple:
+    """The graph's topics, services and nodes, hidden ones left out: a change of these means
+    discovery is still under way. Every verb with a node of its own (`_ros2cli_<pid>`: echo,
+    pub, bag record, any with --no-daemon) comes and goes, and would keep a listing waiting."""
+
+    def shown(names_and_types: list) -> list:
+        return [(n, t) for n, t in names_and_types if not topic_or_service_is_hidden(n)]
+
+    return (
+        shown(node.get_topic_names_and_types()),
+        shown(node.get_service_names_and_types()),
+        [(n, ns) for n, ns in node.get_node_names_and_namespaces() if n[:1] != "_"],
     )
+
+
+def whole_graph(node: Node | GraphSource) -> Callable[[], tuple]:
+    """Snapshots of the graph as `settle` watches it (`shown_graph`)."""
+    return lambda: shown_graph(node)
 
 
 def settled(
