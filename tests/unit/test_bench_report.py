@@ -11,7 +11,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = ("sim_throughput", "ppo_throughput", "swarm_latency", "cdr_codec", "policy_memory")
+SCRIPTS = (
+    "sim_throughput",
+    "ppo_throughput",
+    "swarm_latency",
+    "cdr_codec",
+    "policy_memory",
+    "ros2_verbs",
+)
 
 
 def _load_report():
