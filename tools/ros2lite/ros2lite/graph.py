@@ -1,14 +1,16 @@
-"""The ROS graph as the verbs see it: a short-lived node, topic discovery, types and QoS.
+"""The ROS graph as the verbs see it: the daemon's or a short-lived node's, discovery, types, QoS.
 
-ros2cli answers graph queries from its daemon, which has been listening all along; ros2lite has
-no daemon, so each command's node first waits for discovery, bounded. A listing waits at least
-`--spin-time`, then until the graph (topics, services, nodes) has not changed for SETTLE_S, at
-most SETTLE_CAP_S longer. SETTLE_S covers Fast DDS's participant announcement period (3 s):
-a remote participant answers a new one at once, but when that answer is lost (seen here in
-about one start in five under load: the first contact came 0.9-2.7 s late) the next chance is
-its periodic announcement. A listing taken at the first quiet moment missed whole robots (11 of
-20 listings of a 6-robot swarm under load with a 0.4 s window). Waiting for a named topic ends
-as soon as it is there.
+A graph verb asks the daemon (`ros2lite.daemon`), which has been discovering since it started,
+or with `--no-daemon` (or before the first daemon is up) a node of its own (`graph_node`:
+ros2cli's NodeStrategy). Either way a listing waits until discovery has run `--spin-time` (from
+the daemon's start, or the node's) and the graph (topics, services, nodes; hidden ones left
+out) has not changed for SETTLE_S, at most SETTLE_CAP_S longer: on a daemon's settled graph, no
+wait. SETTLE_S covers Fast DDS's participant announcement period (3 s): a remote participant
+answers a new one at once, but when that answer is lost (seen here in about one start in five
+under load: the first contact came 0.9-2.7 s late) the next chance is its periodic
+announcement. A listing taken at the first quiet moment missed whole robots (11 of 20 listings
+of a 6-robot swarm under load with a 0.4 s window). Waiting for a named topic ends as soon as
+it is there.
 """
 
 from __future__ import annotations
