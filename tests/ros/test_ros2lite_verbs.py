@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from cli_process import ROS2, STEP_TIMEOUT_S, Process, ros2
+from cli_process import ROS2, STEP_TIMEOUT_S, Process, ros2, ros2_each
 from msg_samples import message_to_dict, sample_message, spsp_message_types
 from ros2lite.__main__ import build_parser
 from ros2lite.publish import set_message_fields
@@ -103,6 +103,50 @@ def installed_hash(type_name: str) -> str:
     path = Path(get_package_share_directory(package)) / "msg" / f"{name}.json"
     hashes = json.loads(path.read_text())["type_hashes"]
     return next(h["hash_string"] for h in hashes if h["type_name"] == type_name)
+
+
+# --- commands without a verb ----------------------------------------------------------------
+
+
+def commands_with_verbs() -> dict[str, list[str]]:
+    """Each `ros2` command that has verbs (any added later too), with its verbs' names."""
+    import argparse
+
+    def verbs_of(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+        actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        return dict(actions[0].choices) if actions else {}
+
+    return {
+        name: sorted(verbs_of(command))
+        for name, command in verbs_of(build_parser()).items()
+        if verbs_of(command)
+    }
+
+
+def test_a_command_without_its_verb_prints_its_help_and_exits_0(ros_env: dict[str, str]) -> None:
+    """ros2cli's CommandExtension.main: bare `ros2` and `ros2 node` (and every command with
+    verbs) print the help, whose "Commands:" list ends with the hint, and exit 0."""
+    commands = commands_with_verbs()
+    assert {"bag", "interface", "node", "param", "topic"} <= set(commands)
+    done = ros2_each(ros_env, [[], *([name] for name in commands)])
+    for prog, result in zip(["ros2", *(f"ros2 {n}" for n in commands)], done, strict=True):
+        assert (result.returncode, result.stderr) == (0, ""), (prog, result)
+        assert result.stdout.startswith(f"usage: {prog} [-h]"), (prog, result.stdout)
+        assert result.stdout.endswith(
+            f"\n\n  Call `{prog} <command> -h` for more detailed usage.\n"
+        ), (prog, result.stdout)
+    assert "\nCommands:\n  bag        Various rosbag related sub-commands\n" in done[0].stdout
+    node = done[1 + list(commands).index("node")].stdout
+    assert node.endswith(
+        "\n\nVarious node related sub-commands\n\noptions:\n"
+        "  -h, --help            show this help message and exit\n\n"
+        "Commands:\n  info  Output information about a node\n"
+        "  list  Output a list of available nodes\n\n"
+        "  Call `ros2 node <command> -h` for more detailed usage.\n"
+    ), node
+    for name, verbs in commands.items():
+        text = done[1 + list(commands).index(name)].stdout
+        assert all(f"\n  {verb} " in text for verb in verbs), (name, text)
 
 
 # --- topic pub -----------------------------------------------------------------------------

@@ -16,6 +16,7 @@ import signal
 import sys
 
 from . import __version__, handover
+from .command import add_commands
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -23,10 +24,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ros2",
         description="ros2 is an extensible command-line tool for ROS 2 (ros2lite "
-        f"{__version__}: run, topic, node, param, interface, bag).",
+        f"{__version__}:\nrun, topic, node, param, interface, bag).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    commands = parser.add_subparsers(title="Commands", dest="command", metavar="")
-    commands.required = True
+    commands = add_commands(parser, "command")
     if only == "run":
         from . import run
 
@@ -47,7 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the process exit code."""
     argv = sys.argv[1:] if argv is None else argv
     handover.exec_real_ros2(argv)
-    args = build_parser(argv[0] if argv else None).parse_args(argv)
+    parser = build_parser(argv[0] if argv else None)
+    args = parser.parse_args(argv)
+    if args.command is None:  # bare `ros2`: ros2cli prints its help and exits 0
+        parser.print_help()
+        return 0
     if args.command == "run":
         try:
             return int(args.handler(args))

@@ -14,13 +14,12 @@ from __future__ import annotations
 from typing import Any
 
 from . import bag_info, bag_record, play
+from .command import add_command
 
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 bag` and its verbs."""
-    bag = subparsers.add_parser("bag", help="Various rosbag related sub-commands")
-    verbs = bag.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    _, verbs = add_command(subparsers, "bag", "Various rosbag related sub-commands")
     bag_record.add_parser(verbs)
     bag_info.add_parser(verbs)
     play.add_parser(verbs)

@@ -22,6 +22,8 @@ from rosidl_adapter.parser import (
     parse_message_string,
 )
 
+from .command import add_command
+
 # --- finding interfaces --------------------------------------------------------------------
 
 
@@ -228,9 +230,7 @@ def _list(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 interface` and its verbs."""
-    command = subparsers.add_parser("interface", help="Show information about ROS interfaces")
-    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    _, verbs = add_command(subparsers, "interface", "Show information about ROS interfaces")
 
     p = verbs.add_parser("list", help="List all interface types available")
     p.add_argument(

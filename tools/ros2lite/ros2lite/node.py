@@ -180,9 +180,9 @@ def _info(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 node` and its verbs."""
-    command = subparsers.add_parser("node", help="Various node related sub-commands")
-    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    from .command import add_command
+
+    _, verbs = add_command(subparsers, "node", "Various node related sub-commands")
 
     p = verbs.add_parser("info", help="Output information about a node")
     graph.add_strategy_arguments(p)

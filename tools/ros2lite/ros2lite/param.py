@@ -229,9 +229,9 @@ def _add_timeout(p: argparse.ArgumentParser) -> None:
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 param` and its verbs."""
-    command = subparsers.add_parser("param", help="Various param related sub-commands")
-    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    from .command import add_command
+
+    _, verbs = add_command(subparsers, "param", "Various param related sub-commands")
 
     p = verbs.add_parser("get", help="Get parameter")
     _add_node_arguments(p)

@@ -350,9 +350,9 @@ def _hz(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 topic` and its verbs."""
-    topic = subparsers.add_parser("topic", help="Various topic related sub-commands")
-    verbs = topic.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    from .command import add_command
+
+    _, verbs = add_command(subparsers, "topic", "Various topic related sub-commands")
 
     p = verbs.add_parser("list", help="Output a list of available topics")
     graph.add_strategy_arguments(p)
