@@ -12,6 +12,7 @@ import re
 import subprocess
 import sys
 import time
+import types
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,6 +21,7 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from cli_process import ROS2, STEP_TIMEOUT_S, Process, ros2, ros2_each
 from msg_samples import message_to_dict, sample_message, spsp_message_types
+from ros2lite import graph
 from ros2lite.__main__ import build_parser
 from ros2lite.publish import set_message_fields
 
@@ -268,6 +270,83 @@ def test_pub_stamps_now_and_auto_with_the_publish_time(
     assert received["header"]["frame_id"] == "arena" and received["id"] == 4
 
 
+# Messages of services and actions, which rosidl_runtime_py's get_message (and so ros2cli's
+# pub and echo) take as messages like any other
+SERVICE_MESSAGES = {
+    "rcl_interfaces/srv/SetParameters_Request": {
+        "parameters": [{"name": "gain", "value": {"type": 3, "double_value": 2.5}}]
+    },
+    "rcl_interfaces/srv/SetParameters_Event": {
+        "info": {"event_type": 2, "sequence_number": 7, "client_gid": list(range(16))},
+        "response": [{"results": [{"successful": False, "reason": "no"}]}],
+    },
+}
+
+
+def test_pub_and_echo_take_service_messages_as_get_message_does(
+    spawn: Callable[..., Process],
+) -> None:
+    topics = {name: f"/ros2lite_verbs/srv{i}" for i, name in enumerate(SERVICE_MESSAGES)}
+    echoes = {name: echo_once(spawn, topics[name], name) for name in SERVICE_MESSAGES}
+    publishers = {
+        name: pub_once(spawn, topics[name], name, flow(values))
+        for name, values in SERVICE_MESSAGES.items()
+    }
+    for name, values in SERVICE_MESSAGES.items():
+        code, text, stderr = publishers[name].finish()
+        assert code == 0, f"{name}: {stderr}"
+        assert f"publishing #1: {name.replace('/', '.')}(" in text, name
+        code, text, stderr = echoes[name].finish()
+        assert code == 0, f"{name}: {stderr}"
+        expected = graph.message_class(name)()
+        set_message_fields(expected, values)
+        assert yaml.safe_load(text[: -len("---\n")]) == message_to_dict(expected), name
+
+
+def test_message_class_finds_what_get_message_finds(monkeypatch: pytest.MonkeyPatch) -> None:
+    """rosidl_runtime_py.utilities.get_message (Jazzy): `pkg/Name` is in pkg.msg, any module's
+    class with SLOT_TYPES is a message, `X_FeedbackMessage` is the action's Impl one."""
+    assert graph.message_class("std_msgs/String").__name__ == "String"
+    for suffix in ("Request", "Response", "Event"):
+        cls = graph.message_class(f"rcl_interfaces/srv/SetParameters_{suffix}")
+        assert cls.__name__ == f"SetParameters_{suffix}"
+    # an action package, as rosidl_generator_py lays it out (none is installed here)
+    action = types.ModuleType("fake_actions.action")
+
+    def message(name: str) -> type:
+        return type(name, (), {"SLOT_TYPES": ()})
+
+    class Fibonacci:
+        Goal, Result, Feedback = message("Goal"), message("Result"), message("Feedback")
+
+        class Impl:
+            SendGoalService = type("SendGoalService", (), {})
+            FeedbackMessage = message("FeedbackMessage")
+
+    action.Fibonacci = Fibonacci
+    for name in ("Goal", "Result", "Feedback", "SendGoal_Request", "GetResult_Response"):
+        setattr(action, f"Fibonacci_{name}", message(f"Fibonacci_{name}"))
+    monkeypatch.setitem(sys.modules, "fake_actions", types.ModuleType("fake_actions"))
+    monkeypatch.setitem(sys.modules, "fake_actions.action", action)
+    for name in ("Goal", "Result", "Feedback", "SendGoal_Request", "GetResult_Response"):
+        assert graph.message_class(f"fake_actions/action/Fibonacci_{name}") is getattr(
+            action, f"Fibonacci_{name}"
+        )
+    found = graph.message_class("fake_actions/action/Fibonacci_FeedbackMessage")
+    assert found is Fibonacci.Impl.FeedbackMessage
+    refused = {
+        "rcl_interfaces/srv/SetParameters": "Expected the full name of a message, got",
+        "fake_actions/action/Fibonacci": "Expected the full name of a message, got",
+        "std_msgs/msg/Nope": "not found",
+        "std_msgs": "not found",
+        "/String": "not found",
+        "no_such_pkg/msg/X": "not found",
+    }
+    for name, error in refused.items():
+        with pytest.raises(ValueError, match=re.escape(error)):
+            graph.message_class(name)
+
+
 def test_pub_refuses_bad_input_with_ros2cli_messages(capsys: pytest.CaptureFixture) -> None:
     """Refused before any node exists, so in this process (`ros2` prints them, exit code 1)."""
     parser = build_parser()
@@ -277,6 +356,7 @@ def test_pub_refuses_bad_input_with_ros2cli_messages(capsys: pytest.CaptureFixtu
             "Failed to populate field: 'String' object has no attribute 'nope'",
         ),
         (["std_msgs/msg/Nope"], "The passed message type is invalid"),
+        (["rcl_interfaces/srv/SetParameters"], "The passed message type is invalid"),
         (
             ["std_msgs/msg/String", "[1, 2]"],
             "The passed value needs to be a dictionary in YAML format",

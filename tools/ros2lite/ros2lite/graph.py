@@ -216,17 +216,25 @@ def wait_for_publishers(node: Node, topic: str, seconds: float) -> None:
 
 
 def message_class(type_name: str) -> Any:
-    """`pkg/msg/Name` (or `pkg/Name`) as its Python class; ValueError when it is not one."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts) or parts[1] != "msg":
-        raise ValueError(f"invalid message type '{type_name}'")
+    """A message type's Python class, found as rosidl_runtime_py's get_message finds it (which
+    ros2cli's verbs use): `pkg/Name` is `pkg/msg/Name`, and a service's or action's messages
+    are messages too (`pkg/srv/X_Request`, `X_Event`, `pkg/action/X_Goal`, `X_SendGoal_Request`,
+    `X_FeedbackMessage`). ValueError when it is not one."""
+    *namespaces, name = type_name.split("/")
+    if len(namespaces) == 1:
+        namespaces.append("msg")
     try:
-        module = importlib.import_module(f"{parts[0]}.{parts[1]}")
-        return getattr(module, parts[2])
-    except (ImportError, AttributeError) as e:
+        module = importlib.import_module(".".join(namespaces))
+        if name.endswith("_FeedbackMessage"):  # get_message's special case: in the action's Impl
+            action, _, impl_name = name.rpartition("_")
+            cls = getattr(getattr(module, action).Impl, impl_name)
+        else:
+            cls = getattr(module, name)
+    except (ImportError, AttributeError, TypeError, ValueError) as e:
         raise ValueError(f"message type '{type_name}' not found: {e}") from None
+    if not hasattr(cls, "SLOT_TYPES"):  # a service, an action, or any other name
+        raise ValueError(f"Expected the full name of a message, got '{type_name}'")
+    return cls
 
 
 def copy_profile(profile: QoSProfile) -> QoSProfile:
