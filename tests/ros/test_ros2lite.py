@@ -236,6 +236,12 @@ def test_topic_list_sees_every_topic_of_a_six_robot_swarm_every_time(
         assert done.returncode == 0, done.stderr
         missing = expected - set(done.stdout.split())
         assert not missing, f"listing {i + 1} of {TRIES} missed {sorted(missing)}"
+    # Ctrl-C (kill -INT of `ros2 run`, passed on to the launcher) is a clean stop: no
+    # traceback, every child stopped (ros_env fails the test on a leftover), exit 0 and so no
+    # `[ros2run]: Process exited with failure` line (it once ended 130, or 1 on a traceback)
+    code, out, err = swarm.stop(signal.SIGINT, timeout=60)
+    assert "Traceback" not in err and "[ros2run]" not in out, (out[-2000:], err[-3000:])
+    assert code == 0 and "swarm: stopping" in err, (code, err[-3000:])
 
 
 def test_hz_reports_the_rate_and_exits_cleanly_on_ctrl_c(

@@ -480,6 +480,19 @@ def _swarm_command(weights: Path, *extra: str) -> list[str]:
     ]
 
 
+def test_launcher_stops_cleanly_on_sigterm(spawn) -> None:
+    """SIGTERM (a service manager's, or ros2 launch's after SIGINT) to `ros2 run ... swarm`
+    stops it as Ctrl-C does: no traceback, every child stopped (ros_env fails the test on a
+    leftover), exit 0 and no `[ros2run]: Process exited with failure` line."""
+    weights = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
+    # the last --episodes counts: 0, until stopped
+    swarm = spawn(*_swarm_command(weights, "--mode", "realtime", "--episodes", "0"))
+    swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=120)
+    code, out, err = swarm.stop(signal.SIGTERM, timeout=60)
+    assert "Traceback" not in err and "[ros2run]" not in out, (out[-2000:], err[-3000:])
+    assert code == 0 and "swarm: stopping" in err, (code, err[-3000:])
+
+
 def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) -> None:
     """A large simulated swarm (issue 14): 100 robots in two policy_container processes play a
     whole food episode in lockstep, every robot answering every tick (none silent, none left

@@ -14,9 +14,10 @@ real time, and with the bridge, with `spsp_policy.presets.REALTIME_EXCHANGE`, in
 --record, `ros2 bag record -a`. A container's node is `policy_container_<first>_<last>` (of
 its robots' ids), where its `weights` can be set while the swarm runs. Episode results are
 printed as they come (from /swarm/episode); the summary says, from the sim's stats, how many
-robot-ticks were played without their robot. Ctrl-C (or the sim node finishing its episodes)
-stops every process with SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only if every
-child exited cleanly and no robot that dropped out was still out of play at the end.
+robot-ticks were played without their robot. Ctrl-C or SIGTERM (or the sim node finishing its
+episodes) stops every process with SIGINT, then SIGTERM, then SIGKILL; the exit code is 0 only
+if every child exited cleanly and, for a run that ended on its own, no robot that dropped out
+was still out of play at the end (a stop asked for exits 0 too, as a node does on Ctrl-C).
 
 One file (over 400 lines): the launcher's options, the command lines it builds for each
 backend and the summary rule read together; the processes' lifecycle is `spsp_ros.lifecycle`'s.
@@ -30,13 +31,18 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from spsp_policy.presets import LOCKSTEP_EXCHANGE, REALTIME_EXCHANGE
 from spsp_ros import topics
 from spsp_ros.endpoints import RECORDER_NODE
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
 
 
 @dataclass
@@ -284,7 +290,46 @@ def exit_code(children: list[Child]) -> int:
     return 1 if bad else 0
 
 
+def _play(children: list[Child], env: dict[str, str], node: Node, stop: threading.Event) -> None:
+    """Starts the children in order, then spins until the world exits, a robot fails, or
+    `stop` is set (by SIGINT or SIGTERM)."""
+    import rclpy
+
+    recorder = [c for c in children if c.name == "recorder"]
+    for child in recorder:  # record from the first tick
+        start(child, env)
+    if stop.wait(1.0 if recorder else 0.0):
+        return
+    sim = children[0]
+    start(sim, env)
+    # robots only after the launcher hears the sim: a lockstep sim waits for the robots,
+    # so no episode status is published before this subscription is connected
+    deadline = time.monotonic() + 30.0
+    while node.count_publishers(topics.EPISODE) == 0 and time.monotonic() < deadline:
+        if sim.process.poll() is not None or stop.is_set():
+            break
+        rclpy.spin_once(node, timeout_sec=0.05)
+    for child in children:
+        if child.process is None and not stop.is_set():
+            start(child, env)
+    failed = None
+    while sim.process.poll() is None and failed is None and not stop.is_set():
+        rclpy.spin_once(node, timeout_sec=0.1)
+        failed = next((c for c in children[1:] if c.process.poll() not in (None, 0)), None)
+    if failed is not None:  # a robot that cannot run fails the swarm: stop, and say so
+        print(f"swarm: {failed.name} failed; stopping the swarm", file=sys.stderr)
+    end = time.monotonic() + 1.0  # the world's last statuses
+    while time.monotonic() < end and not stop.is_set():
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def run(args: argparse.Namespace) -> int:
+    # SIGINT (Ctrl-C) and SIGTERM (a launcher, systemd) only set a flag that the loops check,
+    # from the start, as the swarm's nodes do (spsp_ros.lifecycle): rclpy's own handlers would
+    # end a spin with KeyboardInterrupt or ExternalShutdownException, whichever came first
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
@@ -301,57 +346,35 @@ def run(args: argparse.Namespace) -> int:
     args.sim_stats = Path(stats_dir.name) / "sim-stats.json"
     children = plan(args)
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
     from spsp_msgs.msg import EpisodeStatus
     from spsp_ros import qos
 
     episodes = EpisodePrinter()
-    interrupted = False
     try:
-        rclpy.init()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("swarm_launcher")  # before the children: no status is missed
         node.create_subscription(EpisodeStatus, topics.EPISODE, episodes.on_status, qos.EPISODE)
-        recorder = [c for c in children if c.name == "recorder"]
-        for child in recorder:  # record from the first tick
-            start(child, env)
-        time.sleep(1.0 if recorder else 0.0)
-        sim = children[0]
-        start(sim, env)
-        # robots only after the launcher hears the sim: a lockstep sim waits for the robots,
-        # so no episode status is published before this subscription is connected
-        deadline = time.monotonic() + 30.0
-        while node.count_publishers(topics.EPISODE) == 0 and time.monotonic() < deadline:
-            if sim.process.poll() is not None:
-                break
-            rclpy.spin_once(node, timeout_sec=0.05)
-        for child in children:
-            if child.process is None:
-                start(child, env)
-        failed = None
-        while sim.process.poll() is None and failed is None:
-            rclpy.spin_once(node, timeout_sec=0.1)
-            failed = next((c for c in children[1:] if c.process.poll() not in (None, 0)), None)
-        if failed is not None:  # a robot that cannot run fails the swarm: stop, and say so
-            print(f"swarm: {failed.name} failed; stopping the swarm", file=sys.stderr)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        _play(children, env, node, stop)
         node.destroy_node()
         rclpy.try_shutdown()
-    except KeyboardInterrupt:
-        interrupted = True
-        print("\nswarm: stopping", file=sys.stderr)
     finally:
+        if stop.is_set():
+            print("\nswarm: stopping", file=sys.stderr)
         stop_all(children)
+    interrupted = stop.is_set()
     stats = read_stats(args.sim_stats)
     stats_dir.cleanup()
     episodes.summary(stats)
+    # asked to stop, a swarm whose every child stopped cleanly exits 0, as a node does on
+    # SIGINT: ros2run then prints no failure line, ros2 launch "process has finished cleanly"
     code = exit_code(children)
     problem = None if interrupted else out_of_play_problem(stats)
     if problem:
         print(f"swarm: error: {problem}", file=sys.stderr)
         code = code or 1
-    return 130 if interrupted and code == 0 else code
+    return code
 
 
 def out_of_play_problem(stats: dict | None) -> str | None:
