@@ -3,14 +3,16 @@
 The far end of every replay is ros2lite's own `ros2 bag record` (or `ros2 topic echo`), and
 every bag is read back with the independent mcap library. A live recording is replayed and
 recorded again (same CDR bytes, same QoS); the timing, filter, loop and /clock tests play a bag
-this file writes with mcap itself, one .mcap file with no metadata.yaml. Plays in the DDS tests
-pass `--delay`: a fresh recorder on a loaded 2-core machine can take 2-3 s to subscribe, more
-than the player's own wait for subscribers; only the replay test needs every message, the others
-allow for the first ones missing.
+this file writes with mcap itself, one .mcap file with no metadata.yaml. The player starts at
+once, as rosbag2's, and a recorder or echo subscribes only once it sees the player's topics
+(2-3 s on a loaded 2-core machine): plays with one pass ros2lite's `--wait-for-subscribers`
+(the replay test, which needs every message, also rosbag2's `--wait-for-all-acked`); the
+others still allow for the first messages missing.
 """
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -24,12 +26,14 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from rclpy.serialization import deserialize_message, serialize_message
 from ros2lite import play_qos
+from ros2lite.__main__ import build_parser
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 PEER = Path(__file__).with_name("ros2lite_peer.py")
-DELAY = "1.5"  # seconds of --delay: the recorders' discovery time on a loaded machine
-FULL_DELAY = "3"  # where every message must arrive
+DELAY = "1.5"  # seconds of --delay (the /clock test: /clock is published during it)
+# ros2lite's --wait-for-subscribers: every played topic's subscriptions matched, at most 20 s
+WAIT = ("--wait-for-subscribers", "20")
 
 RELIABLE_VOLATILE = {"reliability": "reliable", "durability": "volatile"}
 
@@ -199,7 +203,7 @@ def test_record_play_record_gives_the_same_messages_and_qos(
     assert {t: len(m) for t, m in recorded.items()} == {vectors: 30, text: 20, latched: 1}
 
     rec = recorder(spawn, second, *topics)
-    done = play_bag(ros_env, str(first), "-d", FULL_DELAY)
+    done = play_bag(ros_env, str(first), *WAIT, "--wait-for-all-acked", "5000")
     assert "[rosbag2_player]: Set rate to 1\n" in done.stderr
     code, _, stderr = rec.stop()
     assert code == 0, stderr
@@ -224,7 +228,7 @@ def test_rate_2_plays_in_about_half_the_time(
     out = tmp_path / "out"
     rec = recorder(spawn, out, "/t/tick")
     for rate in ("1", "2"):
-        done = play_bag(ros_env, str(bag), "-r", rate, "-d", DELAY, "--topics", "/t/tick")
+        done = play_bag(ros_env, str(bag), "-r", rate, *WAIT, "--topics", "/t/tick")
         assert f"[rosbag2_player]: Set rate to {rate}\n" in done.stderr
     assert rec.stop()[0] == 0
     received = read_bag(mcap_file(out))[0]["/t/tick"]
@@ -243,7 +247,9 @@ def test_topics_plays_only_those_and_clock_publishes_the_bag_time(
     out = tmp_path / "out"
     rec = recorder(spawn, out, "/t/tick", "/t/other", "/clock")
     # t/tick: a relative name, expanded to /t/tick
-    play_bag(ros_env, str(bag), "--clock", "20", "-d", DELAY, "--topics", "t/tick", "/clock")
+    play_bag(
+        ros_env, str(bag), "--clock", "20", *WAIT, "-d", DELAY, "--topics", "t/tick", "/clock"
+    )
     assert rec.stop()[0] == 0
     messages, _ = read_bag(mcap_file(out))
     assert sorted(messages) == ["/clock", "/t/tick"]
@@ -270,6 +276,80 @@ def test_loop_repeats_until_sigint(spawn: Callable[..., Process], tmp_path: Path
     assert stdout == ""
     assert "[rosbag2_player]: Stopping playback.\n" in stderr
     assert "Traceback" not in stderr
+
+
+PLAYER_LINE = re.compile(r"\[(\w+)\] \[(\d+\.\d+)\] \[rosbag2_player\]: (.*)")
+
+
+def player_lines(stderr: str) -> list[tuple[str, float, str]]:
+    """The player's console lines: (level, time, text)."""
+    found = (PLAYER_LINE.fullmatch(line) for line in stderr.splitlines())
+    return [(m[1], float(m[2]), m[3]) for m in found if m]
+
+
+def waited_s(stderr: str) -> float:
+    """From the player's start (its rate line) to its playback (rosbag2's until line)."""
+    times = {text: t for _, t, text in player_lines(stderr)}
+    return times["Playback until timestamp: -1"] - times["Set rate to 1"]
+
+
+def test_play_starts_at_once_and_wait_for_subscribers_waits_for_a_match(
+    ros_env: dict[str, str], spawn: Callable[..., Process], tmp_path: Path
+) -> None:
+    """rosbag2 starts at once (ros2lite once waited 1-3 s for subscribers first); ros2lite's
+    --wait-for-subscribers waits for them, at most its time: then even a subscriber that only
+    subscribes once it sees the topic (echo) gets the first message."""
+    bag = write_bag(tmp_path / "ticks.mcap", ticks=4)
+    at_once = play_bag(ros_env, str(bag))
+    assert waited_s(at_once.stderr) < 0.5, at_once.stderr
+    nobody = play_bag(ros_env, str(bag), "--wait-for-subscribers", "1", "--topics", "/t/tick")
+    assert 1.0 <= waited_s(nobody.stderr) < 2.0, nobody.stderr
+    assert "No subscription matched within 1 s on: /t/tick" in nobody.stderr
+
+    echo = spawn(str(ROS2), "topic", "echo", "/t/tick")
+    play_bag(ros_env, str(bag), *WAIT, "--topics", "/t/tick")
+    echo.wait_for("out", lambda line: line == "data: tick 3\n")
+    data = [line for line in echo.lines["out"] if line.startswith("data: ")]
+    assert data[0] == "data: tick 0\n", echo.lines
+
+
+def test_wait_for_all_acked_waits_as_rosbag2_and_says_what_timed_out(
+    spawn: Callable[..., Process], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """rosbag2's --wait-for-all-acked TIMEOUT (ms): each reliable publisher's messages
+    acknowledged, or its error line; a warning for best-effort topics; TIMEOUT >= 0."""
+    parser = build_parser()
+    assert parser.parse_args(["bag", "play", str(tmp_path)]).wait_for_all_acked == -1
+    args = parser.parse_args(["bag", "play", str(tmp_path), "--wait-for-all-acked", "0"])
+    assert args.wait_for_all_acked == 0
+    with pytest.raises(SystemExit) as refused:
+        parser.parse_args(["bag", "play", str(tmp_path), "--wait-for-all-acked", "-1"])
+    assert refused.value.code == 2
+    assert "argument --wait-for-all-acked: Value -1 is less than zero." in capsys.readouterr().err
+
+    bag = write_bag(tmp_path / "ticks.mcap", ticks=8)
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/t/other: {reliability: best_effort, history: keep_last, depth: 10}\n")
+    echo, _ = (spawn(str(ROS2), "topic", "echo", topic) for topic in ("/t/tick", "/t/other"))
+    argv = [str(ROS2), "bag", "play", str(bag), *WAIT, "--wait-for-all-acked", "300"]
+    argv += ["--topics", "/t/tick", "/t/other", "--qos-profile-overrides-path", str(overrides)]
+    player = spawn(*argv)
+    player.wait_for("err", lambda line: "Playback until timestamp: -1" in line, timeout=40)
+    echo.popen.send_signal(signal.SIGSTOP)  # a reliable reader that acknowledges nothing more
+    try:
+        code, _, stderr = player.finish()
+    finally:
+        echo.popen.send_signal(signal.SIGCONT)
+    assert code == 0, stderr
+    lines = player_lines(stderr)
+    assert (
+        "WARN",
+        "--wait-for-all-acked is invalid for the below topics since reliability "
+        "of QOS is BestEffort.",
+    ) in [(level, text) for level, _, text in lines], stderr
+    assert "\n/t/other\n" in stderr
+    error = "Timed out while waiting for all published messages to be acknowledged for topic"
+    assert [text for level, _, text in lines if level == "ERROR"] == [f"{error} /t/tick"]
 
 
 # --- errors ----------------------------------------------------------------------------------

@@ -13,17 +13,14 @@ is published when the clock reaches its recorded log time, each one scheduled fr
 origin so that no sleep error accumulates. `--clock` publishes that clock on /clock on a wall
 timer; `--loop` jumps it back to the start after the last message.
 
-One deliberate difference: rosbag2 starts publishing at once, so a subscriber that only creates
-its subscription once it sees the player's topics (`ros2 topic echo`, `ros2 bag record`, both
-polling the graph) loses the first volatile messages. Before the first message this player
-waits until every topic has a matched subscription and every subscription the graph shows on
-its topics is matched, or else until discovery has run MATCH_WAIT_S (ros2lite's discovery
-time, as in `graph`) and the graph (nodes, subscriptions) has stayed unchanged for
-graph.SETTLE_S; at most PENDING_MATCH_CAP_S in all. A player nobody listens to thus starts after
-about MATCH_WAIT_S; on a loaded machine a fresh subscriber can take longer than that to appear,
-and `--delay` (rosbag2's own answer) gives it more time. For the same reason it waits, at most
-ACK_WAIT_S, for reliable subscribers to acknowledge the last messages before the publishers are
-destroyed at the end (rosbag2 only with --wait-for-all-acked).
+As rosbag2's, it starts publishing at once, so a subscriber that only creates its subscription
+once it sees the player's topics (`ros2 topic echo`, `ros2 bag record`, both polling the graph)
+loses the first volatile messages; and it waits for reliable subscribers to acknowledge the
+last messages only with `--wait-for-all-acked TIMEOUT` (milliseconds, 0 for ever; each
+publisher, as rosbag2's). One extension: `--wait-for-subscribers SECONDS` waits, before the
+first message, until every topic it plays has a matched subscription and every subscription
+the graph shows on it is matched, at most that long (`--delay`, rosbag2's own answer, only
+sleeps).
 
 SIGINT and SIGTERM stop playback ("Stopping playback.", as rosbag2) and the verb returns 0,
 which is what ros2bag's play verb does too: it swallows the KeyboardInterrupt.
@@ -55,9 +52,6 @@ from .bag_metadata import Bag, add_reader_arguments, open_bag
 from .play_qos import PLAYER, offer_for_topic, qos_overrides
 
 NODE_NAME = PLAYER
-MATCH_WAIT_S = graph.DEFAULT_SPIN_TIME
-PENDING_MATCH_CAP_S = 3.0
-ACK_WAIT_S = 1.0
 TICK_S = 0.05  # longest sleep between checks for a stop request
 CLOCK_TOPIC = "/clock"
 
@@ -86,6 +80,16 @@ def check_not_negative_float(value: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{value} is not the valid type (float)") from None
     if number < 0.0:
+        raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
+    return number
+
+
+def check_not_negative_int(value: str) -> int:
+    try:
+        number = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value} is not the valid type (int)") from None
+    if number < 0:
         raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
     return number
 
@@ -176,6 +180,17 @@ class Player:
                 self.publishers[topic.name] = node.create_publisher(cls, topic.name, qos)
             except Exception as e:  # rosbag2 warns and plays the other topics
                 _log("WARN", f"Ignoring a topic '{topic.name}', reason: {e}.")
+        unacked = [
+            name
+            for name, pub in self.publishers.items()
+            if pub.qos_profile.reliability == QoSReliabilityPolicy.BEST_EFFORT
+        ]
+        if args.wait_for_all_acked >= 0 and unacked:
+            _log(
+                "WARN",
+                "--wait-for-all-acked is invalid for the below topics since reliability of QOS "
+                "is BestEffort.\n" + ", ".join(unacked),
+            )
 
     # clock
 
@@ -199,24 +214,23 @@ class Player:
 
     # phases
 
-    def wait_for_subscribers(self, start_ns: int) -> None:
-        """Until every topic has subscriptions, all matched, or discovery has settled."""
-        began = changed_at = time.monotonic()
-        last: Any = None
-        while not self.stopped:
-            counts = [
-                (pub.get_subscription_count(), self.node.count_subscribers(topic))
+    def wait_for_subscribers(self, start_ns: int, timeout_s: float) -> None:
+        """`--wait-for-subscribers`: until every topic has subscriptions, all matched, at most
+        `timeout_s` (0: not at all, as rosbag2)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stopped and timeout_s > 0:
+            unmatched = [
+                topic
                 for topic, pub in self.publishers.items()
+                if not 0 < pub.get_subscription_count() >= self.node.count_subscribers(topic)
             ]
-            if all(matched > 0 and matched >= known for matched, known in counts):
+            if not unmatched:
                 return
-            now = time.monotonic()
-            state = (counts, sorted(self.node.get_node_names_and_namespaces()))
-            if state != last:
-                last, changed_at = state, now
-            pending = any(matched < known for matched, known in counts)
-            settled = now - began >= MATCH_WAIT_S and now - changed_at >= graph.SETTLE_S
-            if (settled and not pending) or now - began >= PENDING_MATCH_CAP_S:
+            if time.monotonic() >= deadline:
+                _log(
+                    "WARN",
+                    f"No subscription matched within {timeout_s:g} s on: " + ", ".join(unmatched),
+                )
                 return
             self._wait(0.02, lambda: start_ns)
 
@@ -239,15 +253,27 @@ class Player:
             published += 1
         return published
 
-    def wait_for_acks(self) -> None:
-        deadline = time.monotonic() + ACK_WAIT_S
-        for pub in self.publishers.values():
+    def wait_for_acks(self, timeout_ms: int) -> None:
+        """`--wait-for-all-acked`: each reliable publisher's last messages acknowledged by all
+        its subscribers, up to `timeout_ms` each (0: for ever; negative: no wait), rosbag2's
+        error line for each that times out. In short waits, so that a stop cuts it short."""
+        if timeout_ms < 0:
+            return
+        for topic, pub in self.publishers.items():
             if pub.qos_profile.reliability != QoSReliabilityPolicy.RELIABLE:
                 continue
-            left = deadline - time.monotonic()
-            if left <= 0 or self.stopped:
-                return
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            deadline = time.monotonic() + timeout_ms / 1000.0
+            while not self.stopped:
+                left = TICK_S if timeout_ms == 0 else min(deadline - time.monotonic(), TICK_S)
+                if pub.wait_for_all_acked(Duration(nanoseconds=int(max(left, 0.0) * 1e9))):
+                    break
+                if timeout_ms and time.monotonic() >= deadline:
+                    _log(
+                        "ERROR",
+                        "Timed out while waiting for all published messages to be acknowledged "
+                        f"for topic {topic}",
+                    )
+                    break
 
     def run(self) -> None:
         start_ns = self.bag.starting_time
@@ -255,7 +281,7 @@ class Player:
             with closing(_messages(self.bag, set(self.publishers), None)) as messages:
                 start_ns = next((t for _, t, _ in messages), 0)
         start_ns += int(self.args.start_offset * 1e9)
-        self.wait_for_subscribers(start_ns)
+        self.wait_for_subscribers(start_ns, self.args.wait_for_subscribers)
         _log("INFO", "Playback until timestamp: -1")
         while not self.stopped:
             if self.args.delay > 0:
@@ -268,7 +294,7 @@ class Player:
         if self.stopped:
             _log("INFO", "Stopping playback.")
         else:
-            self.wait_for_acks()
+            self.wait_for_acks(self.args.wait_for_all_acked)
 
 
 def _play(args: argparse.Namespace) -> int:
@@ -378,5 +404,25 @@ def add_parser(verbs: Any) -> None:
         type=check_not_negative_float,
         default=0.0,
         help="Start the playback player this many seconds into the bag file.",
+    )
+    p.add_argument(
+        "--wait-for-all-acked",
+        type=check_not_negative_int,
+        default=-1,
+        metavar="TIMEOUT",
+        help="Wait until all published messages are acknowledged by all subscribers or until "
+        "the timeout elapses in millisecond before play is terminated. Especially for the case "
+        "of sending message with big size in a short time. Negative timeout is invalid. 0 means "
+        "wait forever until all published messages are acknowledged by all subscribers. Note "
+        "that this option is valid only if the publisher's QOS profile is RELIABLE.",
+    )
+    p.add_argument(
+        "--wait-for-subscribers",
+        type=check_not_negative_float,
+        default=0.0,
+        metavar="SECONDS",
+        help="(ros2lite, not rosbag2) Before the first message, wait up to SECONDS until every "
+        "topic played has a matched subscription and every subscription the graph shows on it "
+        "is matched. Default 0: start at once, as rosbag2.",
     )
     p.set_defaults(handler=_play)
