@@ -4,18 +4,23 @@ Hands over to a real ros2cli first when there is one (see `handover`); otherwise
 command line and runs the verb. Exit codes are ros2cli's: errors print one line to stderr and
 exit 1 (ros2cli prints the message its verb returns), Ctrl-C exits 2 (`signal.SIGINT`) and a
 shutdown by SIGTERM 15, unless the verb handles them itself (`bag record` stops and exits 0).
-`ros2 run` builds only its own parser: its process stays up beside the node it runs, so it
-imports nothing else (no rclpy, no rosbags).
+A command builds only its own parser and imports only its own module: `ros2 run`'s process
+stays up beside the node it runs, so it imports nothing else (no rclpy, no rosbags), and a
+listing the daemon answers should not pay for the bag verbs' imports.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import signal
 import sys
 
 from . import __version__, handover
+from .command import add_commands
+
+COMMANDS = ("daemon", "run", "topic", "bag", "node", "param", "interface")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -23,24 +28,14 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ros2",
         description="ros2 is an extensible command-line tool for ROS 2 (ros2lite "
-        f"{__version__}: daemon, run, topic, node, param, interface, bag).",
+        f"{__version__}:\ndaemon, run, topic, node, param, interface, bag).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    commands = parser.add_subparsers(title="Commands", dest="command", metavar="")
-    commands.required = True
-    if only == "run":
-        from . import run
-
-        run.add_parser(commands)
-        return parser
-    from . import bag, daemon, interface, node, param, run, topic
-
-    daemon.add_parser(commands)
-    run.add_parser(commands)
-    topic.add_parser(commands)
-    bag.add_parser(commands)
-    node.add_parser(commands)
-    param.add_parser(commands)
-    interface.add_parser(commands)
+    commands = add_commands(parser, "command")
+    # only the command asked for is imported: `bag` alone (mcap, numpy) costs 0.4 s, more than
+    # a `node list` answered by the daemon
+    for name in COMMANDS if only not in COMMANDS else (only,):
+        importlib.import_module(f".{name}", __package__).add_parser(commands)
     return parser
 
 
@@ -48,7 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the process exit code."""
     argv = sys.argv[1:] if argv is None else argv
     handover.exec_real_ros2(argv)
-    args = build_parser(argv[0] if argv else None).parse_args(argv)
+    parser = build_parser(argv[0] if argv else None)
+    args = parser.parse_args(argv)
+    if args.command is None:  # bare `ros2`: ros2cli prints its help and exits 0
+        parser.print_help()
+        return 0
     if args.command == "run":
         try:
             return int(args.handler(args))

@@ -490,9 +490,9 @@ def _status(_args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """`ros2 daemon` and its verbs, with ros2cli's texts."""
-    command = subparsers.add_parser("daemon", help="Various daemon related sub-commands")
-    verbs = command.add_subparsers(title="Commands", dest="verb", metavar="")
-    verbs.required = True
+    from .command import add_command
+
+    _, verbs = add_command(subparsers, "daemon", "Various daemon related sub-commands")
     p = verbs.add_parser("start", help="Start the daemon if it isn't running")
     p.add_argument("--debug", "-d", action="store_true", help="Print debug messages")
     p.set_defaults(handler=_start)
