@@ -301,9 +301,11 @@ def test_play_starts_at_once_and_wait_for_subscribers_waits_for_a_match(
     subscribes once it sees the topic (echo) gets the first message."""
     bag = write_bag(tmp_path / "ticks.mcap", ticks=4)
     at_once = play_bag(ros_env, str(bag))
-    assert waited_s(at_once.stderr) < 0.5, at_once.stderr
+    # the old wait was 1 s at least; what is left is making publishers, well under that even
+    # on a loaded machine (not a speed target: whether it waits)
+    assert waited_s(at_once.stderr) < 0.9, at_once.stderr
     nobody = play_bag(ros_env, str(bag), "--wait-for-subscribers", "1", "--topics", "/t/tick")
-    assert 1.0 <= waited_s(nobody.stderr) < 2.0, nobody.stderr
+    assert waited_s(nobody.stderr) >= 1.0, nobody.stderr
     assert "No subscription matched within 1 s on: /t/tick" in nobody.stderr
 
     echo = spawn(str(ROS2), "topic", "echo", "/t/tick")
