@@ -4,7 +4,7 @@ it must exit 0 and leave every robot with a zero velocity as the last cmd_vel it
 Issue 13 saw `bridge_node` exit 1 with "RuntimeError: Unable to convert call argument '0' to
 Python object" from `take_message` inside `rclpy.spin_once`: the KeyboardInterrupt that Ctrl-C
 raised landed while a message was being converted. The window is narrow, so the test signals
-20 fresh bridges, after seeded random delays, while busy loops compete for the cores. The
+RUNS fresh bridges, after seeded random delays, while busy loops compete for the cores. The
 bridge before the shared lifecycle (0a5a053^) fails it: exit 1 with that error, and zeros lost
 when the node went right after publishing them.
 """
@@ -34,7 +34,7 @@ from spsp_msgs.msg import ForceCommand, RobotStateArray
 from spsp_ros import qos, topics
 
 ROBOTS = 3
-RUNS = 20
+RUNS = 14  # 20 until the suite neared its 15 minutes: the busy loops take both cores
 SEED = 13
 RATE_HZ = 20.0  # faster than the default 10 Hz: more commands in flight when the signal lands
 DELAY_S = (0.0, 0.6)  # the signal comes this long after every robot is being driven

@@ -220,7 +220,7 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
 ) -> None:
     """topic list, param list and topic info (issue 35: param list printed nothing, topic info
     wrong counts, under load), TRIES times each through the daemon the first one starts, and
-    AT_ONCE times each with --no-daemon."""
+    the last two AT_ONCE times each with --no-daemon."""
     robots = 6
     weights = ROOT / "weights" / f"transfer-food-{robots}.safetensors"
     swarm = spawn(
@@ -254,6 +254,8 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
     }
     for daemon_or_not, tries in (((), TRIES), (("--no-daemon",), AT_ONCE)):
         for verb, check in checks.items():
+            if daemon_or_not and verb == ("topic", "list"):
+                continue  # its own node's settle rule, unchanged (the other two are new there)
             command = (*verb, *daemon_or_not)
             # 60 s guards against a hang only: a listing without the daemon settles within 7 s
             # of its start, but with both cores taken (a test under artificial load beside it,

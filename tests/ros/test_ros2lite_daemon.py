@@ -150,9 +150,9 @@ def test_the_daemon_sees_nodes_that_come_after_it(
     assert ros2(ros_env, "daemon", "start").returncode == 0
     time.sleep(2.0)  # its first discovery is over: what follows is news to it
     start_peer(spawn)
-    listing = ros2(ros_env, "node", "list")
-    assert listing.returncode == 0, listing.stderr
-    assert NODE_NAME in listing.stdout.split()
+    # as ros2cli's, the daemon answers with what it has seen: a node that has just started may
+    # not be in it yet (seen under load), but comes within discovery's time
+    assert wait_until(lambda: NODE_NAME in ros2(ros_env, "node", "list").stdout.split(), 20)
     info = ros2(ros_env, "topic", "info", TOPIC)
     assert info.stdout == "Type: std_msgs/msg/String\nPublisher count: 1\nSubscription count: 0\n"
 

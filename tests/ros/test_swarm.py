@@ -348,7 +348,7 @@ def test_with_every_robot_gone_the_sim_waits_and_then_stops_naming_them(
         neighbour_timeout_s=0.3,
         command_timeout_s=1.0,
         drop_after_missed=3,
-        startup_timeout_s=30.0,
+        startup_timeout_s=20.0,  # a restarted robot's node is up within it, even under load
         stats_path=stats,
     )
     try:

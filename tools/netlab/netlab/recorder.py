@@ -3,10 +3,10 @@ arrival time, until SIGINT. `netlab.runs.progress` reads it back.
 
     python tools/netlab/netlab/recorder.py PATH ROBOTS
 
-It prints {"ready": true} once subscribed, then {"matched": true} once it has discovered every
-robot's command publisher: over lossy links discovery can lag seconds behind the sim's (a lost
-discovery sample waits for the built-in writers' slower repair), and a command the recorder
-has not matched yet would read as a robot's silence.
+It prints {"ready": true} once subscribed, and records {"matched": ...} once it has discovered
+every robot's command publisher: over lossy links its discovery can lag seconds behind the
+sim's (a lost discovery sample waits for the built-in writers' slower repair), and commands it
+had not matched yet would read as a robot's silence (`netlab.runs.progress` counts from then).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def record(path: Path, robots: int) -> None:
                 rclpy.spin_once(node, timeout_sec=0.1)
                 if not matched and all(node.count_publishers(t) for t in commands):
                     matched = True
-                    print(json.dumps({"matched": True}), flush=True)
+                    write({"matched": True})
     rclpy.try_shutdown()
 
 

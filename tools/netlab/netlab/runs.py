@@ -39,15 +39,18 @@ class Progress:
 
 
 def progress(path: Path, robots: int) -> Progress:
-    """Read a recording. A robot's silences run from the first tick to its first command, from
-    command to command, and from its last command to the last tick: a robot that never
-    commanded was silent the whole run."""
+    """Read a recording. A robot's silences run from the first tick (or, if later, from when
+    the recorder had discovered every robot's commands) to its first command, from command to
+    command, and from its last command to the last tick: a robot that never commanded was
+    silent the whole run."""
     states: dict[tuple[int, int], float] = {}  # first arrival of each (episode, tick)
     commands: dict[int, list[float]] = {i: [] for i in range(robots)}
-    started_wall = math.inf
+    started_wall = matched = math.inf
     for line in path.read_text().splitlines() if path.exists() else []:
         r = json.loads(line)
-        if "states" in r and r["states"] > 0:
+        if "matched" in r:
+            matched = r["t"]
+        elif "states" in r and r["states"] > 0:
             states.setdefault((r["episode"], r["states"]), r["t"])
             started_wall = min(started_wall, r["wall"])
         elif r.get("tick", 0) > 0 and r["robot"] in commands:
@@ -60,8 +63,10 @@ def progress(path: Path, robots: int) -> Progress:
         return max((b - a for a, b in itertools.pairwise(marks)), default=0.0)
 
     first, last = times[0], times[-1]
+    # never matched (a robot that never came up): silent the whole run
+    heard = max(first, matched) if matched <= last else first
     silent = {
-        i: longest([first, *sorted(t for t in c if first <= t <= last), last])
+        i: longest([heard, *sorted(t for t in c if heard <= t <= last), last])
         for i, c in commands.items()
     }
     return Progress(len(times), last - first, longest(times), silent, started_wall)

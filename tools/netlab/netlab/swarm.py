@@ -87,10 +87,6 @@ def _swarm(
         for i, ns in enumerate(hosts.robots):
             for k, argv in enumerate(robot[i]):
                 start(f"robot{i}_{k}", ns, argv)
-        # the run starts once the recorder hears every robot, so that what it records of
-        # them is theirs, not its own discovery's lag
-        if json.loads(readline(recorder.stdout, timeout=60) or "{}") != {"matched": True}:
-            raise RuntimeError("the recorder did not discover every robot's command publisher")
         node = start("base", hosts.base, base)
         try:
             node.wait(timeout=timeout)
