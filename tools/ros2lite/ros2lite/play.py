@@ -16,11 +16,13 @@ timer; `--loop` jumps it back to the start after the last message.
 As rosbag2's, it starts publishing at once, so a subscriber that only creates its subscription
 once it sees the player's topics (`ros2 topic echo`, `ros2 bag record`, both polling the graph)
 loses the first volatile messages; and it waits for reliable subscribers to acknowledge the
-last messages only with `--wait-for-all-acked TIMEOUT` (milliseconds, 0 for ever; each
-publisher, as rosbag2's). One extension: `--wait-for-subscribers SECONDS` waits, before the
-first message, until every topic it plays has a matched subscription and every subscription
-the graph shows on it is matched, at most that long (`--delay`, rosbag2's own answer, only
-sleeps).
+last messages with `--wait-for-all-acked TIMEOUT` (milliseconds, 0 for ever; each publisher,
+as rosbag2's). Without it, unlike rosbag2, it still waits up to EXIT_ACKS_MS per reliable
+publisher, quietly: a player that exits with samples in flight loses them, and a recorder
+would miss a run's final state (seen: the last of 8 messages). One extension:
+`--wait-for-subscribers SECONDS` waits, before the first message, until every topic it plays
+has a matched subscription and every subscription the graph shows on it is matched, at most
+that long (`--delay`, rosbag2's own answer, only sleeps).
 
 SIGINT and SIGTERM stop playback ("Stopping playback.", as rosbag2) and the verb returns 0,
 which is what ros2bag's play verb does too: it swallows the KeyboardInterrupt.
@@ -53,6 +55,7 @@ from .play_qos import PLAYER, offer_for_topic, qos_overrides
 
 NODE_NAME = PLAYER
 TICK_S = 0.05  # longest sleep between checks for a stop request
+EXIT_ACKS_MS = 1000  # the quiet wait for acknowledgements at the end, without --wait-for-all-acked
 CLOCK_TOPIC = "/clock"
 
 
@@ -253,10 +256,11 @@ class Player:
             published += 1
         return published
 
-    def wait_for_acks(self, timeout_ms: int) -> None:
+    def wait_for_acks(self, timeout_ms: int, quiet: bool = False) -> None:
         """`--wait-for-all-acked`: each reliable publisher's last messages acknowledged by all
         its subscribers, up to `timeout_ms` each (0: for ever; negative: no wait), rosbag2's
-        error line for each that times out. In short waits, so that a stop cuts it short."""
+        error line for each that times out (none when `quiet`). In short waits, so that a stop
+        cuts it short."""
         if timeout_ms < 0:
             return
         for topic, pub in self.publishers.items():
@@ -268,6 +272,8 @@ class Player:
                 if pub.wait_for_all_acked(Duration(nanoseconds=int(max(left, 0.0) * 1e9))):
                     break
                 if timeout_ms and time.monotonic() >= deadline:
+                    if quiet:
+                        break
                     _log(
                         "ERROR",
                         "Timed out while waiting for all published messages to be acknowledged "
@@ -293,8 +299,10 @@ class Player:
                 break
         if self.stopped:
             _log("INFO", "Stopping playback.")
-        else:
+        elif self.args.wait_for_all_acked >= 0:
             self.wait_for_acks(self.args.wait_for_all_acked)
+        else:  # exiting with samples in flight loses the last ones (a bag's final state)
+            self.wait_for_acks(EXIT_ACKS_MS, quiet=True)
 
 
 def _play(args: argparse.Namespace) -> int:
