@@ -77,24 +77,25 @@ def check_positive_float(value: str) -> float:
     return number
 
 
-def check_not_negative_float(value: str) -> float:
-    try:
-        number = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value} is not the valid type (float)") from None
-    if number < 0.0:
-        raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
-    return number
+def _not_negative(kind: type) -> Callable[[str], Any]:
+    """rosbag2's check_not_negative_int / _float: its type and range errors."""
+
+    def check(value: str) -> Any:
+        try:
+            number = kind(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{value} is not the valid type ({kind.__name__})"
+            ) from None
+        if number < 0:
+            raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
+        return number
+
+    return check
 
 
-def check_not_negative_int(value: str) -> int:
-    try:
-        number = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value} is not the valid type (int)") from None
-    if number < 0:
-        raise argparse.ArgumentTypeError(f"Value {value} is less than zero.")
-    return number
+check_not_negative_float = _not_negative(float)
+check_not_negative_int = _not_negative(int)
 
 
 def positive_float(arg: str) -> float:
