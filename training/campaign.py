@@ -252,7 +252,7 @@ def latency_ablations() -> list[Run]:
             init=init,
         ),
         *rt_curriculum(),
-        *rt_step_size(),
+        *rt_n24_checks(),
     ]
 
 
@@ -306,18 +306,34 @@ def rt_curriculum() -> list[Run]:
     return runs
 
 
-def rt_step_size() -> list[Run]:
-    """Is the n = 24 stage's decline a step size too big for 24 robots' samples? Its training
-    success fell from 10% to 0-4% over its first 25 updates, as spsp-rt-food-18 lost from u150
-    to u300; the same start at a third of the learning rate, one variable changed."""
-    stage = next(r for r in rt_curriculum() if r.name == f"{RT}-food-24")
+def rt_n24_checks() -> list[Run]:
+    """Why does the n = 24 stage lose success from its start (training success 10% -> 0-4%
+    over its first 25 updates; spsp-rt-food-18 also lost from u150 to u300)? One variable each,
+    the same start and seed as the stage:
+    - the step size: a third of the learning rate. Its training success fell more slowly
+      (11.8% -> 6.5% over 50 updates, against 4.8% -> 0.6%; reward -6.1 -> -6.5 against
+      -6.6 -> -7.5): not the cause, so it was stopped (at 52 updates);
+    - the L_ds term of eq. (5): every spsp-rt stage before n = 18 trained without it (RESULTS.md,
+      "Trained without L_ds"), and both that stage and this one decline with it. Greedy on
+      n = 24, 200 episodes, without / with a one-tick delay: the stage's start 1.5 / 2.0, its
+      u85 0.0 / 0.5, the lr1e-4 run's u52 3.5 / 2.5, so the stage was paused at u85 for these."""
+    stages = {r.name: r for r in rt_curriculum()}
+    stage, before = stages[f"{RT}-food-24"], stages[f"{RT}-food-18"]
     return [
         Run(
             f"lr1e-4-{RT}-food-24",
             (*stage.flags, "--learning-rate", "1e-4"),
+            50,
+            init=stage.init,
+        ),
+        Run(
+            f"nods-{RT}-food-24",
+            (*stage.flags, "--ds-coef", "0"),
             150,
             init=stage.init,
-        )
+        ),
+        # the same question on the n = 18 stage, whose snapshots have greedy figures
+        Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 150, after=before.after),
     ]
 
 
