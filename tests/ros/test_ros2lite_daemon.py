@@ -105,6 +105,10 @@ def test_a_directory_others_can_enter_is_refused_and_the_verbs_run_without(
     assert listing.returncode == 0, listing.stderr
     assert TOPIC in listing.stdout.split()
     assert not list((tmp_path / "ros2lite").iterdir())  # no daemon was spawned there
+    (tmp_path / "a_file").write_text("")
+    nowhere = ros2({**env, "XDG_RUNTIME_DIR": str(tmp_path / "a_file")}, "daemon", "start")
+    assert nowhere.returncode == 1
+    assert nowhere.stderr.startswith("no directory for the ros2 daemon's socket: "), nowhere
 
 
 def test_graph_verbs_start_the_daemon_and_then_ask_it(

@@ -102,8 +102,11 @@ def runtime_dir(env: Mapping[str, str] | None = None) -> Path:
     base = env.get("XDG_RUNTIME_DIR")
     uid = os.getuid()
     path = Path(base) / "ros2lite" if base else Path("/tmp") / f"ros2lite-{uid}"
-    path.mkdir(mode=0o700, parents=True, exist_ok=True)
-    st = path.lstat()
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = path.lstat()
+    except OSError as e:
+        raise RuntimeError(f"no directory for the ros2 daemon's socket: {e}") from None
     if not path.is_dir() or path.is_symlink() or st.st_uid != uid or st.st_mode & 0o077:
         raise RuntimeError(
             f"{path} must be a directory of this user's with mode 0700 (it holds the ros2 "
