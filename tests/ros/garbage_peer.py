@@ -2,8 +2,13 @@
 hostile raw publisher could: `garbage_peer.py TOPIC TYPE` with TYPE SemanticVector or
 RobotStateArray. It creates its publisher once a line arrives on stdin (so that a swarm can
 start without it: a robot waits for every publisher on a neighbour's topic to listen to it),
-prints {"ready": true} once a subscriber matched, then sends a mix every 20 ms: a truncated
-valid message, a bad encapsulation header, a string length past the end, nothing."""
+prints {"ready": true} once a subscriber matched, then sends a mix every PERIOD_S: a truncated
+valid message, a bad encapsulation header, a string length past the end, nothing.
+
+Not faster: a reader's keep-last history (qos.SEMANTIC: 8) holds every writer's samples of a
+topic together, so a flood evicts the real publisher's vectors from a reader that falls behind
+(at 50 Hz, 160 ms behind, which a loaded machine does): the robot then leaves that neighbour
+out, which is the exchange working as designed, not the codec's robustness this tests."""
 
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from spin import spin
 from spsp_msgs.msg import RobotStateArray, SemanticVector
 from spsp_ros import qos
 
+PERIOD_S = 0.2
 TYPES = {
     "SemanticVector": (SemanticVector, qos.SEMANTIC),
     "RobotStateArray": (RobotStateArray, qos.STATES),
@@ -58,7 +64,7 @@ def main() -> None:
             print(json.dumps({"ready": True}), flush=True)
         pub.publish(next(garbage))
 
-    node.create_timer(0.02, send)
+    node.create_timer(PERIOD_S, send)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         spin(node)
     rclpy.try_shutdown()

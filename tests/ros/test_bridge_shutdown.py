@@ -4,7 +4,7 @@ it must exit 0 and leave every robot with a zero velocity as the last cmd_vel it
 Issue 13 saw `bridge_node` exit 1 with "RuntimeError: Unable to convert call argument '0' to
 Python object" from `take_message` inside `rclpy.spin_once`: the KeyboardInterrupt that Ctrl-C
 raised landed while a message was being converted. The window is narrow, so the test signals
-RUNS fresh bridges, after seeded random delays, while busy loops compete for the cores. The
+RUNS fresh bridges, after seeded random delays, while busy loops compete for its core. The
 bridge before the shared lifecycle (0a5a053^) fails it: exit 1 with that error, and zeros lost
 when the node went right after publishing them.
 """
@@ -12,6 +12,7 @@ when the node went right after publishing them.
 from __future__ import annotations
 
 import math
+import os
 import random
 import signal
 import subprocess
@@ -42,6 +43,16 @@ START_S = 60.0  # for a bridge to start driving, on a loaded machine
 EXIT_S = 20.0  # for a signalled bridge to exit (its teardown is capped at 5 s)
 SETTLE_S = 0.3  # spun after a bridge's publishers are gone
 BUSY_LOOPS = 2
+# The bridges and the busy loops share one core: the bridge gets a third of it, preempted all
+# the time, and the other core is left to the suite's other tests (with both taken, lockstep
+# swarm tests beside this one missed their timeouts and failed)
+CORE = max(os.sched_getaffinity(0))
+
+
+def on_one_core() -> None:
+    os.sched_setaffinity(0, {CORE})  # in the child before exec: every thread it makes inherits
+
+
 # a busy loop that never outlives the test, however the test ends: the kernel kills it with
 # its parent (PR_SET_PDEATHSIG, even while it is stopped), and it ends once reparented
 BUSY = """
@@ -56,12 +67,15 @@ FORCES = [(3.0, 0.0), (0.0, 3.0), (-3.0, 0.0)]  # arena units: every robot drive
 
 
 class CpuLoad:
-    """Busy loops competing with the bridge for the cores, as the policy nodes and the drivers
+    """Busy loops competing with the bridge for its core, as the policy nodes and the drivers
     do on a robot's computer. `pause` while a bridge starts: its imports would take many
     seconds more; the load is on from driving through the signal to its node's end."""
 
     def __init__(self, workers: int) -> None:
-        self.procs = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(workers)]
+        self.procs = [
+            subprocess.Popen([sys.executable, "-c", BUSY], preexec_fn=on_one_core)
+            for _ in range(workers)
+        ]
 
     def pause(self) -> None:
         for proc in self.procs:
@@ -186,7 +200,9 @@ def start_bridge(params_file: Path, log: Path, env: dict[str, str]) -> subproces
     program = resolve("spsp_bridge", "bridge_node")
     argv = [str(program), "--ros-args", "--params-file", str(params_file)]
     with log.open("w") as out:  # a file, not a pipe nobody reads while the test spins
-        return subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT)
+        return subprocess.Popen(
+            argv, env=env, stdout=out, stderr=subprocess.STDOUT, preexec_fn=on_one_core
+        )
 
 
 @dataclass

@@ -279,7 +279,12 @@ def test_malformed_vectors_are_ignored_with_a_warning_and_the_actions_stay(
     try:
         assert json.loads(peer.stdout.readline()) == {"started": True}
         swarm = Swarm(
-            ros_env, weights, seed=3, episodes=3, command_timeout_s=30.0, processes=processes
+            ros_env,
+            weights,
+            seed=3,
+            episodes=3,
+            command_timeout_s=30.0,
+            processes=processes,
         )
         try:
             # once the swarm plays (a robot waits for every publisher on a neighbour's topic
@@ -435,7 +440,7 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
         seed=1,
         episodes=0,
         neighbour_timeout_s=0.3,
-        command_timeout_s=1.0,
+        command_timeout_s=2.0,  # 1 s: robots 0 and 1 were dropped too once, under load
         drop_after_missed=3,
     )
     try:
