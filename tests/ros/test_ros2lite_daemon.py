@@ -45,14 +45,20 @@ def start_peer(spawn: Callable[..., Process]) -> Process:
     return process
 
 
-def requests(env: dict[str, str]) -> int:
-    """How many requests the running daemon has served (a failure if none is running)."""
+def status(env: dict[str, str]) -> dict:
+    """The running daemon's status (a failure if none is running); its connection counts two
+    requests (connect's check and this)."""
     client = daemon.connect(env)
     assert client is not None, "no daemon is running"
     try:
-        return int(client.status()["requests"])
+        return client.status()
     finally:
         client.close()
+
+
+def requests(env: dict[str, str]) -> int:
+    """How many requests the running daemon has served."""
+    return int(status(env)["requests"])
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
@@ -166,10 +172,7 @@ def test_param_timeout_means_what_ros2cli_s_means(
 ) -> None:
     """0 looks once, < 0 waits for ever (ros2cli's wait_for), on a settled daemon's graph."""
     assert ros2(ros_env, "daemon", "start").returncode == 0
-    client = daemon.connect(ros_env)
-    assert client is not None
-    started = float(client.status()["started"])
-    client.close()
+    started = float(status(ros_env)["started"])
     # past the discovery grace of a fresh graph: the daemon knows the node is not there
     time.sleep(max(0.0, started + graph.DEFAULT_SPIN_TIME + graph.SETTLE_CAP_S - time.monotonic()))
     missing = ros2(ros_env, "param", "get", NODE_NAME, "gain", "--timeout", "0")
@@ -199,10 +202,7 @@ def test_a_killed_daemon_is_replaced(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
     assert ros2(ros_env, "daemon", "start").returncode == 0
-    client = daemon.connect(ros_env)
-    assert client is not None
-    pid = int(client.status()["pid"])
-    client.close()
+    pid = int(status(ros_env)["pid"])
     os.kill(pid, signal.SIGKILL)
     assert wait_until(lambda: not os.path.exists(f"/proc/{pid}/status"), 5) or zombie(pid)
     assert daemon.socket_path(ros_env).exists()  # left behind: never trusted
@@ -211,10 +211,7 @@ def test_a_killed_daemon_is_replaced(
     listing = ros2(ros_env, "topic", "list")  # answers itself, spawns a new daemon
     assert TOPIC in listing.stdout.split(), listing.stderr
     assert wait_until(lambda: daemon.is_running(ros_env), 10)
-    client = daemon.connect(ros_env)
-    assert client is not None
-    assert int(client.status()["pid"]) != pid
-    client.close()
+    assert int(status(ros_env)["pid"]) != pid
 
 
 def zombie(pid: int) -> bool:

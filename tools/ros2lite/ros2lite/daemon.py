@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,16 @@ ACTION_METHODS = (  # rclpy.action's functions of a node
     "get_action_server_names_and_types_by_node",
     "get_action_client_names_and_types_by_node",
 )
+
+
+def node_queries(node: Any) -> dict[str, Callable[..., Any]]:
+    """The queries served (GRAPH_METHODS, ACTION_METHODS), as callables of `node`: what the
+    daemon answers with, and what a verb's own node answers with (`graph.Direct`)."""
+    import rclpy.action
+
+    queries = {m: getattr(node, m) for m in GRAPH_METHODS}
+    queries.update({m: partial(getattr(rclpy.action, m), node) for m in ACTION_METHODS})
+    return queries
 
 
 class DaemonError(RuntimeError):
@@ -327,8 +338,6 @@ class Daemon:
     """The daemon's node, its graph's change times and the requests it serves."""
 
     def __init__(self, node: Any, idle_timeout: float) -> None:
-        import rclpy.action
-
         self.node = node
         self.idle_timeout = idle_timeout
         self.started = self.changed = self.last_request = time.monotonic()
@@ -336,9 +345,7 @@ class Daemon:
         self.stopping = threading.Event()
         self.clients: dict[tuple[str, str], Any] = {}
         self.clients_lock = threading.Lock()
-        self.methods: dict[str, Callable[..., Any]] = {m: getattr(node, m) for m in GRAPH_METHODS}
-        for m in ACTION_METHODS:
-            self.methods[m] = (lambda f: lambda *a: f(node, *a))(getattr(rclpy.action, m))
+        self.methods = node_queries(node)
         self.snapshot = self.graph()
 
     def graph(self) -> tuple:

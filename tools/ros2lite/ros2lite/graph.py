@@ -81,10 +81,11 @@ class Direct:
 
     def __init__(self, node: Node) -> None:
         self.node = node
+        self.queries = daemon.node_queries(node)  # the same calls as the daemon's
         self.discovery_started = time.monotonic()
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self.node, name)
+        return self.queries[name] if name in self.queries else getattr(self.node, name)
 
     def spin(self, timeout: float) -> None:
         rclpy.spin_once(self.node, timeout_sec=timeout)

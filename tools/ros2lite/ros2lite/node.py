@@ -13,7 +13,6 @@ import argparse
 import math
 import sys
 import time
-from functools import partial
 from typing import Any, NamedTuple
 
 from rclpy.node import HIDDEN_NODE_PREFIX, Node
@@ -122,28 +121,19 @@ def _filtered(
     ]
 
 
-def _endpoints(node: Node, remote: NodeName, include_hidden: bool) -> list[list[TopicInfo]]:
+def _endpoints(
+    node: Node | graph.GraphSource, remote: NodeName, include_hidden: bool
+) -> list[list[TopicInfo]]:
     """Subscribers, publishers, service servers and clients, action servers and clients."""
-    from rclpy.action import (
-        get_action_client_names_and_types_by_node,
-        get_action_server_names_and_types_by_node,
-    )
-
+    g = graph.source_of(node)
     name, namespace = remote.name, remote.namespace
-    if isinstance(node, graph.FromDaemon):
-        servers = node.get_action_server_names_and_types_by_node
-        clients = node.get_action_client_names_and_types_by_node
-    else:
-        node = graph.source_of(node).node
-        servers = partial(get_action_server_names_and_types_by_node, node)
-        clients = partial(get_action_client_names_and_types_by_node, node)
     queries = [
-        node.get_subscriber_names_and_types_by_node,
-        node.get_publisher_names_and_types_by_node,
-        node.get_service_names_and_types_by_node,
-        node.get_client_names_and_types_by_node,
-        servers,
-        clients,
+        g.get_subscriber_names_and_types_by_node,
+        g.get_publisher_names_and_types_by_node,
+        g.get_service_names_and_types_by_node,
+        g.get_client_names_and_types_by_node,
+        g.get_action_server_names_and_types_by_node,
+        g.get_action_client_names_and_types_by_node,
     ]
     return [_filtered(query(name, namespace), include_hidden) for query in queries]
 

@@ -52,10 +52,18 @@ class ServiceMissing(RuntimeError):
     """A node's parameter service did not show up within SERVICE_TIMEOUT_S."""
 
 
+class ServiceFailed(RuntimeError):
+    """A call that got no response: ros2param's text for get and set, `reason` for list's."""
+
+    def __init__(self, node_name: str, reason: object) -> None:
+        super().__init__(f"Exception while calling service of node {node_name}: {reason}")
+        self.reason = reason
+
+
 def _request(g: graph.GraphSource, node_name: str, service: str, srv: Any, request: Any) -> Any:
     """One call of the node's parameter service `service`: through the daemon's node (which
-    has discovered it already), or the verb's own; its response, ServiceMissing, or
-    RuntimeError with ros2param's text."""
+    has discovered it already), or the verb's own; its response, ServiceMissing or
+    ServiceFailed."""
     name = f"{node_name}/{service}"
     if g.daemon is not None:
         try:
@@ -63,9 +71,7 @@ def _request(g: graph.GraphSource, node_name: str, service: str, srv: Any, reque
         except daemon.DaemonError as e:
             if e.kind == "LookupError":
                 raise ServiceMissing(node_name) from None
-            raise RuntimeError(
-                f"Exception while calling service of node {node_name}: {e}"
-            ) from None
+            raise ServiceFailed(node_name, e) from None
     client = g.node.create_client(srv, name)
     try:
         if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
@@ -73,9 +79,7 @@ def _request(g: graph.GraphSource, node_name: str, service: str, srv: Any, reque
         future = client.call_async(request)
         rclpy.spin_until_future_complete(g.node, future)
         if future.result() is None:
-            raise RuntimeError(
-                f"Exception while calling service of node {node_name}: {future.exception()}"
-            )
+            raise ServiceFailed(node_name, future.exception())
         return future.result()
     finally:
         g.node.destroy_client(client)
@@ -91,14 +95,14 @@ def _call(g: graph.GraphSource, node_name: str, service: str, srv: Any, request:
         ) from None
 
 
-def _require_node(g: graph.GraphSource, args: argparse.Namespace) -> None:
+def _require_node(g: graph.GraphSource, args: argparse.Namespace, timeout: float) -> None:
     """Waits for the node asked for to be in the graph: ros2cli's --timeout (0: look once, < 0:
     for ever), plus what is left of the time discovery from scratch may take (none on a
     daemon's settled graph: it has seen the node already)."""
     full_name = absolute_node_name(args.node_name) or ""
     discovering = time.monotonic() - g.discovery_started
     grace = max(0.0, args.spin_time + graph.SETTLE_CAP_S - discovering)
-    timeout = -1.0 if args.timeout < 0 else grace + args.timeout
+    timeout = -1.0 if timeout < 0 else grace + timeout
     if not wait_for_node(g, full_name, args.include_hidden_nodes, timeout):
         raise RuntimeError("Node not found")
 
@@ -114,7 +118,7 @@ def _list(args: argparse.Namespace) -> int:
                 g, lambda: sorted(node_names(g, args.include_hidden_nodes)), args.spin_time
             )
         else:
-            _require_node(g, argparse.Namespace(**{**vars(args), "timeout": 0}))
+            _require_node(g, args, timeout=0)  # list has no --timeout: discovery's grace
             found = node_names(g, args.include_hidden_nodes)
             names = [n for n in found if n.full_name == full_name]
         regex = re.compile(args.filter[0]) if args.filter is not None else None
@@ -128,7 +132,7 @@ def _list(args: argparse.Namespace) -> int:
                 )
             except ServiceMissing:
                 responses[name] = None
-            except RuntimeError as e:
+            except ServiceFailed as e:
                 responses[name] = e
 
         for name in sorted(responses):
@@ -138,8 +142,12 @@ def _list(args: argparse.Namespace) -> int:
                     f"Wait for service timed out waiting for parameter services for node {name}"
                 )
                 continue
-            if isinstance(response, RuntimeError):
-                print(response, file=sys.stderr)
+            if isinstance(response, ServiceFailed):
+                print(  # list's text quotes the name
+                    f"Exception while calling service of node '{name.full_name}': "
+                    f"{response.reason}",
+                    file=sys.stderr,
+                )
                 continue
             sorted_names = sorted(response.result.names)
             if regex is not None:
@@ -201,7 +209,7 @@ def _label_and_value(pvalue: Any) -> tuple[str, Any]:
 
 def _get(args: argparse.Namespace) -> int:
     with graph.graph_node(args) as g:
-        _require_node(g, args)
+        _require_node(g, args, args.timeout)
         request = GetParameters.Request(names=[args.parameter_name])
         # the name as given: ros2param's messages show it so
         response = _call(g, args.node_name, "get_parameters", GetParameters, request)
@@ -223,7 +231,7 @@ def _get(args: argparse.Namespace) -> int:
 def _set(args: argparse.Namespace) -> int:
     parameter = ParameterMsg(name=args.parameter_name, value=get_parameter_value(args.value))
     with graph.graph_node(args) as g:
-        _require_node(g, args)
+        _require_node(g, args, args.timeout)
         request = SetParameters.Request(parameters=[parameter])
         # the name as given: ros2param's messages show it so
         response = _call(g, args.node_name, "set_parameters", SetParameters, request)
