@@ -10,6 +10,7 @@ test_policy_exchange.py)."""
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -224,6 +225,35 @@ def assert_parity(actions: dict, expected: dict) -> None:
         assert actions[tick] == per_robot, f"tick {tick}"
 
 
+def node_pids(procs: list[subprocess.Popen]) -> list[int]:
+    """The policy node processes `ros2 run` started for `procs` (its children: a SIGSTOP, which
+    it cannot pass on, stops `ros2 run` alone)."""
+    pids = []
+    for proc in procs:
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        assert len(children) == 1, (proc.args, children)
+        pids.append(int(children[0]))
+    return pids
+
+
+def hold_between_ticks(probe: ParameterProbe, nodes: list[int]) -> None:
+    """SIGSTOP `nodes` (robots 0 and 2) between two of their ticks: each has commanded a tick and
+    sent no vector of the next. A stop that lands later (they took the next states and sent
+    vectors first, and robot 1 may finish that tick with them) is undone and tried again."""
+    for _ in range(10):
+        assert probe.spin_until(
+            lambda: min(probe.commanded.get(i, 0) for i in (0, 2)) >= max(probe.tick, 5)
+        )
+        for pid in nodes:
+            os.kill(pid, signal.SIGSTOP)
+        probe.spin_until(lambda: False, timeout=0.5)  # what they sent before the stop arrives
+        if all(probe.started.get(i, 0) <= probe.commanded.get(i, 0) for i in (0, 2)):
+            return
+        for pid in nodes:
+            os.kill(pid, signal.SIGCONT)
+    raise AssertionError(f"never stopped between ticks: {probe.started}, {probe.commanded}")
+
+
 def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, probe) -> None:
     """transfer-food-3 -> transfer-food-6 on robot 1 alone, mid-run, while its neighbours'
     processes are stopped and it waits in a tick's rounds for their vectors: accepted, logged
@@ -235,28 +265,22 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
     # which stalled the sim at random points; over UDP a stopped process is merely silent
     ros_env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
     swarm = PlannedSwarm(ros_env, OLD, ROBOTS, probe)
-    held = [swarm.procs["robot_0"], swarm.procs["robot_2"]]
+    held = node_pids([swarm.procs["robot_0"], swarm.procs["robot_2"]])
     try:
-        # robots 0 and 2 have answered the tick the probe knows of: they are stopped before
-        # the next, whose rounds robot 1 then starts and cannot finish without their vectors
-        assert probe.spin_until(
-            lambda: min(probe.commanded.get(i, 0) for i in (0, 2)) >= max(probe.tick, 5)
-        )
-        for proc in held:
-            proc.send_signal(signal.SIGSTOP)
+        hold_between_ticks(probe, held)
 
         def in_rounds() -> bool:  # robot 1 started a tick that no robot commanded
             return probe.started.get(1, 0) > max(probe.commanded.get(i, 0) for i in range(ROBOTS))
 
-        # robot 1 finishes the tick it has every vector of, and the next one's rounds need
-        # vectors of robots 0 and 2: it waits for them there (up to 10 s a round)
+        # robots 0 and 2 sent no vector of the next tick: robot 1 starts it and waits in its
+        # first round for theirs (10 s, then a round without them)
         assert probe.spin_until(in_rounds), (probe.started, probe.commanded)
         waiting = probe.started[1]
         result = probe.set(["/robot_1/policy"], "weights", str(NEW))["/robot_1/policy"]
         current = probe.get("/robot_1/policy", "weights")
     finally:
-        for proc in held:
-            proc.send_signal(signal.SIGCONT)
+        for pid in held:
+            os.kill(pid, signal.SIGCONT)
     try:
         log = swarm.wait_sim(timeout=300)
     finally:
