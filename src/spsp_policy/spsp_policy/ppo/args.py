@@ -57,6 +57,12 @@ class Args:
     n_agents: int = arg(3, "learners: sheep in food collection, wolves in predation")
     n_sheep: int = arg(1, "wolves task: prey sheep (m)")
     n_obstacles: int = arg(2, "wolves task: obstacles (l)")
+    mix_sizes: tuple[int, ...] = arg(
+        (),
+        "learner counts mixed in one rollout, one per shard in turn (shard s runs the size at "
+        "s mod their count), so the shards must be a multiple of their count; n_agents is "
+        "still the size the policy file records (empty: every shard runs n_agents)",
+    )
     seed: int = arg(1, "seeds the simulator, the network initialization and the sampling")
     total_env_steps: int = arg(
         2_000_000, "environment steps to train for (one step of one environment, all its agents)"
@@ -174,6 +180,23 @@ class Args:
             )
         if self.shards and self.num_envs % self.shards:
             raise ValueError(f"num_envs {self.num_envs} is not divisible by shards {self.shards}")
+        self.mix_sizes = tuple(int(n) for n in self.mix_sizes)
+        if any(n < 1 for n in self.mix_sizes):
+            raise ValueError(f"mix_sizes {list(self.mix_sizes)}: every size must be >= 1")
+        if self.shards:
+            self.shard_sizes()  # refuses a shard count that does not divide among the sizes
+
+    def shard_sizes(self) -> list[int]:
+        """Each shard's learner count: mix_sizes in turn, or n_agents for every shard."""
+        if not self.mix_sizes:
+            return [self.n_agents] * self.shards
+        if self.shards % len(self.mix_sizes):
+            raise ValueError(
+                f"{self.shards} shards cannot mix {len(self.mix_sizes)} sizes "
+                f"{list(self.mix_sizes)} equally: give --shards a multiple of "
+                f"{len(self.mix_sizes)}"
+            )
+        return [self.mix_sizes[s % len(self.mix_sizes)] for s in range(self.shards)]
 
     def curriculum(self) -> Curriculum:
         """The training curriculum these arguments describe (no curriculum by default)."""
@@ -196,9 +219,11 @@ class Args:
         return max(1, self.total_env_steps // self.batch_env_steps)
 
 
-def make_task(args: Args) -> Task:
+def make_task(args: Args, n_agents: int | None = None) -> Task:
+    """The task of the arguments, with `n_agents` learners if given (a shard of a mixed run)."""
+    n = args.n_agents if n_agents is None else n_agents
     return tasks.make_task(
-        args.task, args.n_agents, args.n_sheep, args.n_obstacles, noop_action=args.noop_action
+        args.task, n, args.n_sheep, args.n_obstacles, noop_action=args.noop_action
     )
 
 
@@ -265,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
         help_text = f"{f.metadata['help']} (default: {default})"
         if isinstance(default, bool):
             parser.add_argument(flag(f.name), type=_parse_bool, metavar="BOOL", help=help_text)
+        elif isinstance(default, tuple) and not default:  # mix_sizes: N [N ...]
+            parser.add_argument(flag(f.name), type=int, nargs="+", metavar="N", help=help_text)
         elif isinstance(default, tuple):  # delay_ticks: MIN MAX
             parser.add_argument(
                 flag(f.name),

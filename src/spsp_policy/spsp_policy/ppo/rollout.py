@@ -95,23 +95,44 @@ def stack_steps(steps: list[Step], rewards: list[Tensor], next_value: Tensor) ->
     )
 
 
-def episode_stats(rollouts: list[Rollout], dist: Dist, device: torch.device) -> dict[str, float]:
+def episode_stats(
+    rollouts: list[Rollout],
+    dist: Dist,
+    device: torch.device,
+    sizes: list[int] | None = None,
+    mixed: tuple[int, ...] = (),
+) -> dict[str, float]:
     """Count and means of the episodes that ended, over every shard of every rank (in float32,
-    as single-process runs have always logged them)."""
-    sums = torch.zeros(4, device=device)
-    for r in rollouts:
+    as single-process runs have always logged them); in a run that mixes sizes (`mixed`, with
+    `sizes` each rollout's learner count) also each size's success rate, success_rate_n<N>,
+    for a mixed run's overall rate says little about its largest size."""
+    groups = sorted(set(mixed))
+    sums = torch.zeros(1 + len(groups), 4, device=device)
+    for i, r in enumerate(rollouts):
         reward, length, success = (r.finished[k] for k in ("reward", "length", "success"))
         count = reward.new_tensor(reward.numel())
-        sums += torch.stack([count, reward.sum(), length.sum(), success.sum()])
+        part = torch.stack([count, reward.sum(), length.sum(), success.sum()])
+        sums[0] += part
+        if groups:
+            sums[1 + groups.index(sizes[i])] += part
     dist.all_reduce(sums)
-    if not sums[0].item():
+    per_size = {
+        f"success_rate_n{n}": (g[3] / g[0]).item() if g[0].item() else math.nan
+        for n, g in zip(groups, sums[1:], strict=True)
+    }
+    if not sums[0, 0].item():
         return dict(
-            episodes=0.0, episode_reward=math.nan, episode_length=math.nan, success_rate=math.nan
+            episodes=0.0,
+            episode_reward=math.nan,
+            episode_length=math.nan,
+            success_rate=math.nan,
+            **per_size,
         )
-    reward, length, success = (sums[1:] / sums[0]).tolist()
+    reward, length, success = (sums[0, 1:] / sums[0, 0]).tolist()
     return dict(
-        episodes=sums[0].item(),
+        episodes=sums[0, 0].item(),
         episode_reward=reward,
         episode_length=length,
         success_rate=success,
+        **per_size,
     )

@@ -97,9 +97,11 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
         k = self.net.config.neighbours_k  # the method's own K (spsp-rt) or --neighbours-k
         memory = self.net.config.command_memory  # the method's (spsp-rt) or --command-memory
+        self.sizes = args.shard_sizes()  # each shard's learner count (every shard of every rank)
+        tasks = {n: make_task(args, n) for n in set(self.sizes)}
         self.shards = [
             Shard.make(
-                self.task,
+                tasks[self.sizes[s]],
                 args.num_envs,
                 s,
                 args.shards,
@@ -159,7 +161,8 @@ class Trainer:
         terms = [normalizer_terms(b.agents, b.advantages, b.obs) for b in batches]
         # L_ds for every SPSP network (spsp and its variants: spsp-skip, spsp-rt, ...)
         with_vae = isinstance(self.net, SPSPNetwork) and args.ds_coef > 0
-        slots, factors = batches[0].agents.shape[-1], self.net.config.factors
+        # the noise covers the largest shard's learners, alike on every rank whatever it steps
+        slots, factors = max(self.sizes), self.net.config.factors
         stats: dict[str, list[float]] = {k: [] for k in LOSS_TERMS}
         for _ in range(args.update_epochs):
             order = torch.randperm(flat, device=self.device)
@@ -177,7 +180,8 @@ class Trainer:
                 for batch, (rows, positions) in zip(batches, mb_parts, strict=True):
                     if rows.numel() == 0:
                         continue
-                    part_noise = None if noise is None else noise[positions]
+                    n = batch.agents.shape[-1]
+                    part_noise = None if noise is None else noise[positions, :n]
                     loss, semantic_loss = self.part_loss(batch, rows, part_noise, mb_norms)
                     loss.total.backward()
                     values = (loss.policy, loss.value, loss.entropy, semantic_loss)
@@ -195,7 +199,8 @@ class Trainer:
         self.env_steps += args.batch_env_steps
         self.wall_seconds += elapsed
         row = {k: sum(v) / len(v) for k, v in stats.items()}  # each loss term's mean
-        row.update(episode_stats(rollouts, self.dist, self.device))
+        sizes = [self.sizes[shard.index] for shard in self.shards]
+        row.update(episode_stats(rollouts, self.dist, self.device, sizes, self.args.mix_sizes))
         row.update(
             env_steps_per_s=args.batch_env_steps / elapsed,
             bf16=float(self.bf16),  # which precision each part of a run trained in
