@@ -334,6 +334,15 @@ def rt_n24_checks() -> list[Run]:
         ),
         # the same question on the n = 18 stage, whose snapshots have greedy figures
         Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 150, after=before.after),
+        # lever 3: the n = 24 stage without L_ds, half its environments at n = 18 (where its
+        # start solves 39%, greedy): does the n = 24 success rise where nods-...-24's stayed
+        # at 6-8% over 45 updates?
+        Run(
+            f"mix-{RT}-food-24",
+            (*stage.flags, "--ds-coef", "0", "--mix-sizes", "18", "24"),
+            100,
+            init=stage.init,
+        ),
     ]
 
 

@@ -572,6 +572,7 @@ def test_launcher_runs_a_realtime_swarm_and_exits_cleanly(
     assert done.returncode == 0, out
     assert "episode 1: S=" in done.stdout and "swarm: 1 episodes" in done.stdout
     assert "all 2 robots ready" in out and "silent" not in out, out
+    assert "swarm: command delay over" in done.stdout, out  # the sim's, in the summary
     wait = REALTIME_EXCHANGE["neighbour_timeout_s"]
     preset = f"a round waits {wait:g} s for a vector, then takes the neighbour's previous one"
     assert out.count(preset) == 2, out

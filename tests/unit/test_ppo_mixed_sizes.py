@@ -11,26 +11,22 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+import training_runs
 
-from spsp_policy.ppo import Args, parse_args, resume_args, train
+from spsp_policy.ppo import parse_args, train
 from spsp_policy.ppo.distributed import Dist
 from spsp_policy.ppo.rollout import episode_stats
 
-TINY = Args(
+# 2 shards of spsp-rt (K-slot observations: a sample's shape is the same at every size)
+TINY = replace(
+    training_runs.TINY,
     method="spsp-rt",
-    task="food",
     n_agents=3,
-    hidden=16,
     num_envs=4,
     num_steps=8,
-    num_minibatches=2,
-    update_epochs=2,
     total_env_steps=2 * 4 * 8,
     shards=2,
     bf16=False,
-    progress=False,
-    tensorboard=False,
-    checkpoint_every=1,
 )
 
 
@@ -75,10 +71,8 @@ def test_a_mix_of_one_size_is_the_plain_run(tmp_path: Path) -> None:
 
 def test_a_mixed_run_resumes_bit_for_bit(tmp_path: Path) -> None:
     args = replace(TINY, mix_sizes=(2, 3), total_env_steps=3 * 4 * 8)
-    train(replace(args, run_dir=str(tmp_path / "whole")))
-    train(replace(args, run_dir=str(tmp_path / "parts"), stop_after_updates=2))
-    train(resume_args(tmp_path / "parts", progress=False))
-    same_state(checkpoint(tmp_path / "whole"), checkpoint(tmp_path / "parts"))
+    _, resumed = training_runs.straight_and_resumed(args, tmp_path)
+    assert [s.env.state.num_learners for s in resumed.shards] == [2, 3]
 
 
 def test_each_sizes_success_is_its_own_episodes() -> None:

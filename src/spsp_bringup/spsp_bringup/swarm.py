@@ -422,14 +422,16 @@ class EpisodePrinter:
             absent = f", {stats.get('absent_robot_ticks', 0)} robot-ticks without their robot"
         if not self.results:
             print(f"swarm: no episode finished{absent}", flush=True)
-            return
-        wins = sum(r[1] for r in self.results)
-        mean = sum(r[2] for r in self.results) / len(self.results)
-        print(
-            f"swarm: {len(self.results)} episodes, S% {100.0 * wins / len(self.results):.1f}, "
-            f"mean reward {mean:.3f}{absent}",
-            flush=True,
-        )
+        else:
+            wins = sum(r[1] for r in self.results)
+            mean = sum(r[2] for r in self.results) / len(self.results)
+            print(
+                f"swarm: {len(self.results)} episodes, S% "
+                f"{100.0 * wins / len(self.results):.1f}, mean reward {mean:.3f}{absent}",
+                flush=True,
+            )
+        if stats is not None and "command_delay" in stats:  # the sim's real-time mode
+            print(f"swarm: {stats['command_delay']['text']}", flush=True)
 
 
 def parser() -> argparse.ArgumentParser:

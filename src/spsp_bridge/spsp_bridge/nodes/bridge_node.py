@@ -49,6 +49,7 @@ from spsp_ros.convert import Landmark, RobotReport, landmarks_message, robot_sta
 from spsp_ros.endpoints import RecorderGate
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
+from spsp_sim.delay_meter import DelayMeter
 from spsp_sim.reports import assemble_state
 from spsp_sim.tasks import make_task, mean_learner_reward
 
@@ -172,6 +173,9 @@ class BridgeNode(Node):
         self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, qos.ENTITIES)
         self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, qos.EPISODE)
 
+        # a tick's answers go out at the next control tick: the robots act on them a tick later
+        # than the sim's world does, on top of the time they took to come
+        self.delay = DelayMeter(offset_ticks=1)
         self.estopped = False
         self.ready: set[int] = set()
         self.caught: set[int] = set()
@@ -218,9 +222,10 @@ class BridgeNode(Node):
             self.ready.add(robot)  # the policy node's ready report
             return
         else:
-            problem = self.robots[robot].on_command(
-                time.monotonic(), msg.tick, msg.force.x, msg.force.y
-            )
+            now = time.monotonic()
+            problem = self.robots[robot].on_command(now, msg.tick, msg.force.x, msg.force.y)
+            if problem is None:
+                self.delay.command_in(robot, msg.tick, now)
         if problem is not None:
             self.get_logger().warning(
                 f"robot {robot}: command refused: {problem}", throttle_duration_sec=2.0
@@ -237,7 +242,8 @@ class BridgeNode(Node):
             self.send_velocities()
 
     # --- the control tick ----------------------------------------------------------------
-    def send_velocities(self) -> None:
+    def send_velocities(self, control_tick: bool = False) -> None:
+        """Every robot's velocity now; `control_tick`: the tick's answers (their delay counts)."""
         now = time.monotonic()
         hold = ESTOP if self.estopped else FINISHED if self.finished else None
         if hold is None and self.tick == 0:
@@ -245,6 +251,8 @@ class BridgeNode(Node):
         for i, robot in self.robots.items():
             vx, vy = robot.control(now, CAUGHT if hold is None and i in self.caught else hold)
             status = robot.status
+            if control_tick and status == OK and i not in self.prey:
+                self.delay.acted(self.tick, robot.command_tick)
             if status != self.last_status[i]:  # rclpy wants one severity per call site
                 if status == OK:
                     self.get_logger().info(f"robot {i}: commanded")
@@ -301,7 +309,7 @@ class BridgeNode(Node):
                 self.get_logger().warning(f"starting without robots {missing}: not ready")
             self.get_logger().info("all robots ready: run starts")
         else:
-            self.send_velocities()  # the commands answering the previous tick
+            self.send_velocities(control_tick=True)  # the commands answering the previous tick
             self.score(reports)
             if self.finished:
                 return
@@ -331,6 +339,7 @@ class BridgeNode(Node):
     def publish_states(self, reports: list[RobotReport], terminal: bool = False) -> None:
         stamp = self.get_clock().now().to_msg()
         self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1, terminal))
+        self.delay.states_out(self.tick, time.monotonic())
 
     def landmarks(self) -> list[Landmark]:
         return [
@@ -394,7 +403,8 @@ def stop(node: BridgeNode, executor: Executor) -> None:
     zero velocity to every robot. A finished run goes on sending zeros for 0.5 s while it spins
     (every callback of a finished bridge sends zeros), so that the last status and the zeros go
     out; an interrupted one sends them once and spins no more (a control tick could drive).
-    Either waits for the drivers' acknowledgements before the node goes (`STOP_ACK_S`)."""
+    Either waits for the drivers' acknowledgements before the node goes (`STOP_ACK_S`), and
+    logs how late the run's commands acted."""
     node.stop_robots()
     if node.finished:
         end = time.monotonic() + 0.5
@@ -402,6 +412,8 @@ def stop(node: BridgeNode, executor: Executor) -> None:
             executor.spin_once(timeout_sec=0.1)
             node.stop_robots()
     node.wait_acknowledged(STOP_ACK_S)
+    if node.tick > 0:
+        node.get_logger().info(node.delay.describe(node.dt))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -58,6 +58,7 @@ from spsp_ros.endpoints import RecorderGate
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.assignment import library as assignment_library
+from spsp_sim.delay_meter import DelayMeter
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.tasks import make_task
 
@@ -106,6 +107,8 @@ class SimNode(Node):
         self.commands: dict[int, ForceCommand] = {}
         self.tick_latencies: list[float] = []  # states published -> last command received
         self.stale_commands = 0  # robot-ticks stepped without a command answering that tick
+        # realtime: how late the commands act (lockstep waits for them: always on time)
+        self.delay = DelayMeter() if self.mode == "realtime" else None
         self.drops: list[tuple[int, int]] = []  # (tick, robot) of each robot treated as gone
         self.absent_robot_ticks = 0  # robot-ticks stepped with that robot out of play
         self.waiting_since: float | None = None  # lockstep, no robot in play: since when
@@ -142,6 +145,7 @@ class SimNode(Node):
         # realtime: the step clock. lockstep: only deadlines and start-up; a tick whose last
         # command arrives advances at once, in on_command, not at the next timer wake-up
         period = 1.0 / float(p("rate_hz").value) if self.mode == "realtime" else 0.02
+        self.period = period
         self.timer = self.create_timer(period, self.on_timer)
         self.get_logger().info(
             f"{self.task_name} with {self.n} robots, {self.mode} mode, episode {self.episode}"
@@ -155,6 +159,9 @@ class SimNode(Node):
         return stamp
 
     def write_stats(self) -> None:
+        """The run's figures: the command delay in the log (realtime), all in `stats_path`."""
+        if self.delay is not None and self.tick > 0:
+            self.get_logger().info(self.delay.describe(self.period))
         path = str(self.get_parameter("stats_path").value)
         if not path:
             return
@@ -170,6 +177,11 @@ class SimNode(Node):
             "out_of_play": sorted(self.gone),
             "mode": self.mode,
         }
+        if self.delay is not None:
+            stats["command_delay"] = {
+                **self.delay.summary(),
+                "text": self.delay.describe(self.period),
+            }
         with open(path, "w") as f:
             json.dump(stats, f)
 
@@ -185,6 +197,8 @@ class SimNode(Node):
             states_message(self.world.state, self.tick, stamp, self.episode, terminal)
         )
         self.states_published += 1  # a bag's count checks against it
+        if self.delay is not None:
+            self.delay.states_out(self.tick, time.monotonic())
         if self.markers_pub is not None:
             self.markers_pub.publish(self.markers(stamp))
         self.tick_started = time.monotonic()
@@ -245,6 +259,8 @@ class SimNode(Node):
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
             self.received_at[robot] = self.last_command_at = time.monotonic()
+            if self.delay is not None:
+                self.delay.command_in(robot, msg.tick, self.last_command_at)
         lockstep_running = (
             self.mode == "lockstep"
             and self.tick > 0
@@ -366,6 +382,8 @@ class SimNode(Node):
                     self.drops.append((self.tick, i))
                 continue
             self.missed[i] = 0
+            if self.delay is not None:
+                self.delay.acted(self.tick, cmd.tick)
             if cmd.action >= 0:
                 actions[i] = cmd.action
             else:

@@ -1,0 +1,104 @@
+"""The command delay a running swarm has, measured where the commands act (the sim node's
+real-time mode, the hardware bridge), in the terms training models it (`spsp_sim.latency`,
+`--delay-ticks`): a command computed from tick k's states that acts from step k + d has delay
+d ticks. A user compares it with what the policy file says it was trained with.
+
+Two figures, from the node's own clock:
+- **delay** per robot-step: the step from tick j applies robot i's command of tick c, so its
+  delay is j - c (plus the node's own offset: the bridge sends a tick's answers at the next
+  control tick, so its robots act on them one tick later than the sim's world does). A
+  command that missed its step counts as the older one that acted in its place; a step with no
+  command at all (a silent robot) is not a delay and is not counted.
+- **latency** per command: from the states of its tick going out to the command arriving, in
+  ms, the part of the delay the network and the policy nodes make (the rest is where in the
+  period the node steps).
+
+ROS-free, so the sim node and the bridge share it, and cheap: per robot-step a dict update,
+latencies in 1 ms bins.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+BIN_MS = 1.0
+MAX_MS = 5000  # latencies beyond this land in the last bin
+
+
+class DelayMeter:
+    def __init__(self, offset_ticks: int = 0) -> None:
+        self.offset = offset_ticks
+        self.delays: Counter[int] = Counter()  # delay in ticks -> robot-steps
+        self.latency_bins: Counter[int] = Counter()  # ms bin -> commands
+        self.published: dict[int, float] = {}  # tick -> when its states went out (s)
+        self.heard: set[tuple[int, int]] = set()  # (robot, tick) already timed
+
+    def states_out(self, tick: int, now: float) -> None:
+        """The states of `tick` went out at `now` (seconds, any monotonic clock)."""
+        self.published[tick] = now
+        for old in [t for t in self.published if t < tick - 16]:  # a bounded memory
+            del self.published[old]
+        self.heard = {key for key in self.heard if key[1] >= tick - 16}
+
+    def command_in(self, robot: int, tick: int, now: float) -> None:
+        """Robot `robot`'s command of `tick` arrived at `now`; only its first copy is timed."""
+        sent = self.published.get(tick)
+        if sent is None or (robot, tick) in self.heard:
+            return
+        self.heard.add((robot, tick))
+        self.latency_bins[min(MAX_MS, int(max(0.0, now - sent) * 1000.0 / BIN_MS))] += 1
+
+    def acted(self, step_tick: int, command_tick: int) -> None:
+        """The step from `step_tick` applied a command of `command_tick`."""
+        self.delays[step_tick - command_tick + self.offset] += 1
+
+    # --- the figures -------------------------------------------------------------------------
+    @property
+    def steps(self) -> int:
+        return sum(self.delays.values())
+
+    def mean_delay(self) -> float:
+        steps = self.steps
+        return sum(d * k for d, k in self.delays.items()) / steps if steps else math.nan
+
+    def latency_ms(self, q: float) -> float:
+        """The q-quantile (0..1) of the latencies, to the bin's upper edge; nan if none."""
+        total = sum(self.latency_bins.values())
+        if not total:
+            return math.nan
+        rank, seen = q * total, 0
+        for ms in sorted(self.latency_bins):
+            seen += self.latency_bins[ms]
+            if seen >= rank:
+                return (ms + 1) * BIN_MS
+        return (max(self.latency_bins) + 1) * BIN_MS
+
+    def summary(self) -> dict[str, Any]:
+        """For a stats file: robot-steps per delay, the mean, the latency quantiles."""
+        return {
+            "delay_ticks": {str(d): k for d, k in sorted(self.delays.items())},
+            "mean_delay_ticks": self.mean_delay(),
+            "latency_ms": {
+                "p50": self.latency_ms(0.5),
+                "p90": self.latency_ms(0.9),
+                "p99": self.latency_ms(0.99),
+            },
+        }
+
+    def describe(self, period_s: float) -> str:
+        """One line for a log: how late the commands acted, and how long they took to come."""
+        steps = self.steps
+        if not steps:
+            return "command delay: no command acted"
+        shares = ", ".join(
+            f"{d} tick{'s' if d != 1 else ''} {100.0 * k / steps:.1f}%"
+            for d, k in sorted(self.delays.items())
+        )
+        p50, p99 = self.latency_ms(0.5), self.latency_ms(0.99)
+        return (
+            f"command delay over {steps} robot-steps: {shares} (mean {self.mean_delay():.2f} "
+            f"ticks; training's --delay-ticks); states to command p50 {p50:.0f} ms, p99 "
+            f"{p99:.0f} ms of a {period_s * 1000.0:.0f} ms tick"
+        )
