@@ -343,6 +343,17 @@ def rt_n24_checks() -> list[Run]:
             100,
             init=stage.init,
         ),
+        # without L_ds the n = 18 stage fell too (training success 29% at u31-40, 5% at
+        # u81-90), so the loss term is not the cause. The shared reward is a suspect: every
+        # sheep gets minus the swarm's mean matched distance, so the one sheep whose distance
+        # decides success hears of it through 1/24 of a signal shared with 23 others. Each
+        # sheep's own matched distance instead (the same mean):
+        Run(
+            f"own-{RT}-food-24",
+            (*stage.flags, "--ds-coef", "0", "--food-reward", "own"),
+            100,
+            init=stage.init,
+        ),
     ]
 
 

@@ -78,3 +78,41 @@ def test_distance_cache_follows_position_writes() -> None:
     assert not torch.equal(state.distances().agent_agent, first)
     state.pos = state.pos.clone()  # replaced: same values, recomputed equal
     assert torch.allclose(state.distances().agent_agent, torch.cdist(state.pos, state.pos))
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(3, 3), (24, 24), (3, 5), (6, 4)])
+@pytest.mark.parametrize("use_c", [True, False])
+def test_each_rows_own_matched_cost(rows: int, cols: int, use_c: bool) -> None:
+    """`rows_out`: a matched row's cost is its own, as scipy matches it; a present row left
+    unmatched (more rows than columns) gets the mean; an absent row 0."""
+    rng = np.random.default_rng(rows * 7 + cols)
+    cost = rng.random((100, rows, cols))
+    row_ok, col_ok = rng.random((100, rows)) > 0.3, rng.random((100, cols)) > 0.3
+    own = np.full((100, rows), -1.0)
+    mean, _ = batched_assignment(cost, row_ok, col_ok, use_c=use_c, rows_out=own)
+    for b in range(100):
+        present, cols_b = np.flatnonzero(row_ok[b]), np.flatnonzero(col_ok[b])
+        want = np.where(row_ok[b], mean[b], 0.0)
+        if present.size and cols_b.size:
+            r, k = linear_sum_assignment(cost[b][np.ix_(present, cols_b)])
+            want[present[r]] = cost[b][present[r], cols_b[k]]
+        else:
+            want[:] = 0.0
+        np.testing.assert_allclose(own[b], want, atol=1e-12)
+    with pytest.raises(ValueError, match="rows_out must be"):
+        batched_assignment(cost, row_ok, col_ok, rows_out=np.zeros((100, rows + 1)))
+
+
+def test_the_own_food_reward_tells_each_sheep_its_own_distance() -> None:
+    """Sheep 0 on its food, sheep 1 half a metre from its own: the team reward gives both
+    -0.25, the own reward 0 and -0.5 (the same mean); success needs both within 0.1 m."""
+    gen = torch.Generator().manual_seed(0)
+    team, own = FoodCollection(2), FoodCollection(2, reward="own")
+    state = team.sample(1, gen)
+    state.landmark_pos[0] = torch.tensor([[-0.5, -0.5], [0.5, 0.5]])
+    state.pos[0] = torch.tensor([[-0.5, -0.5], [0.5, 0.0]])
+    state.vel.zero_()
+    assert team.outcome(state).reward[0].tolist() == pytest.approx([-0.25, -0.25])
+    assert own.outcome(state).reward[0].tolist() == pytest.approx([0.0, -0.5])
+    with pytest.raises(ValueError, match="food reward must be one of"):
+        FoodCollection(2, reward="mean")

@@ -3,7 +3,10 @@
  * The food task's reward needs an optimal sheep-to-food matching in every environment at every
  * step; calling scipy once per environment costs more in call overhead than in solving. This
  * solves a whole batch in one call. Rows and columns can be masked out per problem; the smaller
- * side is matched completely. Outputs the mean and the max of the matched costs (0 when empty).
+ * side is matched completely. Outputs the mean and the max of the matched costs (0 when empty)
+ * and, when `out_row` [batch x rows] is not NULL, each row's own matched cost (a present row
+ * left unmatched, where rows outnumber columns, gets the mean; an absent row 0): the food
+ * task's per-sheep reward.
  *
  * Warm start, for square problems: `row_potential` [batch x rows] holds row duals from the
  * previous call (any values are valid) and receives the new ones. Column duals are rebuilt by
@@ -18,7 +21,7 @@
 
 int spsp_batched_assignment(const double *cost, const uint8_t *row_ok, const uint8_t *col_ok,
                             int64_t batch, int64_t rows, int64_t cols, double *row_potential,
-                            double *out_mean, double *out_max) {
+                            double *out_mean, double *out_max, double *out_row) {
   int64_t size = (rows > cols ? rows : cols) + 1;
   int64_t *ri = malloc(sizeof(int64_t) * size), *ci = malloc(sizeof(int64_t) * size);
   int64_t *p = malloc(sizeof(int64_t) * size), *way = malloc(sizeof(int64_t) * size);
@@ -37,7 +40,12 @@ int spsp_batched_assignment(const double *cost, const uint8_t *row_ok, const uin
     for (int64_t j = 0; j < cols; ++j) if (col_ok[b * cols + j]) ci[nc++] = j;
     out_mean[b] = 0.0;
     out_max[b] = 0.0;
-    if (nr == 0 || nc == 0) continue;
+    double *own = out_row ? out_row + b * rows : NULL;
+    for (int64_t i = 0; own && i < rows; ++i) own[i] = row_ok[b * rows + i] ? NAN : 0.0;
+    if (nr == 0 || nc == 0) {
+      for (int64_t i = 0; own && i < rows; ++i) own[i] = 0.0;
+      continue;
+    }
     /* a is n x m with n <= m (1-based), transposed when there are more rows than columns */
     int transpose = nr > nc;
     int64_t n = transpose ? nc : nr, m = transpose ? nr : nc;
@@ -86,11 +94,14 @@ int spsp_batched_assignment(const double *cost, const uint8_t *row_ok, const uin
       double x = a[p[j] * size + j];
       total += x;
       if (x > worst) worst = x;
+      if (own) own[transpose ? ri[j - 1] : ri[p[j] - 1]] = x;
     }
     if (square)
       for (int64_t i = 1; i <= n; ++i) warm[ri[i - 1]] = u[i];
     out_mean[b] = total / (double)n;
     out_max[b] = worst;
+    for (int64_t i = 0; own && i < rows; ++i)
+      if (isnan(own[i])) own[i] = out_mean[b];
   }
   free(ri); free(ci); free(p); free(way); free(u); free(v); free(minv); free(used); free(a);
   return 0;

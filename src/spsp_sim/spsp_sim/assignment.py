@@ -38,12 +38,14 @@ def library() -> ctypes.CDLL | None:
         return None
     lib.spsp_batched_assignment.restype = ctypes.c_int
     lib.spsp_batched_assignment.argtypes = (
-        [ctypes.c_void_p] * 3 + [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 3
+        [ctypes.c_void_p] * 3 + [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 4
     )
     return lib
 
 
-def _scipy_loop(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, ...]:
+def _scipy_loop(
+    cost: np.ndarray, rows: np.ndarray, cols: np.ndarray, rows_out: np.ndarray | None
+) -> tuple[np.ndarray, ...]:
     # imported here: scipy.optimize costs every process that imports the tasks ~0.5 s of start-up
     # (each robot's policy node, the sim, the bridge), and only this fallback uses it
     from scipy.optimize import linear_sum_assignment
@@ -51,9 +53,15 @@ def _scipy_loop(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[n
     mean, worst = np.zeros(len(cost)), np.zeros(len(cost))
     for b in range(len(cost)):
         c = cost[b][np.ix_(rows[b], cols[b])]
+        if rows_out is not None:
+            rows_out[b] = 0.0
         if c.size:
             r, k = linear_sum_assignment(c)
             mean[b], worst[b] = c[r, k].mean(), c[r, k].max()
+            if rows_out is not None:
+                present = np.flatnonzero(rows[b])
+                rows_out[b, present] = mean[b]  # left unmatched: the mean
+                rows_out[b, present[r]] = c[r, k]
     return mean, worst
 
 
@@ -63,21 +71,29 @@ def batched_assignment(
     col_ok: np.ndarray,
     row_potential: np.ndarray | None = None,
     use_c: bool = True,
+    rows_out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mean [B] and max [B] matched cost of the optimal assignment of each [R, C] problem.
 
     Only rows/columns marked in row_ok [B, R] / col_ok [B, C] take part; the smaller side is
     matched completely. Problems with nothing to match give 0. `row_potential` [B, R] float64,
     when given, warm-starts the solver from the previous call's duals and is updated in place;
-    it changes the speed, never the result.
+    it changes the speed, never the result. `rows_out` [B, R] float64, when given, receives
+    each row's own matched cost (a present row left unmatched gets the mean, an absent one 0).
     """
     cost = np.ascontiguousarray(cost, dtype=np.float64)
     row_ok = np.ascontiguousarray(row_ok, dtype=np.bool_)
     col_ok = np.ascontiguousarray(col_ok, dtype=np.bool_)
     batch, rows, cols = cost.shape
     lib = library() if use_c else None
+    if rows_out is not None and (
+        rows_out.shape != (batch, rows)
+        or rows_out.dtype != np.float64
+        or not rows_out.flags.c_contiguous
+    ):
+        raise ValueError(f"rows_out must be C-contiguous float64 of shape {(batch, rows)}")
     if lib is None:
-        return _scipy_loop(cost, row_ok, col_ok)
+        return _scipy_loop(cost, row_ok, col_ok, rows_out)
     if row_potential is None:
         row_potential = np.zeros((batch, rows))
     if row_potential.shape != (batch, rows) or row_potential.dtype != np.float64:
@@ -95,6 +111,7 @@ def batched_assignment(
         row_potential.ctypes.data,
         mean.ctypes.data,
         worst.ctypes.data,
+        None if rows_out is None else rows_out.ctypes.data,
     )
     if status != 0:
         raise MemoryError("batched assignment: out of memory")

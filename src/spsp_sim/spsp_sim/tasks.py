@@ -212,11 +212,12 @@ def _set_body(state: SwarmState, slots: slice, body: C.Body, role: int) -> None:
     state.max_speed[:, slots] = body.max_speed if body.max_speed is not None else torch.inf
 
 
-def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
-    """Mean [B] and max [B] sheep-to-food distance under the optimal (Hungarian) matching.
+def matched_food_distances(state: SwarmState, own: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """Mean [B] and max [B] sheep-to-food distance under the optimal (Hungarian) matching;
+    `own` [B, n] float64 on the cpu, when given, receives each sheep's own matched distance.
 
-    Only present sheep and food take part; with unequal counts the smaller set is matched fully.
-    An environment with nothing to match gets 0.
+    Only present sheep and food take part; with unequal counts the smaller set is matched fully
+    (a sheep left unmatched gets the mean). An environment with nothing to match gets 0.
     """
     n = state.num_learners
     cost = state.distances().agent_landmark[:, :n]
@@ -227,11 +228,15 @@ def matched_food_distances(state: SwarmState) -> tuple[Tensor, Tensor]:
         state.exists[:, :n].cpu().numpy(),
         state.landmark_exists.cpu().numpy(),
         work.numpy(),
+        rows_out=None if own is None else own.numpy(),
     )
     if work.data_ptr() != hint.data_ptr():
         hint.copy_(work)
     device, dtype = state.pos.device, state.pos.dtype
     return torch.from_numpy(mean).to(device, dtype), torch.from_numpy(worst).to(device, dtype)
+
+
+FOOD_REWARDS = ("team", "own")
 
 
 class FoodCollection(Task):
@@ -248,10 +253,17 @@ class FoodCollection(Task):
         collision_penalty: float = C.COLLISION_PENALTY,
         max_steps: int = C.MAX_EPISODE_STEPS,
         success_distance: float = C.FOOD_SUCCESS_DISTANCE,
+        reward: str = "team",
     ) -> None:
         super().__init__(noop_action, collision_penalty, max_steps)
         self.success_distance = success_distance
         """m: every matched sheep-food distance below it is a success"""
+        if reward not in FOOD_REWARDS:
+            raise ValueError(f"food reward must be one of {FOOD_REWARDS}, not {reward!r}")
+        self.reward = reward
+        """team: the paper's, every sheep gets minus the mean matched distance; own: each sheep
+        its own matched distance (the same mean over the swarm, but a straggler, whose distance
+        decides success, is told so itself rather than through 1/n of a shared signal)"""
         self.num_sheep = num_sheep
         self.slots = _count_range(num_sheep)[1]
 
@@ -271,10 +283,14 @@ class FoodCollection(Task):
         return torch.zeros_like(state.pos)
 
     def outcome(self, state: SwarmState, stage: TaskStage = REAL_TASK) -> StepOutcome:
-        mean, worst = matched_food_distances(state)
-        penalty = self.collision_penalty * stage.collision_penalty_scale
-        reward = -mean.to(state.pos.dtype)[:, None] - penalty * self._collision_counts(state)
         n = state.num_learners
+        own = None
+        if self.reward == "own":
+            own = torch.zeros(state.num_envs, n, dtype=torch.float64)
+        mean, worst = matched_food_distances(state, own)
+        distance = mean[:, None] if own is None else own.to(state.pos.device, state.pos.dtype)
+        penalty = self.collision_penalty * stage.collision_penalty_scale
+        reward = -distance.to(state.pos.dtype) - penalty * self._collision_counts(state)
         reward = torch.where(state.exists[:, :n], reward, 0.0)
         matched_any = state.exists[:, :n].any(-1) & state.landmark_exists.any(-1)
         success = matched_any & (worst < self.success_distance)
@@ -399,10 +415,13 @@ def make_task(
     n_obstacles: Count = 2,
     noop_action: bool = False,
     max_steps: int = C.MAX_EPISODE_STEPS,
+    food_reward: str = "team",
 ) -> Task:
     """A task by name, as training, evaluation, the sim node and the bridge all choose it."""
     if name == "food":
-        return FoodCollection(n_agents, noop_action=noop_action, max_steps=max_steps)
+        return FoodCollection(
+            n_agents, noop_action=noop_action, max_steps=max_steps, reward=food_reward
+        )
     if name == "wolves":
         return WolvesPredation(
             n_agents, n_sheep, n_obstacles, noop_action=noop_action, max_steps=max_steps

@@ -57,6 +57,12 @@ class Args:
     n_agents: int = arg(3, "learners: sheep in food collection, wolves in predation")
     n_sheep: int = arg(1, "wolves task: prey sheep (m)")
     n_obstacles: int = arg(2, "wolves task: obstacles (l)")
+    food_reward: str = arg(
+        "team",
+        "food task: team (the paper's: minus the mean matched sheep-food distance, alike for "
+        "every sheep) or own (each sheep's own matched distance); evaluation's MER is the "
+        "team's either way",
+    )
     mix_sizes: tuple[int, ...] = arg(
         (),
         "learner counts mixed in one rollout, one per shard in turn (shard s runs the size at "
@@ -169,6 +175,8 @@ class Args:
     def __post_init__(self) -> None:
         self.curriculum()  # refuses out-of-range values
         self.delay_ticks = self.latency().delay_ticks  # a tuple of floats, from any sequence
+        if self.food_reward not in tasks.FOOD_REWARDS:
+            raise ValueError(f"food_reward must be one of {tasks.FOOD_REWARDS}")
         if self.task != "wolves" and self.prey_accel_start != 1.0:
             raise ValueError("prey_accel_start applies to the wolves task only")
         if self.shards < 0 or self.ranks < 0:
@@ -223,7 +231,12 @@ def make_task(args: Args, n_agents: int | None = None) -> Task:
     """The task of the arguments, with `n_agents` learners if given (a shard of a mixed run)."""
     n = args.n_agents if n_agents is None else n_agents
     return tasks.make_task(
-        args.task, n, args.n_sheep, args.n_obstacles, noop_action=args.noop_action
+        args.task,
+        n,
+        args.n_sheep,
+        args.n_obstacles,
+        noop_action=args.noop_action,
+        food_reward=args.food_reward,
     )
 
 
