@@ -41,13 +41,16 @@ demo: setup
 ## bench: every benchmark, figures printed as markdown tables (installs the bench extras); each
 ## rewrites its own section of docs/benchmarks.md (table, command, date, machine);
 ## one of them: make bench BENCH=sim_throughput (or ppo_throughput, swarm_latency, cdr_codec,
-## policy_memory, ros2_verbs: its table is in tools/ros2lite/README.md)
-BENCH ?= sim_throughput ppo_throughput swarm_latency cdr_codec policy_memory ros2_verbs
+## policy_memory, ros2_verbs: its table is in tools/ros2lite/README.md, bridge_delay: in
+## docs/bridge.md)
+BENCH ?= sim_throughput ppo_throughput swarm_latency cdr_codec policy_memory ros2_verbs \
+	bridge_delay
 BENCH_PAGE ?= docs/benchmarks.md
 bench:
 	@tools/bootstrap.sh bench
 	@$(ENV) for b in $(BENCH); do echo "== bench/$$b.py"; page=$(BENCH_PAGE); \
 	  [ $$b = ros2_verbs ] && page=tools/ros2lite/README.md; \
+	  [ $$b = bridge_delay ] && page=docs/bridge.md; \
 	  python bench/$$b.py --markdown $$page || exit 1; done
 
 clean:

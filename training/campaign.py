@@ -354,6 +354,14 @@ def rt_n24_checks() -> list[Run]:
             100,
             init=stage.init,
         ),
+        # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7% (greedy, n = 18,
+        # 300 episodes) to 0.0 at its u99, with and without a one-tick delay
+        Run(
+            f"own-{RT}-food-18",
+            (*before.flags, "--ds-coef", "0", "--food-reward", "own"),
+            100,
+            after=before.after,
+        ),
     ]
 
 

@@ -59,10 +59,11 @@ def test_policy_nodes_complete_the_food_task_through_bridge_and_fake_robots(
     assert done.returncode == 0, log
     assert "episode 1: S=1" in done.stdout, log
     assert "all robots ready: run starts" in log
-    # the bridge sends a tick's answers at the next control tick: they act a tick late at best
+    # a command of the latest tick drives its robot as it arrives, a fraction into the tick
+    # (sent at the next control tick, as once, it acted a whole tick late: a mean of 1 or more)
     (line,) = re.findall(r"command delay over \d+ robot-steps: [^\n]*", log)
-    assert "0 ticks" not in line and "1 tick " in line, line
-    assert float(re.search(r"mean ([\d.]+) ticks", line)[1]) >= 1.0, line
+    assert "under 1 tick" in line, line
+    assert float(re.search(r"mean ([\d.]+) ticks", line)[1]) < 1.0, line
 
 
 class Probe:

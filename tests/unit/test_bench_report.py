@@ -18,6 +18,7 @@ SCRIPTS = (
     "cdr_codec",
     "policy_memory",
     "ros2_verbs",
+    "bridge_delay",
 )
 
 

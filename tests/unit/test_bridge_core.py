@@ -75,6 +75,21 @@ def test_watchdog_stops_a_robot_without_commands_or_poses() -> None:
     assert robot.control(1.0) == (0.0, 0.0) and robot.status == NO_POSE  # poses stopped
 
 
+def test_a_command_integrated_on_arrival_is_kept_not_integrated_again() -> None:
+    """The bridge integrates a command of the latest tick as it arrives; the control tick then
+    keeps that velocity (one integration per command, as one training step), through the
+    watchdog and the geofence."""
+    robot = channel(command_timeout_s=0.5, geofence_inset_m=0.1)  # fence at +-0.9 m
+    robot.on_pose(0.0, 0.0, 0.0, 0.0, 0.0)
+    robot.on_command(0.0, 1, 5.0, 0.0)
+    arrived = robot.control(0.02)
+    assert robot.control(0.1, integrate=False) == arrived  # kept
+    assert robot.control(0.1)[0] > arrived[0]  # integrated again: faster
+    robot.on_pose(0.2, 0.2, 0.9, 0.0, 0.0)  # at the east fence: the kept velocity is cut
+    assert robot.control(0.2, integrate=False) == (0.0, 0.0) and robot.status == OK
+    assert robot.control(0.8, integrate=False) == (0.0, 0.0) and robot.status != OK
+
+
 def test_emergency_stop_zeroes_and_resets_the_integrator() -> None:
     robot = channel(max_accel_mps2=20.0)
     robot.on_pose(0.0, 0.0, 0.0, 0.0, 0.0)

@@ -20,20 +20,25 @@ def test_delays_and_latencies_of_a_hand_stepped_run() -> None:
     meter.acted(2, 1)  # robot 1's tick-1 command acts in the step from tick 2: a tick late
     meter.acted(2, 0)  # a command two ticks old
     meter.command_in(0, 99, now=11.0)  # a tick whose states it never saw: not timed
-    assert dict(meter.delays) == {0: 1, 1: 1, 2: 1} and meter.steps == 3
+    assert meter.whole_ticks() == {0: 1, 1: 1, 2: 1} and meter.steps == 3
     assert meter.mean_delay() == pytest.approx(1.0)
     assert meter.latency_ms(0.5) == 5.0 and meter.latency_ms(1.0) == 151.0
     summary = meter.summary()
     assert summary["delay_ticks"] == {"0": 1, "1": 1, "2": 1}
     assert summary["latency_ms"]["p99"] == 151.0
     text = meter.describe(0.1)
-    assert "0 ticks 33.3%, 1 tick 33.3%, 2 ticks 33.3%" in text and "of a 100 ms tick" in text
+    assert "under 1 tick 33.3%, 1-2 ticks 33.3%, 2-3 ticks 33.3%" in text, text
+    assert "(mean 1.00 ticks" in text and "of a 100 ms tick" in text, text
 
 
-def test_an_offset_a_silent_run_and_a_huge_latency() -> None:
-    bridge = DelayMeter(offset_ticks=1)  # the bridge sends a tick's answers a tick later
-    bridge.acted(5, 5)
-    assert dict(bridge.delays) == {1: 1}
+def test_fractions_a_silent_run_and_a_huge_latency() -> None:
+    bridge = DelayMeter()  # the bridge drives a robot as its command of the tick arrives
+    bridge.acted(5, 5, fraction=0.25)  # a quarter into the step from tick 5
+    bridge.acted(5, 5, fraction=0.35)
+    bridge.acted(6, 5)  # at the control tick: from the next step on
+    bridge.acted(5, 5, fraction=7.0)  # clipped to the step's end
+    assert bridge.whole_ticks() == {0: 2, 1: 2}
+    assert bridge.mean_delay() == pytest.approx((0.25 + 0.35 + 1 + 1) / 4)
     empty = DelayMeter()
     assert math.isnan(empty.mean_delay()) and math.isnan(empty.latency_ms(0.5))
     assert empty.describe(0.1) == "command delay: no command acted"

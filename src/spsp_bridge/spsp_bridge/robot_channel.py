@@ -89,11 +89,15 @@ class RobotChannel:
         return x, y, self.estimator.vx / s, self.estimator.vy / s
 
     # --- the control tick ----------------------------------------------------------------
-    def control(self, now: float, hold: str | None = None) -> tuple[float, float]:
+    def control(
+        self, now: float, hold: str | None = None, integrate: bool = True
+    ) -> tuple[float, float]:
         """World-frame velocity (m/s) to send now; sets `status` to why it is zero, if it is.
 
         `hold` is a reason to send zero whatever the commands say (ESTOP, the run not started
-        or finished)."""
+        or finished). `integrate` False keeps the velocity last sent (the command it answers
+        was integrated when it arrived, within this tick), through the watchdog and the
+        geofence again."""
         if hold is not None:
             self.status = hold
         elif not self.pose_fresh(now):
@@ -104,6 +108,9 @@ class RobotChannel:
             self.status = OK
         if self.status != OK:
             self.sent = (0.0, 0.0)
+            return self.sent
+        if not integrate:
+            self.sent = fence_velocity(self.pose[0], self.pose[1], *self.sent, self.fence, self.dt)
             return self.sent
         s = self.frame.scale
         vel = torch.tensor([self.sent[0] / s, self.sent[1] / s], dtype=torch.float64)

@@ -4,9 +4,10 @@ real-time mode, the hardware bridge), in the terms training models it (`spsp_sim
 d ticks. A user compares it with what the policy file says it was trained with.
 
 Two figures, from the node's own clock:
-- **delay** per robot-step: the step from tick j applies robot i's command of tick c, so its
-  delay is j - c (plus the node's own offset: the bridge sends a tick's answers at the next
-  control tick, so its robots act on them one tick later than the sim's world does). A
+- **delay** per robot-step: the step from tick j applies robot i's command of tick c from a
+  fraction f of the step on, so its delay is j - c + f (the sim's world and the bridge's
+  control tick apply commands at step boundaries, f = 0; the bridge drives a robot the
+  moment its command of the latest tick arrives, f = how far into the tick that was). A
   command that missed its step counts as the older one that acted in its place; a step with no
   command at all (a silent robot) is not a delay and is not counted.
 - **latency** per command: from the states of its tick going out to the command arriving, in
@@ -14,7 +15,7 @@ Two figures, from the node's own clock:
   period the node steps).
 
 ROS-free, so the sim node and the bridge share it, and cheap: per robot-step a dict update,
-latencies in 1 ms bins.
+latencies in 1 ms bins, delays in tenths of a tick.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ MAX_MS = 5000  # latencies beyond this land in the last bin
 
 
 class DelayMeter:
-    def __init__(self, offset_ticks: int = 0) -> None:
-        self.offset = offset_ticks
-        self.delays: Counter[int] = Counter()  # delay in ticks -> robot-steps
+    def __init__(self) -> None:
+        self.delays: Counter[int] = Counter()  # delay in tenths of a tick -> robot-steps
+        self.total = 0.0  # the delays' sum, in ticks
         self.latency_bins: Counter[int] = Counter()  # ms bin -> commands
         self.published: dict[int, float] = {}  # tick -> when its states went out (s)
         self.heard: set[tuple[int, int]] = set()  # (robot, tick) already timed
@@ -50,9 +51,12 @@ class DelayMeter:
         self.heard.add((robot, tick))
         self.latency_bins[min(MAX_MS, int(max(0.0, now - sent) * 1000.0 / BIN_MS))] += 1
 
-    def acted(self, step_tick: int, command_tick: int) -> None:
-        """The step from `step_tick` applied a command of `command_tick`."""
-        self.delays[step_tick - command_tick + self.offset] += 1
+    def acted(self, step_tick: int, command_tick: int, fraction: float = 0.0) -> None:
+        """The step from `step_tick` applied a command of `command_tick`, from `fraction` of
+        the step on."""
+        delay = step_tick - command_tick + min(max(fraction, 0.0), 1.0)
+        self.delays[round(delay * 10)] += 1
+        self.total += delay
 
     # --- the figures -------------------------------------------------------------------------
     @property
@@ -60,8 +64,14 @@ class DelayMeter:
         return sum(self.delays.values())
 
     def mean_delay(self) -> float:
-        steps = self.steps
-        return sum(d * k for d, k in self.delays.items()) / steps if steps else math.nan
+        return self.total / self.steps if self.steps else math.nan
+
+    def whole_ticks(self) -> dict[int, int]:
+        """Robot-steps by whole ticks of delay: 0 (under one tick), 1 (one to two), ..."""
+        out: Counter[int] = Counter()
+        for tenths, k in self.delays.items():
+            out[tenths // 10] += k
+        return dict(sorted(out.items()))
 
     def latency_ms(self, q: float) -> float:
         """The q-quantile (0..1) of the latencies, to the bin's upper edge; nan if none."""
@@ -78,7 +88,7 @@ class DelayMeter:
     def summary(self) -> dict[str, Any]:
         """For a stats file: robot-steps per delay, the mean, the latency quantiles."""
         return {
-            "delay_ticks": {str(d): k for d, k in sorted(self.delays.items())},
+            "delay_ticks": {str(d): k for d, k in self.whole_ticks().items()},
             "mean_delay_ticks": self.mean_delay(),
             "latency_ms": {
                 "p50": self.latency_ms(0.5),
@@ -93,8 +103,8 @@ class DelayMeter:
         if not steps:
             return "command delay: no command acted"
         shares = ", ".join(
-            f"{d} tick{'s' if d != 1 else ''} {100.0 * k / steps:.1f}%"
-            for d, k in sorted(self.delays.items())
+            f"{'under 1 tick' if d == 0 else f'{d}-{d + 1} ticks'} {100.0 * k / steps:.1f}%"
+            for d, k in self.whole_ticks().items()
         )
         p50, p99 = self.latency_ms(0.5), self.latency_ms(0.99)
         return (

@@ -94,6 +94,9 @@ class BridgeNode(Node):
         declare("startup_timeout_s", 60.0)
         declare("wait_for_recorder", "")  # a recorder's node name: the run starts once it listens
         declare("max_steps", 0)  # 0: run until success
+        # a command of the latest tick drives its robot as it arrives, a fraction of a tick
+        # after the states, not at the next control tick, a whole tick later
+        declare("act_on_arrival", True)
         p = lambda name: self.get_parameter(name).value  # noqa: E731
 
         self.task_name = str(p("task"))
@@ -119,6 +122,7 @@ class BridgeNode(Node):
         if int(p("max_steps")) < 0:
             raise ValueError(f"max_steps must be >= 0 (0: until success), got {p('max_steps')}")
         self.startup_timeout = float(p("startup_timeout_s"))
+        self.act_on_arrival = bool(p("act_on_arrival"))
         self.recorder = RecorderGate(self, str(p("wait_for_recorder")))
         names = [s for s in p("robot_names") if s]
         if names and len(names) != len(self.bodies):
@@ -173,9 +177,11 @@ class BridgeNode(Node):
         self.entities_pub = self.create_publisher(StaticEntities, topics.ENTITIES, qos.ENTITIES)
         self.episode_pub = self.create_publisher(EpisodeStatus, topics.EPISODE, qos.EPISODE)
 
-        # a tick's answers go out at the next control tick: the robots act on them a tick later
-        # than the sim's world does, on top of the time they took to come
-        self.delay = DelayMeter(offset_ticks=1)
+        # how late the commands act: on arrival, the fraction of the tick they took to come;
+        # at a control tick, from the next step on
+        self.delay = DelayMeter()
+        self.states_out_at = -math.inf  # when the latest tick's states went out
+        self.driven: dict[int, int] = {}  # robot -> the tick whose command drove it on arrival
         self.estopped = False
         self.ready: set[int] = set()
         self.caught: set[int] = set()
@@ -226,6 +232,8 @@ class BridgeNode(Node):
             problem = self.robots[robot].on_command(now, msg.tick, msg.force.x, msg.force.y)
             if problem is None:
                 self.delay.command_in(robot, msg.tick, now)
+                if self.act_on_arrival and msg.tick == self.tick:
+                    self.drive_now(robot, now)
         if problem is not None:
             self.get_logger().warning(
                 f"robot {robot}: command refused: {problem}", throttle_duration_sec=2.0
@@ -242,26 +250,52 @@ class BridgeNode(Node):
             self.send_velocities()
 
     # --- the control tick ----------------------------------------------------------------
-    def send_velocities(self, control_tick: bool = False) -> None:
-        """Every robot's velocity now; `control_tick`: the tick's answers (their delay counts)."""
-        now = time.monotonic()
+    def hold_reason(self, robot: int) -> str | None:
+        """Why `robot` gets zero whatever its commands say, or None."""
         hold = ESTOP if self.estopped else FINISHED if self.finished else None
         if hold is None and self.tick == 0:
             hold = NOT_STARTED
+        return CAUGHT if hold is None and robot in self.caught else hold
+
+    def drive_now(self, robot: int, now: float) -> None:
+        """`robot`'s command of the latest tick, just in: its velocity goes out now, so the
+        robot acts on it this far into the tick (training's fractional delay), and the next
+        control tick keeps it rather than integrating it again."""
+        if self.hold_reason(robot) is not None or robot in self.prey or robot in self.driven:
+            return
+        channel = self.robots[robot]
+        vx, vy = channel.control(now)
+        if channel.status == OK:
+            self.driven[robot] = self.tick
+            self.delay.acted(self.tick, self.tick, (now - self.states_out_at) / self.dt)
+        self.publish_twist(robot, vx, vy)
+
+    def send_velocities(self, control_tick: bool = False) -> None:
+        """Every robot's velocity now; `control_tick`: the answers to the tick before (their
+        delay counts, and a command that drove its robot on arrival is kept, not integrated
+        again)."""
+        now = time.monotonic()
         for i, robot in self.robots.items():
-            vx, vy = robot.control(now, CAUGHT if hold is None and i in self.caught else hold)
-            status = robot.status
-            if control_tick and status == OK and i not in self.prey:
-                self.delay.acted(self.tick, robot.command_tick)
-            if status != self.last_status[i]:  # rclpy wants one severity per call site
-                if status == OK:
-                    self.get_logger().info(f"robot {i}: commanded")
-                else:
-                    self.get_logger().warning(f"robot {i}: {status}, zero velocity")
-                self.last_status[i] = status
-            twist = Twist()
-            twist.linear.x, twist.linear.y = robot.twist(vx, vy, self.body_frame)
-            self.cmd_vel_pubs[i].publish(twist)
+            driven = control_tick and self.driven.get(i) == self.tick
+            vx, vy = robot.control(now, self.hold_reason(i), integrate=not driven)
+            if control_tick and robot.status == OK and i not in self.prey and not driven:
+                self.delay.acted(self.tick + 1, robot.command_tick)  # from the next step on
+            self.publish_twist(i, vx, vy)
+        if control_tick:
+            self.driven.clear()
+
+    def publish_twist(self, i: int, vx: float, vy: float) -> None:
+        robot = self.robots[i]
+        status = robot.status
+        if status != self.last_status[i]:  # rclpy wants one severity per call site
+            if status == OK:
+                self.get_logger().info(f"robot {i}: commanded")
+            else:
+                self.get_logger().warning(f"robot {i}: {status}, zero velocity")
+            self.last_status[i] = status
+        twist = Twist()
+        twist.linear.x, twist.linear.y = robot.twist(vx, vy, self.body_frame)
+        self.cmd_vel_pubs[i].publish(twist)
 
     def publish_entities(self) -> bool:
         """Publish the layout when every entity is known and it changed; False while waiting."""
@@ -339,7 +373,8 @@ class BridgeNode(Node):
     def publish_states(self, reports: list[RobotReport], terminal: bool = False) -> None:
         stamp = self.get_clock().now().to_msg()
         self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1, terminal))
-        self.delay.states_out(self.tick, time.monotonic())
+        self.states_out_at = time.monotonic()
+        self.delay.states_out(self.tick, self.states_out_at)
 
     def landmarks(self) -> list[Landmark]:
         return [
