@@ -125,7 +125,8 @@ def test_help_lists_every_flag(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         entry = re.escape(f"{f.metadata['help']} (default: {f.default})")
-        assert re.search(rf"{flag}( [A-Z_]+)+ {entry}", text), flag  # MIN MAX: two
+        # MIN MAX: two; N [N ...]: one or more
+        assert re.search(rf"{flag}( [A-Z_]+| \[[A-Z_]+ \.\.\.\])+ {entry}", text), flag
 
 
 def test_flags_parse_to_args() -> None:
