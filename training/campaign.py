@@ -326,21 +326,26 @@ def rt_n24_checks() -> list[Run]:
             50,
             init=stage.init,
         ),
+        # stopped at u53: training success 5-10% (5-update means) over its 53 updates, flat;
+        # greedy, n = 24, 200 episodes, without / with a one-tick delay: u50 0.5 / 3.5
         Run(
             f"nods-{RT}-food-24",
             (*stage.flags, "--ds-coef", "0"),
-            150,
+            50,
             init=stage.init,
         ),
-        # the same question on the n = 18 stage, whose snapshots have greedy figures
-        Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 150, after=before.after),
+        # the same question on the n = 18 stage, whose snapshots have greedy figures; stopped
+        # at u99 (training success 29% at u31-40, 5% at u81-90; greedy u99 0.0 / 0.0 on n = 18)
+        Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 90, after=before.after),
         # lever 3: the n = 24 stage without L_ds, half its environments at n = 18 (where its
         # start solves 39%, greedy): does the n = 24 success rise where nods-...-24's stayed
         # at 6-8% over 45 updates?
+        # stopped at u41: n = 24 training success 2-8% (5-update means), no better than
+        # without the mix; greedy u41 1.0 / 1.0 on n = 24, 8.5 / 21.0 on n = 18
         Run(
             f"mix-{RT}-food-24",
             (*stage.flags, "--ds-coef", "0", "--mix-sizes", "18", "24"),
-            100,
+            40,
             init=stage.init,
         ),
         # without L_ds the n = 18 stage fell too (training success 29% at u31-40, 5% at
