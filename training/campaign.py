@@ -262,7 +262,7 @@ def latency_ablations() -> list[Run]:
 # as n grows.
 RT = "spsp-rt"
 RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
-# a stage that goes on from its predecessor's better snapshot, not its last (greedy, n = 18,
+# a stage that goes on from its predecessor's better snapshot, not its last (sampled, n = 18,
 # 300 episodes of an unseen seed, without / with a one-tick delay): spsp-rt-food-18 u150
 # 38.7 +- 5.5 / 26.7 +- 5.0, u300 23.0 +- 4.7 / 15.0 +- 4.0 (its start, spsp-rt-food-12's
 # u300, 30.7 +- 5.2 at n = 18)
@@ -314,7 +314,7 @@ def rt_n24_checks() -> list[Run]:
       (11.8% -> 6.5% over 50 updates, against 4.8% -> 0.6%; reward -6.1 -> -6.5 against
       -6.6 -> -7.5): not the cause, so it was stopped (at 52 updates);
     - the L_ds term of eq. (5): every spsp-rt stage before n = 18 trained without it (RESULTS.md,
-      "Trained without L_ds"), and both that stage and this one decline with it. Greedy on
+      "Trained without L_ds"), and both that stage and this one decline with it. Sampled, on
       n = 24, 200 episodes, without / with a one-tick delay: the stage's start 1.5 / 2.0, its
       u85 0.0 / 0.5, the lr1e-4 run's u52 3.5 / 2.5, so the stage was paused at u85 for these."""
     stages = {r.name: r for r in rt_curriculum()}
@@ -327,21 +327,21 @@ def rt_n24_checks() -> list[Run]:
             init=stage.init,
         ),
         # stopped at u53: training success 5-10% (5-update means) over its 53 updates, flat;
-        # greedy, n = 24, 200 episodes, without / with a one-tick delay: u50 0.5 / 3.5
+        # sampled, n = 24, 300 episodes, without / with a one-tick delay: u50 4.0 / 1.3
         Run(
             f"nods-{RT}-food-24",
             (*stage.flags, "--ds-coef", "0"),
             50,
             init=stage.init,
         ),
-        # the same question on the n = 18 stage, whose snapshots have greedy figures; stopped
-        # at u99 (training success 29% at u31-40, 5% at u81-90; greedy u99 0.0 / 0.0 on n = 18)
+        # the same question on the n = 18 stage, whose snapshots have figures; stopped at u99
+        # (training success 29% at u31-40, 5% at u81-90; sampled, n = 18: u99 1.0 / 0.3)
         Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 90, after=before.after),
         # lever 3: the n = 24 stage without L_ds, half its environments at n = 18 (where its
-        # start solves 39%, greedy): does the n = 24 success rise where nods-...-24's stayed
+        # start solves 39%, sampled): does the n = 24 success rise where nods-...-24's stayed
         # at 6-8% over 45 updates?
         # stopped at u41: n = 24 training success 2-8% (5-update means), no better than
-        # without the mix; greedy u41 1.0 / 1.0 on n = 24, 8.5 / 21.0 on n = 18
+        # without the mix; sampled, n = 24, 300 episodes: u41 1.3 / 0.3
         Run(
             f"mix-{RT}-food-24",
             (*stage.flags, "--ds-coef", "0", "--mix-sizes", "18", "24"),
@@ -359,12 +359,21 @@ def rt_n24_checks() -> list[Run]:
             100,
             init=stage.init,
         ),
-        # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7% (greedy, n = 18,
-        # 300 episodes) to 0.0 at its u99, with and without a one-tick delay
+        # its training success rose to 22% (u26-40) and fell back to 12-16% as its episode
+        # reward fell (-6.1 -> -8.0), while own-...-18's u100 (below) solves 35.0% of n = 24
+        # as it is (sampled, 300 episodes): the n = 24 stage again, from that start
+        Run(
+            f"own18-{RT}-food-24",
+            (*stage.flags, "--ds-coef", "0", "--food-reward", "own"),
+            200,
+            init=f"training/runs/own-{RT}-food-18/snapshots/policy-u00100.safetensors",
+        ),
+        # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7 / 5.7% (sampled,
+        # n = 18, 300 episodes, without / with a one-tick delay) to 1.0 / 0.3 at its u99
         Run(
             f"own-{RT}-food-18",
             (*before.flags, "--ds-coef", "0", "--food-reward", "own"),
-            100,
+            200,
             after=before.after,
         ),
     ]
