@@ -361,7 +361,8 @@ def rt_n24_checks() -> list[Run]:
         ),
         # its training success rose to 22% (u26-40) and fell back to 12-16% as its episode
         # reward fell (-6.1 -> -8.0), while own-...-18's u100 (below) solves 35.0% of n = 24
-        # as it is (sampled, 300 episodes): the n = 24 stage again, from that start
+        # as it is (sampled, 300 episodes): the n = 24 stage again, from that start. At u76:
+        # 25.3 / 15.0 (its start 35.0 / 8.0)
         Run(
             f"own18-{RT}-food-24",
             (*stage.flags, "--ds-coef", "0", "--food-reward", "own"),
@@ -370,10 +371,21 @@ def rt_n24_checks() -> list[Run]:
         ),
         # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7 / 5.7% (sampled,
         # n = 18, 300 episodes, without / with a one-tick delay) to 1.0 / 0.3 at its u99
+        # stopped after u150: its training success held 60-66% from u25 on, and u150 gave
+        # 68.0 / 49.3 (u100 69.3 / 48.7): the stage stopped rising
         Run(
             f"own-{RT}-food-18",
             (*before.flags, "--ds-coef", "0", "--food-reward", "own"),
-            200,
+            150,
+            after=before.after,
+        ),
+        # the second seed of the same run: one seed is a candidate, two decide. At u55 its
+        # training success had risen as seed 1's did (57-66%), but it evaluates at 22.7 / 8.7
+        # (seed 1's u50: 46.3 / 19.7; their start 30.7 / 5.7): undecided, it goes on
+        Run(
+            f"own-seed2-{RT}-food-18",
+            (*before.flags, "--ds-coef", "0", "--food-reward", "own", "--seed", "2"),
+            100,
             after=before.after,
         ),
     ]
