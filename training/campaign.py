@@ -319,6 +319,7 @@ def rt_n24_checks() -> list[Run]:
       u85 0.0 / 0.5, the lr1e-4 run's u52 3.5 / 2.5, so the stage was paused at u85 for these."""
     stages = {r.name: r for r in rt_curriculum()}
     stage, before = stages[f"{RT}-food-24"], stages[f"{RT}-food-18"]
+    no_ds, own = ("--ds-coef", "0"), ("--ds-coef", "0", "--food-reward", "own")
     return [
         Run(
             f"lr1e-4-{RT}-food-24",
@@ -330,13 +331,13 @@ def rt_n24_checks() -> list[Run]:
         # sampled, n = 24, 300 episodes, without / with a one-tick delay: u50 4.0 / 1.3
         Run(
             f"nods-{RT}-food-24",
-            (*stage.flags, "--ds-coef", "0"),
+            (*stage.flags, *no_ds),
             50,
             init=stage.init,
         ),
         # the same question on the n = 18 stage, whose snapshots have figures; stopped at u99
         # (training success 29% at u31-40, 5% at u81-90; sampled, n = 18: u99 1.0 / 0.3)
-        Run(f"nods-{RT}-food-18", (*before.flags, "--ds-coef", "0"), 90, after=before.after),
+        Run(f"nods-{RT}-food-18", (*before.flags, *no_ds), 90, after=before.after),
         # lever 3: the n = 24 stage without L_ds, half its environments at n = 18 (where its
         # start solves 39%, sampled): does the n = 24 success rise where nods-...-24's stayed
         # at 6-8% over 45 updates?
@@ -344,7 +345,7 @@ def rt_n24_checks() -> list[Run]:
         # without the mix; sampled, n = 24, 300 episodes: u41 1.3 / 0.3
         Run(
             f"mix-{RT}-food-24",
-            (*stage.flags, "--ds-coef", "0", "--mix-sizes", "18", "24"),
+            (*stage.flags, *no_ds, "--mix-sizes", "18", "24"),
             40,
             init=stage.init,
         ),
@@ -355,7 +356,7 @@ def rt_n24_checks() -> list[Run]:
         # sheep's own matched distance instead (the same mean):
         Run(
             f"own-{RT}-food-24",
-            (*stage.flags, "--ds-coef", "0", "--food-reward", "own"),
+            (*stage.flags, *own),
             100,
             init=stage.init,
         ),
@@ -365,7 +366,7 @@ def rt_n24_checks() -> list[Run]:
         # 25.3 / 15.0 (its start 35.0 / 8.0)
         Run(
             f"own18-{RT}-food-24",
-            (*stage.flags, "--ds-coef", "0", "--food-reward", "own"),
+            (*stage.flags, *own),
             200,
             init=f"training/runs/own-{RT}-food-18/snapshots/policy-u00100.safetensors",
         ),
@@ -375,7 +376,7 @@ def rt_n24_checks() -> list[Run]:
         # 68.0 / 49.3 (u100 69.3 / 48.7): the stage stopped rising
         Run(
             f"own-{RT}-food-18",
-            (*before.flags, "--ds-coef", "0", "--food-reward", "own"),
+            (*before.flags, *own),
             150,
             after=before.after,
         ),
@@ -384,7 +385,7 @@ def rt_n24_checks() -> list[Run]:
         # (seed 1's u50: 46.3 / 19.7; their start 30.7 / 5.7): undecided, it goes on
         Run(
             f"own-seed2-{RT}-food-18",
-            (*before.flags, "--ds-coef", "0", "--food-reward", "own", "--seed", "2"),
+            (*before.flags, *own, "--seed", "2"),
             100,
             after=before.after,
         ),

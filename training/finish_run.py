@@ -18,28 +18,30 @@ from pathlib import Path
 
 import torch
 
+from spsp_policy.ppo.args import CHECKPOINT, POLICY, SNAPSHOTS, snapshot_name
+
 
 def finish(run: Path) -> str:
-    checkpoint = run / "checkpoint.pt"
+    checkpoint, policy = run / CHECKPOINT, run / POLICY
     if not checkpoint.is_file():
         raise SystemExit(f"error: {checkpoint}: no checkpoint (finished already?)")
     saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    history = saved["history"]
-    rows = json.loads(history) if isinstance(history, str) else history
+    rows = json.loads(saved["history"])  # a JSON string, as checkpoint_state writes it
     if len(rows) != saved["update"]:
         raise SystemExit(
             f"error: {checkpoint}: {len(rows)} history rows for update {saved['update']}"
         )
-    (run / "history.json").write_text(json.dumps(rows, indent=0) + "\n")
-    snapshot = run / "snapshots" / f"policy-u{saved['update']:05d}"
-    record = json.loads((run / "policy.json").read_text())
+    record = json.loads(policy.with_suffix(".json").read_text())
     if record["training"]["updates"] != saved["update"]:
-        raise SystemExit(f"error: {run}/policy.json is not the checkpoint's update")
+        raise SystemExit(f"error: {policy.with_suffix('.json')} is not the checkpoint's update")
+    # checked first, then written: a refusal leaves the run as it was
+    (run / "history.json").write_text(json.dumps(rows, indent=0) + "\n")
+    snapshot = run / SNAPSHOTS / snapshot_name(saved["update"])
     snapshot.parent.mkdir(exist_ok=True)
     for suffix in (".safetensors", ".json"):
-        shutil.copyfile(run / f"policy{suffix}", snapshot.with_suffix(suffix))
+        shutil.copyfile(policy.with_suffix(suffix), snapshot.with_suffix(suffix))
     checkpoint.unlink()
-    return f"{run}: {len(rows)} updates in history.json, {snapshot.name} kept, checkpoint dropped"
+    return f"{run}: {len(rows)} updates in history.json, {snapshot.stem} kept, checkpoint dropped"
 
 
 if __name__ == "__main__":

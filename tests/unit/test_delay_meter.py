@@ -20,6 +20,8 @@ def test_delays_and_latencies_of_a_hand_stepped_run() -> None:
     meter.acted(2, 1)  # robot 1's tick-1 command acts in the step from tick 2: a tick late
     meter.acted(2, 0)  # a command two ticks old
     meter.command_in(0, 99, now=11.0)  # a tick whose states it never saw: not timed
+    assert meter.since_states(2, now=10.125) == pytest.approx(0.025)  # the bridge's fraction
+    assert meter.since_states(99, now=11.0) == 0.0
     assert meter.whole_ticks() == {0: 1, 1: 1, 2: 1} and meter.steps == 3
     assert meter.mean_delay() == pytest.approx(1.0)
     assert meter.latency_ms(0.5) == 5.0 and meter.latency_ms(1.0) == 151.0

@@ -29,3 +29,15 @@ def test_a_finished_run_keeps_history_and_policy_and_drops_the_checkpoint(tmp_pa
     assert json.loads(snapshot.with_suffix(".json").read_text())["training"]["updates"] == 2
     with pytest.raises(SystemExit, match="no checkpoint"):
         finish_run.finish(run)  # once only: nothing is lost by a second call
+
+
+def test_a_policy_that_is_not_the_checkpoints_is_refused_and_nothing_changes(tmp_path) -> None:
+    run = tmp_path / "run"
+    train(replace(training_runs.TINY, total_env_steps=2 * 8 * 16, run_dir=str(run)))
+    record = run / "policy.json"
+    stale = json.loads(record.read_text())
+    stale["training"]["updates"] = 1  # as if the policy had not been written with update 2
+    record.write_text(json.dumps(stale))
+    with pytest.raises(SystemExit, match="is not the checkpoint's update"):
+        finish_run.finish(run)
+    assert (run / "checkpoint.pt").is_file() and not (run / "history.json").exists()

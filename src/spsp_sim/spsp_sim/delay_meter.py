@@ -51,6 +51,10 @@ class DelayMeter:
         self.heard.add((robot, tick))
         self.latency_bins[min(MAX_MS, int(max(0.0, now - sent) * 1000.0 / BIN_MS))] += 1
 
+    def since_states(self, tick: int, now: float) -> float:
+        """Seconds from the states of `tick` going out to `now` (0 if they never did)."""
+        return now - self.published.get(tick, now)
+
     def acted(self, step_tick: int, command_tick: int, fraction: float = 0.0) -> None:
         """The step from `step_tick` applied a command of `command_tick`, from `fraction` of
         the step on."""

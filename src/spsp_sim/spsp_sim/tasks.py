@@ -290,7 +290,7 @@ class FoodCollection(Task):
         mean, worst = matched_food_distances(state, own)
         distance = mean[:, None] if own is None else own.to(state.pos.device, state.pos.dtype)
         penalty = self.collision_penalty * stage.collision_penalty_scale
-        reward = -distance.to(state.pos.dtype) - penalty * self._collision_counts(state)
+        reward = -distance - penalty * self._collision_counts(state)
         reward = torch.where(state.exists[:, :n], reward, 0.0)
         matched_any = state.exists[:, :n].any(-1) & state.landmark_exists.any(-1)
         success = matched_any & (worst < self.success_distance)

@@ -180,7 +180,6 @@ class BridgeNode(Node):
         # how late the commands act: on arrival, the fraction of the tick they took to come;
         # at a control tick, from the next step on
         self.delay = DelayMeter()
-        self.states_out_at = -math.inf  # when the latest tick's states went out
         self.driven: dict[int, int] = {}  # robot -> the tick whose command drove it on arrival
         self.estopped = False
         self.ready: set[int] = set()
@@ -267,7 +266,8 @@ class BridgeNode(Node):
         vx, vy = channel.control(now)
         if channel.status == OK:
             self.driven[robot] = self.tick
-            self.delay.acted(self.tick, self.tick, (now - self.states_out_at) / self.dt)
+            fraction = self.delay.since_states(self.tick, now) / self.dt
+            self.delay.acted(self.tick, self.tick, fraction)
         self.publish_twist(robot, vx, vy)
 
     def send_velocities(self, control_tick: bool = False) -> None:
@@ -373,8 +373,7 @@ class BridgeNode(Node):
     def publish_states(self, reports: list[RobotReport], terminal: bool = False) -> None:
         stamp = self.get_clock().now().to_msg()
         self.states_pub.publish(robot_states_message(reports, self.tick, stamp, 1, terminal))
-        self.states_out_at = time.monotonic()
-        self.delay.states_out(self.tick, self.states_out_at)
+        self.delay.states_out(self.tick, time.monotonic())
 
     def landmarks(self) -> list[Landmark]:
         return [

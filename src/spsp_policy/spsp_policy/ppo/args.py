@@ -24,6 +24,12 @@ CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.safetensors"
 SNAPSHOTS = "snapshots"  # run_dir/snapshots/policy-u<update>.safetensors, never overwritten
 
+
+def snapshot_name(update: int) -> str:
+    """The file name of the policy snapshot of `update` in SNAPSHOTS."""
+    return f"policy-u{update:05d}.safetensors"
+
+
 # Arguments that may change between the invocations of one run (run_dir: a run may be moved).
 # total_env_steps is not among them: it sets the learning-rate schedule.
 RESUMABLE = {

@@ -25,7 +25,15 @@ import torch
 from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import config_path, save_policy
 from spsp_policy.ppo.algorithm import RunningMeanStd
-from spsp_policy.ppo.args import CHECKPOINT, POLICY, RESUMABLE, SNAPSHOTS, Args, task_record
+from spsp_policy.ppo.args import (
+    CHECKPOINT,
+    POLICY,
+    RESUMABLE,
+    SNAPSHOTS,
+    Args,
+    snapshot_name,
+    task_record,
+)
 from spsp_policy.ppo.distributed import Dist
 from spsp_policy.ppo.shards import Shard
 
@@ -101,7 +109,7 @@ def save_checkpoint(trainer: Run) -> None:
             staging.mkdir(parents=True)
             every = trainer.args.snapshot_every
             if every and trainer.update % every == 0:
-                name = f"policy-u{trainer.update:05d}.safetensors"
+                name = snapshot_name(trainer.update)
                 (run_dir / SNAPSHOTS).mkdir(exist_ok=True)
                 moves += _policy_moves(
                     write_policy(trainer, f"{STAGING}/{name}"), run_dir / SNAPSHOTS / name
