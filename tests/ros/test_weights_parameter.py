@@ -47,6 +47,10 @@ WEIGHTS = Path(__file__).resolve().parents[2] / "weights"
 OLD, NEW = WEIGHTS / "transfer-food-3.safetensors", WEIGHTS / "transfer-food-6.safetensors"
 SEED, EPISODES = 3, 12  # about 150 lockstep ticks (2 s on an idle machine); a swap lands
 # soon after tick 5
+# how long a robot waits for its neighbours' vectors: longer than the mid-run swap test holds
+# two robots stopped (a load, a warm-up and two service calls, on a loaded machine; with 10 s,
+# CI's robot once went on without them and left the rollout's actions)
+HELD_S = 60.0
 SWAPPED = re.compile(r"tick (\d+): (?:robots \[[\d, ]+\] )?now running (\w+) from (\S+) \(was")
 
 Schedule = dict[int, list[tuple[int, Path]]]  # robot -> (first tick, policy file), in order
@@ -141,13 +145,13 @@ class PlannedSwarm(Swarm):
         self, env: dict[str, str], weights: Path, processes: int, probe: ParameterProbe
     ) -> None:
         groups = robot_groups(ROBOTS, processes)
-        children = plan_policies(ROBOTS, processes, str(weights), {"neighbour_timeout_s": 10.0})
+        children = plan_policies(ROBOTS, processes, str(weights), {"neighbour_timeout_s": HELD_S})
         self.planned = {g[0]: c for g, c in zip(groups, children, strict=True)}
         self.nodes = [
             f"/{container(g)}" if processes < ROBOTS else f"/robot_{g[0]}/policy" for g in groups
         ]
         self.probe = probe
-        super().__init__(env, weights, seed=SEED, episodes=EPISODES, command_timeout_s=30.0)
+        super().__init__(env, weights, seed=SEED, episodes=EPISODES, command_timeout_s=2 * HELD_S)
 
     def start_robot(self, i: int) -> None:
         if i in self.planned:
@@ -273,7 +277,7 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
             return probe.started.get(1, 0) > max(probe.commanded.get(i, 0) for i in range(ROBOTS))
 
         # robots 0 and 2 sent no vector of the next tick: robot 1 starts it and waits in its
-        # first round for theirs (10 s, then a round without them)
+        # first round for theirs (HELD_S, then a round without them)
         assert probe.spin_until(in_rounds), (probe.started, probe.commanded)
         waiting = probe.started[1]
         result = probe.set(["/robot_1/policy"], "weights", str(NEW))["/robot_1/policy"]
@@ -288,6 +292,7 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
     assert (result.successful, result.reason) == (True, ""), result
     assert current == str(NEW)
     robot = swarm.logs["robot_1"]
+    assert "left out" not in robot, robot  # it waited for its stopped neighbours throughout
     accepted = re.search(
         rf"weights {NEW} accepted \(transfer\): it runs from the next tick, in "
         rf"place of transfer from {OLD}( \(which finishes tick (\d+) first\))?\n",

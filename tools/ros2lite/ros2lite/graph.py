@@ -5,12 +5,12 @@ or with `--no-daemon` (or before the first daemon is up) a node of its own (`gra
 ros2cli's NodeStrategy). Either way a listing waits until discovery has run `--spin-time` (from
 the daemon's start, or the node's) and the graph (topics, services, nodes; hidden ones left
 out) has not changed for SETTLE_S, at most SETTLE_CAP_S longer: on a daemon's settled graph, no
-wait. SETTLE_S covers Fast DDS's participant announcement period (3 s): a remote participant
-answers a new one at once, but when that answer is lost (seen here in about one start in five
-under load: the first contact came 0.9-2.7 s late) the next chance is its periodic
-announcement. A listing taken at the first quiet moment missed whole robots (11 of 20 listings
-of a 6-robot swarm under load with a 0.4 s window). Waiting for a named topic ends as soon as
-it is there.
+wait. SETTLE_S covers Fast DDS's participant announcement period (3 s) and a margin: a fresh
+node's first contact with a peer already running came at once in 53 of 115 starts here and
+1.2-3.3 s late in the rest (under load), at the peer's periodic announcement; with 3.2 s, CI's
+listings without a daemon twice missed a peer entirely. A listing taken at the first quiet
+moment missed whole robots (11 of 20 listings of a 6-robot swarm under load with a 0.4 s
+window). Waiting for a named topic ends as soon as it is there.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from . import daemon
 
 # ros2cli's DirectNode spins 0.5 s; discovery takes 0.2-1.2 s on a loaded 2-core machine here.
 DEFAULT_SPIN_TIME = 1.0
-SETTLE_S = 3.2  # the graph must stay unchanged this long before it is trusted
+SETTLE_S = 4.0  # the graph must stay unchanged this long before it is trusted
 SETTLE_CAP_S = 6.0  # but discovery gets at most this much longer than the spin time
 POLL_S = 0.05
 TARGET_SETTLE_S = 0.5  # a node or topic asked for must look the same this long once there
