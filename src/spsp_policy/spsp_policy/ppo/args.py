@@ -100,6 +100,12 @@ class Args:
         0.01, "beta_4 of eq. (5): disentangled semantic (beta-VAE) loss weight; SPSP only"
     )
     max_grad_norm: float = arg(0.5, "gradient norm limit")
+    critic_warmup_updates: int = arg(
+        0,
+        "the first updates of this run (counted from its start, as the curricula are) step "
+        "the critic's head alone: a stage that starts from another size's policy, or under "
+        "another reward, fits its values before they steer the policy (0: none)",
+    )
     norm_reward: bool = arg(True, "scale rewards by the running std of the discounted return")
     collision_penalty_start: float = arg(
         1.0,
@@ -185,6 +191,10 @@ class Args:
             raise ValueError(f"food_reward must be one of {tasks.FOOD_REWARDS}")
         if self.task != "wolves" and self.prey_accel_start != 1.0:
             raise ValueError("prey_accel_start applies to the wolves task only")
+        if self.critic_warmup_updates < 0:
+            raise ValueError(
+                f"critic_warmup_updates must be >= 0, got {self.critic_warmup_updates}"
+            )
         if self.shards < 0 or self.ranks < 0:
             raise ValueError("shards and ranks must be >= 0 (0: chosen for you)")
         if self.snapshot_every < 0 or self.snapshot_every % self.checkpoint_every:

@@ -95,6 +95,9 @@ class Trainer:
             load_weights_into(self.net, loaded, args.init_from)
             self.init_record = record
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=args.learning_rate, eps=1e-5)
+        # what a critic warm-up leaves still: all but the critic's head (the trunk is shared)
+        head = {id(p) for p in self.net.critic.parameters()}
+        self.trunk = [p for p in self.net.parameters() if id(p) not in head]
         k = self.net.config.neighbours_k  # the method's own K (spsp-rt) or --neighbours-k
         memory = self.net.config.command_memory  # the method's (spsp-rt) or --command-memory
         self.sizes = args.shard_sizes()  # each shard's learner count (every shard of every rank)
@@ -187,6 +190,9 @@ class Trainer:
                     values = (loss.policy, loss.value, loss.entropy, semantic_loss)
                     total += torch.stack([*values, loss.approx_kl, loss.clipfrac]).detach()
 
+                if self.update < args.critic_warmup_updates:  # the critic's head alone
+                    for param in self.trunk:
+                        param.grad = None
                 # the step: gradients summed over the ranks, clipped as one global gradient
                 self.dist.all_reduce_grads(self.net.parameters(), total)
                 nn.utils.clip_grad_norm_(self.net.parameters(), args.max_grad_norm)
