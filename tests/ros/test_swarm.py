@@ -231,8 +231,18 @@ def reference_actions(
     return out, decided
 
 
-@pytest.mark.parametrize("processes", [None, 1, 2], ids=["P=N", "P=1", "P=2"])
-@pytest.mark.parametrize("policy", list(POLICIES))
+# every policy one process per robot (P = N, the nodes) and in two containers (P = 2: batched,
+# and vectors between processes); all in one container for spsp alone (make check's swarm),
+# which P = 2 covers for the others
+PARITY = [(policy, layout) for policy in POLICIES for layout in ("P=N", "P=2")] + [("spsp", "P=1")]
+LAYOUTS = {"P=N": None, "P=1": 1, "P=2": 2}
+
+
+@pytest.mark.parametrize(
+    ("policy", "processes"),
+    [(policy, LAYOUTS[layout]) for policy, layout in PARITY],
+    ids=[f"{policy}-{layout}" for policy, layout in PARITY],
+)
 def test_lockstep_swarm_matches_in_process_rollout(
     ros_env, tmp_path: Path, policy: str, processes: int | None
 ) -> None:
