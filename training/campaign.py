@@ -306,6 +306,9 @@ def rt_curriculum() -> list[Run]:
     return runs
 
 
+OWN18_U100 = f"training/runs/own-{RT}-food-18/snapshots/policy-u00100.safetensors"
+
+
 def rt_n24_checks() -> list[Run]:
     """Why does the n = 24 stage lose success from its start (training success 10% -> 0-4%
     over its first 25 updates; spsp-rt-food-18 also lost from u150 to u300)? One variable each,
@@ -364,11 +367,23 @@ def rt_n24_checks() -> list[Run]:
         # reward fell (-6.1 -> -8.0), while own-...-18's u100 (below) solves 35.0% of n = 24
         # as it is (sampled, 300 episodes): the n = 24 stage again, from that start. At u76:
         # 25.3 / 15.0 (its start 35.0 / 8.0)
+        # stopped at u117: training success 24-30% (10-update means) throughout, and its u100
+        # and u117 give 31.0 / 9.7 and 20.7 / 10.7 (sampled, n = 24, 300 episodes, without /
+        # with a one-tick delay): the n = 24 stage does not rise from this start either
         Run(
             f"own18-{RT}-food-24",
             (*stage.flags, *own),
-            200,
-            init=f"training/runs/own-{RT}-food-18/snapshots/policy-u00100.safetensors",
+            110,
+            init=OWN18_U100,
+        ),
+        # the same stage with a critic warm-up: its first 10 updates fit the critic's head to
+        # the n = 24 values before the policy moves (own18-...-24's first 10 updates trained
+        # at 27% where its start solves 35.0%, sampled)
+        Run(
+            f"warm10-own18-{RT}-food-24",
+            (*stage.flags, *own, "--critic-warmup-updates", "10"),
+            100,
+            init=OWN18_U100,
         ),
         # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7 / 5.7% (sampled,
         # n = 18, 300 episodes, without / with a one-tick delay) to 1.0 / 0.3 at its u99
@@ -382,10 +397,19 @@ def rt_n24_checks() -> list[Run]:
         ),
         # the second seed of the same run: one seed is a candidate, two decide. At u55 its
         # training success had risen as seed 1's did (57-66%), but it evaluates at 22.7 / 8.7
-        # (seed 1's u50: 46.3 / 19.7; their start 30.7 / 5.7): undecided, it goes on
+        # (seed 1's u50: 46.3 / 19.7; their start 30.7 / 5.7), taken in a dip (below); its
+        # u100 gives 56.0 / 42.7 (seed 1's: 69.3 / 48.7): the own reward is decided at n = 18
         Run(
             f"own-seed2-{RT}-food-18",
             (*before.flags, *own, "--seed", "2"),
+            100,
+            after=before.after,
+        ),
+        # seed 2's training success fell from 64% (u41-50) to 27-32% (u51-61) in a few updates
+        # and climbed back to 44-51% by u90: the step size, a third of it, same seed and start
+        Run(
+            f"lr1e-4-own-seed2-{RT}-food-18",
+            (*before.flags, *own, "--seed", "2", "--learning-rate", "1e-4"),
             100,
             after=before.after,
         ),
