@@ -116,3 +116,25 @@ def test_the_own_food_reward_tells_each_sheep_its_own_distance() -> None:
     assert own.outcome(state).reward[0].tolist() == pytest.approx([0.0, -0.5])
     with pytest.raises(ValueError, match="food reward must be one of"):
         FoodCollection(2, reward="mean")
+
+
+@pytest.mark.parametrize("reward", ["team", "own"])
+def test_the_success_bonus_comes_at_the_step_the_episode_succeeds(reward: str) -> None:
+    """Both sheep within 0.1 m: each gets the bonus on top of its distance reward; one sheep
+    0.15 m away: no success and no bonus for either; without a bonus, the paper's reward."""
+    gen = torch.Generator().manual_seed(0)
+    plain, bonus = (
+        FoodCollection(2, reward=reward),
+        FoodCollection(2, reward=reward, success_bonus=2.0),
+    )
+    state = plain.sample(1, gen)
+    state.landmark_pos[0] = torch.tensor([[-0.5, -0.5], [0.5, 0.5]])
+    state.vel.zero_()
+    for sheep_1, solved in (([0.5, 0.45], True), ([0.5, 0.35], False)):
+        state.pos[0] = torch.tensor([[-0.5, -0.5], sheep_1])
+        base, with_bonus = plain.outcome(state), bonus.outcome(state)
+        assert bool(with_bonus.success[0]) == bool(base.success[0]) == solved
+        gained = (with_bonus.reward - base.reward)[0].tolist()
+        assert gained == pytest.approx([2.0, 2.0] if solved else [0.0, 0.0])
+    with pytest.raises(ValueError, match="success bonus must be finite and >= 0"):
+        FoodCollection(2, success_bonus=-1.0)

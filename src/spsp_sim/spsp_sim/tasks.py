@@ -11,6 +11,7 @@ reward together: they share the layout and reward helpers.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -254,6 +255,7 @@ class FoodCollection(Task):
         max_steps: int = C.MAX_EPISODE_STEPS,
         success_distance: float = C.FOOD_SUCCESS_DISTANCE,
         reward: str = "team",
+        success_bonus: float = 0.0,
     ) -> None:
         super().__init__(noop_action, collision_penalty, max_steps)
         self.success_distance = success_distance
@@ -264,6 +266,12 @@ class FoodCollection(Task):
         """team: the paper's, every sheep gets minus the mean matched distance; own: each sheep
         its own matched distance (the same mean over the swarm, but a straggler, whose distance
         decides success, is told so itself rather than through 1/n of a shared signal)"""
+        if not math.isfinite(success_bonus) or success_bonus < 0:
+            raise ValueError(f"success bonus must be finite and >= 0, got {success_bonus}")
+        self.success_bonus = success_bonus
+        """added to every sheep's reward at the step the episode succeeds (0: the paper's
+        reward): the distance alone pays a sheep 0.12 m away nearly what it pays one inside
+        0.1 m, though only the second counts towards success"""
         self.num_sheep = num_sheep
         self.slots = _count_range(num_sheep)[1]
 
@@ -294,6 +302,9 @@ class FoodCollection(Task):
         reward = torch.where(state.exists[:, :n], reward, 0.0)
         matched_any = state.exists[:, :n].any(-1) & state.landmark_exists.any(-1)
         success = matched_any & (worst < self.success_distance)
+        if self.success_bonus:
+            bonus = torch.where(state.exists[:, :n] & success[:, None], self.success_bonus, 0.0)
+            reward = reward + bonus
         caught = torch.zeros_like(state.exists[:, n:])
         return StepOutcome(reward, success, torch.zeros_like(state.step), caught)
 
@@ -416,11 +427,16 @@ def make_task(
     noop_action: bool = False,
     max_steps: int = C.MAX_EPISODE_STEPS,
     food_reward: str = "team",
+    success_bonus: float = 0.0,
 ) -> Task:
     """A task by name, as training, evaluation, the sim node and the bridge all choose it."""
     if name == "food":
         return FoodCollection(
-            n_agents, noop_action=noop_action, max_steps=max_steps, reward=food_reward
+            n_agents,
+            noop_action=noop_action,
+            max_steps=max_steps,
+            reward=food_reward,
+            success_bonus=success_bonus,
         )
     if name == "wolves":
         return WolvesPredation(

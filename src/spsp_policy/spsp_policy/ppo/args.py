@@ -69,6 +69,11 @@ class Args:
         "every sheep) or own (each sheep's own matched distance); evaluation's MER is the "
         "team's either way",
     )
+    success_bonus: float = arg(
+        0.0,
+        "food task: added to every sheep's reward at the step its episode succeeds (0: the "
+        "paper's reward); evaluation's MER leaves it out",
+    )
     mix_sizes: tuple[int, ...] = arg(
         (),
         "learner counts mixed in one rollout, one per shard in turn (shard s runs the size at "
@@ -189,6 +194,9 @@ class Args:
         self.delay_ticks = self.latency().delay_ticks  # a tuple of floats, from any sequence
         if self.food_reward not in tasks.FOOD_REWARDS:
             raise ValueError(f"food_reward must be one of {tasks.FOOD_REWARDS}")
+        if self.task != "food" and self.success_bonus:
+            raise ValueError("success_bonus applies to the food task only")
+        make_task(self)  # refuses a reward it cannot give (a negative success_bonus)
         if self.task != "wolves" and self.prey_accel_start != 1.0:
             raise ValueError("prey_accel_start applies to the wolves task only")
         if self.critic_warmup_updates < 0:
@@ -253,6 +261,7 @@ def make_task(args: Args, n_agents: int | None = None) -> Task:
         args.n_obstacles,
         noop_action=args.noop_action,
         food_reward=args.food_reward,
+        success_bonus=args.success_bonus,
     )
 
 
