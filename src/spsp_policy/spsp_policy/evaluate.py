@@ -46,6 +46,7 @@ import torch
 from spsp_policy.actions import sample_actions
 from spsp_policy.networks import SwarmPolicy
 from spsp_policy.policy_io import PolicyFileError, load_policy, trained_latency
+from spsp_sim import constants as C
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.latency import HELP as LATENCY_HELP
 from spsp_sim.latency import LatencyConfig
@@ -78,8 +79,13 @@ class EvalSpec:
     drop_vectors: float = 0.0
     pose_noise: float = 0.0
     velocity_noise: float = 0.0
+    # the step limit of an episode; the paper's (50) unless asked: how many episodes a slow
+    # policy would finish given longer
+    max_steps: int = C.MAX_EPISODE_STEPS
 
     def __post_init__(self) -> None:
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.backend not in BACKENDS:
             raise ValueError(
                 f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}"
@@ -104,11 +110,15 @@ class EvalSpec:
                 del record[name]
             else:
                 record[name] = value
+        if self.max_steps == C.MAX_EPISODE_STEPS:
+            del record["max_steps"]
         return record
 
     def make_task(self, num_actions: int) -> Task:
         noop = num_actions == 5
-        return make_task(self.task, self.n_agents, self.n_sheep, self.n_obstacles, noop)
+        return make_task(
+            self.task, self.n_agents, self.n_sheep, self.n_obstacles, noop, self.max_steps
+        )
 
 
 def run_episodes(net: SwarmPolicy, spec: EvalSpec, workers: int = 1) -> list[EpisodeRecord]:
@@ -349,6 +359,8 @@ def format_metrics(result: dict[str, Any]) -> str:
         head += f", drop {latency.drop_vectors:g}" if latency.drop_vectors else ""
         head += f", pose noise {latency.pose_noise:g}" if latency.pose_noise else ""
         head += f", velocity noise {latency.velocity_noise:g}" if latency.velocity_noise else ""
+    if spec.get("max_steps", C.MAX_EPISODE_STEPS) != C.MAX_EPISODE_STEPS:
+        head += f", at most {spec['max_steps']} steps"
     if spec["task"] == "wolves":
         return f"{head}, {m['S%']['count']} episodes: {show('Score', 3)}, {show('S%', 1)}"
     shown = ", ".join([show("S%", 1), show("MER", 2), show("MEL", 2)])
@@ -396,6 +408,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--num-envs", type=int, default=50)
     parser.add_argument("--greedy", action="store_true", help="argmax actions, no sampling")
     parser.add_argument(
+        "--max-steps",
+        type=int,
+        default=C.MAX_EPISODE_STEPS,
+        help=f"an episode's step limit (the paper's: {C.MAX_EPISODE_STEPS})",
+    )
+    parser.add_argument(
         "--backend",
         choices=BACKENDS,
         default="mpe",
@@ -417,6 +435,7 @@ def main(argv: list[str] | None = None) -> None:
         seed=args.seed,
         num_envs=args.num_envs,
         greedy=args.greedy,
+        max_steps=args.max_steps,
         backend=args.backend,
         **latency_options(args),
     )
