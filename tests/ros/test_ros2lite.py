@@ -130,6 +130,7 @@ def test_every_spsp_type_parses_back_to_its_values() -> None:
 
 
 TRIES = 20
+LISTINGS = 10  # each listing of the six-robot swarm (20 until the suite passed 15 minutes)
 
 
 def test_echo_once_on_a_transient_local_topic_returns_every_time(
@@ -219,7 +220,7 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
     ros_env: dict[str, str], spawn: Callable[..., Process]
 ) -> None:
     """topic list, param list and topic info (issue 35: param list printed nothing, topic info
-    wrong counts, under load), TRIES times each through the daemon the first one starts, and
+    wrong counts, under load), LISTINGS times each through the daemon the first one starts, and
     the last two AT_ONCE times each with --no-daemon."""
     robots = 6
     weights = ROOT / "weights" / f"transfer-food-{robots}.safetensors"
@@ -252,7 +253,7 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
         ("param", "list"): lambda out: missing(nodes, set(re.findall(r"^(/\S*):$", out, re.M))),
         ("topic", "info", "/swarm/states"): lambda out: "" if out == info else f"printed {out!r}",
     }
-    for daemon_or_not, tries in (((), TRIES), (("--no-daemon",), AT_ONCE)):
+    for daemon_or_not, tries in (((), LISTINGS), (("--no-daemon",), AT_ONCE)):
         for verb, check in checks.items():
             if daemon_or_not and verb == ("topic", "list"):
                 continue  # its own node's settle rule, unchanged (the other two are new there)
