@@ -405,6 +405,22 @@ def rt_n24_checks() -> list[Run]:
             100,
             after=before.after,
         ),
+        # the failures within the 50-step limit are mostly slow episodes (own18-...-24's u100
+        # solves 28.5% of n = 24 within 50 steps, 78.0% within 200): a success bonus, 2 for
+        # every sheep at the step its episode succeeds, at n = 24 from own18-'s start and at
+        # n = 18 from own-'s (seed 1)
+        Run(
+            f"bonus-own18-{RT}-food-24",
+            (*stage.flags, *own, "--success-bonus", "2"),
+            100,
+            init=OWN18_U100,
+        ),
+        Run(
+            f"bonus-own-{RT}-food-18",
+            (*before.flags, *own, "--success-bonus", "2"),
+            100,
+            after=before.after,
+        ),
         # seed 2's training success fell from 64% (u41-50) to 27-32% (u51-61) in a few updates
         # and climbed back to 44-51% by u90: the step size, a third of it, same seed and start
         Run(
