@@ -378,11 +378,13 @@ def rt_n24_checks() -> list[Run]:
         ),
         # the same stage with a critic warm-up: its first 10 updates fit the critic's head to
         # the n = 24 values before the policy moves (own18-...-24's first 10 updates trained
-        # at 27% where its start solves 35.0%, sampled)
+        # at 27% where its start solves 35.0%, sampled). Stopped at u52: its training success
+        # held 39% during the warm-up (the start policy's) and fell to 34-35% once the policy
+        # moved; u50 gives 23.0 / 9.3 (own18-'s u55: 26.0 / 15.0): the warm-up did not help
         Run(
             f"warm10-own18-{RT}-food-24",
             (*stage.flags, *own, "--critic-warmup-updates", "10"),
-            100,
+            50,
             init=OWN18_U100,
         ),
         # and at n = 18 from the n = 12 u300, where nods-...-18 went from 30.7 / 5.7% (sampled,
@@ -422,7 +424,9 @@ def rt_n24_checks() -> list[Run]:
             after=before.after,
         ),
         # seed 2's training success fell from 64% (u41-50) to 27-32% (u51-61) in a few updates
-        # and climbed back to 44-51% by u90: the step size, a third of it, same seed and start
+        # and climbed back to 44-51% by u90: the step size, a third of it, same seed and start.
+        # Its u50 gives 64.7 / 45.0 (the same seed's u50 at 3e-4: 49.3 / 34.0), its training
+        # success held 68-73% (10-update means) with no dip to u50
         Run(
             f"lr1e-4-own-seed2-{RT}-food-18",
             (*before.flags, *own, "--seed", "2", "--learning-rate", "1e-4"),
