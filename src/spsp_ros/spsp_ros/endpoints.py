@@ -9,11 +9,12 @@ says who exactly listens.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable
 from typing import Any
 
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from spsp_ros import topics
 
@@ -53,6 +54,23 @@ def undelivered_latched_topics(node: Any) -> list[str]:
             or not pub.wait_for_all_acked(Duration(seconds=0))  # a poll: it does not block
         )
     ]
+
+
+def deliver_reliable(node: Any, timeout_s: float) -> list[str]:
+    """Waits, `timeout_s` at most in all, until every subscriber has acknowledged what `node`'s
+    reliable publishers sent; the topics still unacknowledged then. A process that exits at
+    once takes its writers' unacknowledged samples with it: a sample whose first delivery failed
+    (a full reader queue under load) is repaired only after the reader's next request, and a
+    recorder would then miss the run's last states without knowing them lost."""
+    deadline = time.monotonic() + timeout_s
+    waiting = []
+    for pub in node.publishers:
+        if pub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+            continue
+        left = max(0.0, deadline - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            waiting.append(pub.topic_name)
+    return waiting
 
 
 def own_topics(node: Any) -> list[str]:

@@ -54,7 +54,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from spsp_msgs.msg import EpisodeStatus, ForceCommand, RobotStateArray, StaticEntities
 from spsp_ros import qos, topics
 from spsp_ros.convert import entities_message, states_message
-from spsp_ros.endpoints import RecorderGate
+from spsp_ros.endpoints import RecorderGate, deliver_reliable
 from spsp_ros.lifecycle import ros_node, spin_until
 from spsp_sim import constants as C
 from spsp_sim.assignment import library as assignment_library
@@ -431,8 +431,24 @@ class SimNode(Node):
         self.publish_tick()
 
 
+DELIVER_S = 2.0  # at most, at the end, for the subscribers to acknowledge the last messages
+
+
+def deliver_last(node: SimNode, _executor: object) -> None:
+    """The run's last states and status reach their subscribers (a recorder) before the
+    process goes, however it stops (Ctrl-C included)."""
+    waiting = deliver_reliable(node, DELIVER_S)
+    if waiting:
+        node.get_logger().warning(
+            f"not acknowledged by every subscriber within {DELIVER_S:g} s: {', '.join(waiting)}"
+        )
+
+
 def main(args: list[str] | None = None) -> None:
-    with ros_node("sim_node", SimNode, (ValueError,), args) as (node, executor):
+    with ros_node("sim_node", SimNode, (ValueError,), args, on_stop=deliver_last) as (
+        node,
+        executor,
+    ):
         spin_until(executor, lambda: node.finished or node.fatal is not None)
         node.write_stats()
         if node.fatal is not None:
