@@ -425,8 +425,9 @@ def rt_n24_checks() -> list[Run]:
         ),
         # seed 2's training success fell from 64% (u41-50) to 27-32% (u51-61) in a few updates
         # and climbed back to 44-51% by u90: the step size, a third of it, same seed and start.
-        # Its u50 gives 64.7 / 45.0 (the same seed's u50 at 3e-4: 49.3 / 34.0), its training
-        # success held 68-73% (10-update means) with no dip to u50
+        # Its u50 gives 64.7 / 45.0 and its u100 70.0 / 53.7 (the same seed at 3e-4: 49.3 / 34.0
+        # and 56.0 / 42.7; seed 1 at 3e-4, u100: 69.3 / 48.7), its training success held
+        # 68-73% (10-update means) without a dip: the best n = 18 policy so far
         Run(
             f"lr1e-4-own-seed2-{RT}-food-18",
             (*before.flags, *own, "--seed", "2", "--learning-rate", "1e-4"),
