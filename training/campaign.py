@@ -410,7 +410,8 @@ def rt_n24_checks() -> list[Run]:
         # the failures within the 50-step limit are mostly slow episodes (own18-...-24's u100
         # solves 28.5% of n = 24 within 50 steps, 78.0% within 200): a success bonus, 2 for
         # every sheep at the step its episode succeeds, at n = 24 from own18-'s start and at
-        # n = 18 from own-'s (seed 1)
+        # n = 18 from own-'s (seed 1). The n = 18 one's u50: 62.3 / 38.3 (own-'s u50: 46.3 /
+        # 19.7), 27.7 on n = 24 as it is (13.7); MEL 28.1 against 29.1: more solved, not faster
         Run(
             f"bonus-own18-{RT}-food-24",
             (*stage.flags, *own, "--success-bonus", "2"),
