@@ -411,11 +411,13 @@ def rt_n24_checks() -> list[Run]:
         # solves 28.5% of n = 24 within 50 steps, 78.0% within 200): a success bonus, 2 for
         # every sheep at the step its episode succeeds, at n = 24 from own18-'s start and at
         # n = 18 from own-'s (seed 1). The n = 18 one's u50: 62.3 / 38.3 (own-'s u50: 46.3 /
-        # 19.7), 27.7 on n = 24 as it is (13.7); MEL 28.1 against 29.1: more solved, not faster
+        # 19.7), 27.7 on n = 24 as it is (13.7); MEL 28.1 against 29.1: more solved, not faster;
+        # its u100 72.7 / 49.0, no more than own-'s 69.3 / 48.7. The n = 24 one fell to 10.3 /
+        # 4.3 by u50 (its start 35.0 / 8.0), stopped at u63: the bonus is no lever
         Run(
             f"bonus-own18-{RT}-food-24",
             (*stage.flags, *own, "--success-bonus", "2"),
-            100,
+            60,
             init=OWN18_U100,
         ),
         Run(
@@ -434,6 +436,13 @@ def rt_n24_checks() -> list[Run]:
             (*before.flags, *own, "--seed", "2", "--learning-rate", "1e-4"),
             100,
             after=before.after,
+        ),
+        # next: the n = 24 stage from it, at the same rate
+        Run(
+            f"lr1e-4-own18s2-{RT}-food-24",
+            (*stage.flags, *own, "--learning-rate", "1e-4"),
+            100,
+            init=f"training/runs/lr1e-4-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors",
         ),
     ]
 
