@@ -437,6 +437,13 @@ def rt_n24_checks() -> list[Run]:
             100,
             after=before.after,
         ),
+        # the same rate on seed 1 (against own-'s u100, 69.3 / 48.7): two seeds decide
+        Run(
+            f"lr1e-4-own-{RT}-food-18",
+            (*before.flags, *own, "--learning-rate", "1e-4"),
+            100,
+            after=before.after,
+        ),
         # next: the n = 24 stage from it, at the same rate
         Run(
             f"lr1e-4-own18s2-{RT}-food-24",
