@@ -340,6 +340,9 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     finally:
         actions, states = swarm.stop()
     assert "robot 2 silent for 3 ticks: treated as gone" in log, log
+    # each tick it missed before, stepped without its command, said so
+    for missed in (1, 2):
+        assert f"no force this tick ({missed} of 3 missed ticks" in log, log
     assert "episode 4:" in log, log
     assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
     assert states[-1]["ids"] == [0, 1], (log, states[-3:])

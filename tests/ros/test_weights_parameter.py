@@ -224,9 +224,11 @@ def swap_ticks(log: str, path: Path) -> list[int]:
 
 
 def assert_parity(actions: dict, expected: dict) -> None:
-    assert sorted(actions) == sorted(expected), (sorted(actions)[-5:], sorted(expected)[-5:])
-    for tick, per_robot in expected.items():
-        assert actions[tick] == per_robot, f"tick {tick}"
+    """The run's actions are the rollout's, tick by tick (the first tick that differs, if any:
+    an episode of another length shifts every later tick)."""
+    for tick in sorted(set(actions) | set(expected)):
+        run, rollout = actions.get(tick), expected.get(tick)
+        assert run == rollout, (tick, run, rollout)
 
 
 def node_pids(procs: list[subprocess.Popen]) -> list[int]:
@@ -241,21 +243,33 @@ def node_pids(procs: list[subprocess.Popen]) -> list[int]:
 
 
 def hold_between_ticks(probe: ParameterProbe, nodes: list[int]) -> None:
-    """SIGSTOP `nodes` (robots 0 and 2) between two of their ticks: each has commanded a tick and
-    sent no vector of the next. A stop that lands later (they took the next states and sent
-    vectors first, and robot 1 may finish that tick with them) is undone and tried again."""
+    """SIGSTOP `nodes` (robots 0 and 2) between two of their ticks: each has commanded a tick,
+    the sim has those commands (it sent the next tick's states) and they sent no vector of the
+    next. A stop that lands later (they took the next states and sent vectors first, and robot 1
+    may finish that tick with them), or too early (a command this probe heard but the sim did
+    not yet: a stopped writer cannot resend it, and the sim would step without it at its
+    command timeout), is undone and tried again."""
+    held = (0, 2)
     for _ in range(10):
         assert probe.spin_until(
-            lambda: min(probe.commanded.get(i, 0) for i in (0, 2)) >= max(probe.tick, 5)
+            lambda: min(probe.commanded.get(i, 0) for i in held) >= max(probe.tick, 5)
         )
         for pid in nodes:
             os.kill(pid, signal.SIGSTOP)
+        last = max(probe.commanded.get(i, 0) for i in held)
+        probe.spin_until(lambda last=last: probe.tick > last, timeout=5.0)  # the sim has them
         probe.spin_until(lambda: False, timeout=0.5)  # what they sent before the stop arrives
-        if all(probe.started.get(i, 0) <= probe.commanded.get(i, 0) for i in (0, 2)):
+        commanded = [probe.commanded.get(i, 0) for i in held]
+        started = [probe.started.get(i, 0) for i in held]
+        between = all(s <= c for s, c in zip(started, commanded, strict=True))
+        if probe.tick > max(commanded) and between:
             return
         for pid in nodes:
             os.kill(pid, signal.SIGCONT)
-    raise AssertionError(f"never stopped between ticks: {probe.started}, {probe.commanded}")
+        probe.spin_until(lambda last=last: probe.tick > last)  # the next try: a later tick
+    raise AssertionError(
+        f"never stopped between ticks: {probe.started}, {probe.commanded}, tick {probe.tick}"
+    )
 
 
 def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, probe) -> None:
@@ -292,7 +306,8 @@ def test_a_good_file_set_mid_run_drives_the_robot_from_the_next_tick(ros_env, pr
     assert (result.successful, result.reason) == (True, ""), result
     assert current == str(NEW)
     robot = swarm.logs["robot_1"]
-    assert "left out" not in robot, robot  # it waited for its stopped neighbours throughout
+    for name in ("robot_0", "robot_1", "robot_2"):  # each waited for its neighbours throughout
+        assert "left out" not in swarm.logs[name], swarm.logs[name]
     accepted = re.search(
         rf"weights {NEW} accepted \(transfer\): it runs from the next tick, in "
         rf"place of transfer from {OLD}( \(which finishes tick (\d+) first\))?\n",

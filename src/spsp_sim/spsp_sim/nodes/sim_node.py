@@ -24,9 +24,11 @@ subscribes to the sim's topics and to every ready robot's, and has received tick
 states: a bag then holds the run from its first tick, however long the recorder takes to
 discover a hundred robots' topics.
 
-A robot without a command for a tick applies no force; after `drop_after_missed` missed ticks
-in a row it is treated as gone (it leaves the world) and the rest carry on. A gone robot whose
-node reports ready again (restarted, or its link back) rejoins at the next tick, where it left.
+A robot without a command for a tick applies no force (in lockstep, where that tick waited
+the whole `command_timeout_s`, a warning says so: the run no longer replays the policies);
+after `drop_after_missed` missed ticks in a row it is treated as gone (it leaves the world) and
+the rest carry on. A gone robot whose node reports ready again (restarted, or its link back)
+rejoins at the next tick, where it left.
 In lockstep the world never steps with no robot in play: when the last one is gone (or none was
 ready at the start-up timeout) the sim waits for them under the start-up rule (the same log
 lines, at most `startup_timeout_s`) and, if none reports ready by then, stops with an error that
@@ -380,6 +382,13 @@ class SimNode(Node):
                     )
                     self.leave(i)
                     self.drops.append((self.tick, i))
+                elif self.mode == "lockstep":  # the run leaves the policies' rollout: say so
+                    self.get_logger().warning(
+                        f"robot {i} silent at tick {self.tick}: no command within "
+                        f"command_timeout_s ({self.timeout:g} s), so it applies no force this "
+                        f"tick ({self.missed[i]} of {self.drop_after} missed ticks before it is "
+                        "treated as gone)"
+                    )
                 continue
             self.missed[i] = 0
             if self.delay is not None:
