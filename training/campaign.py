@@ -437,19 +437,53 @@ def rt_n24_checks() -> list[Run]:
             100,
             after=before.after,
         ),
-        # the same rate on seed 1 (against own-'s u100, 69.3 / 48.7): two seeds decide
+        # the same rate on seed 1 (against own-'s u100, 69.3 / 48.7): two seeds decide. Its u50
+        # 70.0 / 52.7, u100 73.0 / 53.3; training success 68-75% (10-update means) from u10 on:
+        # a third of the rate is better on both seeds, and the n = 18 stage is flat at K = 8
         Run(
             f"lr1e-4-own-{RT}-food-18",
             (*before.flags, *own, "--learning-rate", "1e-4"),
             100,
             after=before.after,
         ),
-        # next: the n = 24 stage from it, at the same rate
+        # next: the n = 24 stage from it, at the same rate. Stopped at u98: training success
+        # 30-40% throughout (its start solves 37.0% of n = 24, sampled); u50 27.7 / 17.7
         Run(
             f"lr1e-4-own18s2-{RT}-food-24",
             (*stage.flags, *own, "--learning-rate", "1e-4"),
+            90,
+            init=LR_OWN18S2_U100,
+        ),
+        *rt_k_checks(),
+    ]
+
+
+LR_OWN18S2_U100 = (
+    f"training/runs/lr1e-4-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors"
+)
+
+
+def rt_k_checks() -> list[Run]:
+    """Is K = 8 what caps spsp-rt at n = 18 and 24? Its best n = 18 policy (lr1e-4-own-seed2's
+    u100), evaluated as it is with another K (sampled, 300 episodes, no delay): on n = 18 K = 8
+    70.0, K = 12 87.0, K = 16 81.7 (with a one-tick delay 53.7, 55.0, 41.3); on n = 24 K = 8
+    37.0, K = 12 61.7. More neighbours help even untrained for them, so the stages again at
+    K = 12 (a sample costs more: K slots per group), from that policy, at its rate and reward."""
+    stages = {r.name: r for r in rt_curriculum()}
+    own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
+    k12 = ("--neighbours-k", "12")
+    return [
+        Run(
+            f"k12-own-seed2-{RT}-food-18",
+            (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2", *k12),
             100,
-            init=f"training/runs/lr1e-4-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors",
+            init=LR_OWN18S2_U100,
+        ),
+        Run(
+            f"k12-own18s2-{RT}-food-24",
+            (*stages[f"{RT}-food-24"].flags, *own, *k12),
+            100,
+            init=LR_OWN18S2_U100,
         ),
     ]
 

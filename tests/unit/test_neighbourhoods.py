@@ -17,7 +17,7 @@ from spsp_policy.deployment import RobotBrain, swarm_rollout_actions
 from spsp_policy.evaluate import EvalSpec, run_episodes
 from spsp_policy.networks import NetworkConfig, SwarmPolicy, build_network
 from spsp_policy.policy_io import config_path, load_policy, save_policy
-from spsp_policy.ppo import parse_args, train
+from spsp_policy.ppo import Trainer, parse_args, train
 from spsp_policy.ppo.args import POLICY
 from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.observations import Observation, build_observations
@@ -257,3 +257,24 @@ def test_training_with_k_uses_it_in_the_simulator_and_saves_it(tmp_path: Path) -
     assert [e.shape[-2] for e, _ in obs.groups()] == [3, 2, 2] and obs.adjacency.shape[-1] == 3
     net, record = load_policy(tmp_path / POLICY)
     assert net.config.neighbours_k == 3 and record["training"]["args"]["neighbours_k"] == 3
+
+
+def test_spsp_rt_runs_on_8_unless_a_run_gives_its_k(tmp_path: Path) -> None:
+    """spsp-rt's K is a default (8), not fixed by the method: `--neighbours-k` sets it for a
+    run's network and envs, its file records it, loads back with it, and a K = 8 file starts a
+    run with another K (K sets no parameter); every other method's default stays all."""
+    assert NetworkConfig.for_method("spsp-rt").neighbours_k == 8
+    assert NetworkConfig.for_method("spsp-rt", neighbours_k=None).neighbours_k == 8
+    assert NetworkConfig.for_method("spsp-skip", neighbours_k=None).neighbours_k == 0
+    eight = build_network(NetworkConfig.for_method("spsp-rt", hidden=16))
+    start = save_policy(tmp_path / "k8.safetensors", eight, {"task": {"name": "food"}})
+    for flags, k in (([], 8), (["--neighbours-k", "12"], 12)):
+        args = parse_args(["--method", "spsp-rt", "--hidden", "16", "--n-agents", "14", *flags])
+        trainer = Trainer(
+            replace(args, num_envs=2, progress=False, tensorboard=False, init_from=str(start))
+        )
+        assert trainer.net.config.neighbours_k == k
+        obs = trainer.shards[0].next_obs
+        assert obs.adjacency.shape[-1] == k, obs.adjacency.shape
+        path = save_policy(tmp_path / f"k{k}-out.safetensors", trainer.net, {})
+        assert load_policy(path)[0].config.neighbours_k == k

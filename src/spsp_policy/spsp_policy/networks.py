@@ -265,10 +265,13 @@ class NetworkConfig:
 
     @classmethod
     def for_method(cls, method: str, **fields: Any) -> NetworkConfig:
-        """The config of a method by name: its variant's settings over the given fields."""
+        """The config of a method by name: its variant's settings over the given fields, and
+        its defaults (`METHOD_DEFAULTS`) for the fields given as None or not at all."""
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {sorted(METHODS)}")
-        return cls(method=method, **{**fields, **METHODS[method][1]})
+        given = {k: v for k, v in fields.items() if v is not None}
+        defaults, fixed = METHOD_DEFAULTS.get(method, {}), METHODS[method][1]
+        return cls(method=method, **{**defaults, **given, **fixed})
 
 
 @dataclass
@@ -552,11 +555,15 @@ METHODS: dict[str, tuple[type[SwarmPolicy], dict[str, Any]]] = {
     "spsp-k32": (SPSPNetwork, {"factors": 32}),
     "spsp-skip": (SPSPNetwork, {"semantic_skip": True}),
     "spsp-nomix": (SPSPNetwork, {"mixture_module": False}),
-    # for real robots (issue 33): spsp-skip's network on K = 8 topological neighbourhoods, so a
-    # sample's cost and a robot's traffic stop growing with the swarm; trained under latency,
-    # with its last 2 commands beside its own state (a delayed command still acts)
-    "spsp-rt": (SPSPNetwork, {"semantic_skip": True, "neighbours_k": 8, "command_memory": 2}),
+    # for real robots (issue 33): spsp-skip's network on K topological neighbourhoods (8 unless
+    # a run says otherwise, METHOD_DEFAULTS), so a sample's cost and a robot's traffic stop
+    # growing with the swarm; trained under latency, with its last 2 commands beside its own
+    # state (a delayed command still acts)
+    "spsp-rt": (SPSPNetwork, {"semantic_skip": True, "command_memory": 2}),
 }
+# what a method starts from where a run gives no value (`--neighbours-k`): K sets no parameter,
+# so a policy trained with one K can start a run with another (the file records its K)
+METHOD_DEFAULTS: dict[str, dict[str, Any]] = {"spsp-rt": {"neighbours_k": 8}}
 
 
 def build_network(config: NetworkConfig) -> SwarmPolicy:

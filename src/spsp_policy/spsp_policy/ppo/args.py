@@ -139,8 +139,9 @@ class Args:
     neighbours_k: int = arg(
         C.NEIGHBOURS_ALL,
         "topological neighbourhoods: each agent perceives the K nearest entities of each group "
-        "and interacts with its K nearest agents, itself included (0: all in range, the "
-        "paper's); saved in the policy file, which evaluation and deployment read it from",
+        "and interacts with its K nearest agents, itself included (0: the method's, which is "
+        "all in range, the paper's, for every method but spsp-rt's 8); saved in the policy "
+        "file, which evaluation and deployment read it from",
     )
     command_memory: int = arg(
         0,

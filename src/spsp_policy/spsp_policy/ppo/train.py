@@ -85,7 +85,7 @@ class Trainer:
             args.method,
             hidden=args.hidden,
             num_actions=self.task.num_actions,
-            neighbours_k=args.neighbours_k,
+            neighbours_k=args.neighbours_k or None,  # 0: the method's (spsp-rt: 8), else all
             command_memory=args.command_memory,
         )
         self.net = build_network(config).to(self.device)
@@ -98,7 +98,7 @@ class Trainer:
         # what a critic warm-up leaves still: all but the critic's head (the trunk is shared)
         head = {id(p) for p in self.net.critic.parameters()}
         self.trunk = [p for p in self.net.parameters() if id(p) not in head]
-        k = self.net.config.neighbours_k  # the method's own K (spsp-rt) or --neighbours-k
+        k = self.net.config.neighbours_k  # --neighbours-k, or the method's (spsp-rt: 8)
         memory = self.net.config.command_memory  # the method's (spsp-rt) or --command-memory
         self.sizes = args.shard_sizes()  # each shard's learner count (every shard of every rank)
         tasks = {n: make_task(args, n) for n in set(self.sizes)}
