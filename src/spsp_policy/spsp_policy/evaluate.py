@@ -82,8 +82,14 @@ class EvalSpec:
     # the step limit of an episode; the paper's (50) unless asked: how many episodes a slow
     # policy would finish given longer
     max_steps: int = C.MAX_EPISODE_STEPS
+    # the K of the observations (NetworkConfig.neighbours_k); None: the policy file's. K sets
+    # no parameter, so a policy runs on any K: does it do better with more neighbours than it
+    # was trained with?
+    neighbours_k: int | None = None
 
     def __post_init__(self) -> None:
+        if self.neighbours_k is not None and self.neighbours_k < 0:
+            raise ValueError(f"neighbours_k must be >= 0 (0: all), got {self.neighbours_k}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.backend not in BACKENDS:
@@ -112,6 +118,8 @@ class EvalSpec:
                 record[name] = value
         if self.max_steps == C.MAX_EPISODE_STEPS:
             del record["max_steps"]
+        if self.neighbours_k is None:
+            del record["neighbours_k"]
         return record
 
     def make_task(self, num_actions: int) -> Task:
@@ -290,6 +298,8 @@ def _play_pymunk(
 def evaluate(policy: Path | str, spec: EvalSpec, workers: int = 1) -> dict[str, Any]:
     """The metrics of a policy file on `spec`, as the JSON that results/ holds."""
     net, record = load_policy(policy)
+    if spec.neighbours_k is not None:  # another K than the file's
+        net.config = replace(net.config, neighbours_k=spec.neighbours_k)
     trained = record.get("task", {})
     if trained.get("name") != spec.task:
         raise PolicyFileError(
@@ -361,6 +371,8 @@ def format_metrics(result: dict[str, Any]) -> str:
         head += f", velocity noise {latency.velocity_noise:g}" if latency.velocity_noise else ""
     if spec.get("max_steps", C.MAX_EPISODE_STEPS) != C.MAX_EPISODE_STEPS:
         head += f", at most {spec['max_steps']} steps"
+    if spec.get("neighbours_k") is not None:
+        head += f", K = {spec['neighbours_k']}"
     if spec["task"] == "wolves":
         return f"{head}, {m['S%']['count']} episodes: {show('Score', 3)}, {show('S%', 1)}"
     shown = ", ".join([show("S%", 1), show("MER", 2), show("MEL", 2)])
@@ -422,6 +434,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--workers", type=int, default=1, help="pymunk backend: processes (same result)"
     )
+    parser.add_argument(
+        "--neighbours-k",
+        type=int,
+        help="K of the observations (0: all) in place of the policy file's: K sets no "
+        "parameter, so this asks how a policy does with more (or fewer) neighbours",
+    )
     add_latency_arguments(parser)
     parser.add_argument("--json", type=Path, help="write the result here")
     args = parser.parse_args(argv)
@@ -436,6 +454,7 @@ def main(argv: list[str] | None = None) -> None:
         num_envs=args.num_envs,
         greedy=args.greedy,
         max_steps=args.max_steps,
+        neighbours_k=args.neighbours_k,
         backend=args.backend,
         **latency_options(args),
     )
