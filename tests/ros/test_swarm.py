@@ -344,7 +344,7 @@ def test_killed_robot_is_dropped_and_the_rest_carry_on(ros_env, tmp_path: Path) 
     for missed in (1, 2):
         assert f"no force this tick ({missed} of 3 missed ticks" in log, log
     assert "episode 4:" in log, log
-    assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
+    assert "robot 0 silent for" not in log and "robot 1 silent for" not in log, log
     assert states[-1]["ids"] == [0, 1], (log, states[-3:])
     killed_at = max(t for t in actions if 2 in actions[t])  # a fast swarm may pass tick 20 first
     late = [tick for tick in actions if tick > killed_at]
@@ -441,8 +441,9 @@ def test_a_robot_that_starts_late_joins_the_running_swarm(
     tick = rejoin_tick(log, 2)
     assert all(2 not in actions.get(t, {}) for t in range(1, tick)), log
     assert acted is not None and acted["tick"] >= tick, (tick, acted)
-    # not silent once in: in lockstep every tick after the join waited for robot 2's command
-    assert "silent" not in log, log
+    # not dropped once in: in lockstep every tick after the join waited for robot 2's command
+    # (a tick a robot missed, "silent at tick", a loaded machine's first tick may cause)
+    assert "silent for" not in log, log
 
 
 def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path) -> None:
@@ -479,7 +480,7 @@ def test_a_dropped_robot_rejoins_when_its_node_restarts(ros_env, tmp_path: Path)
     tick = rejoin_tick(log, 2)
     assert tick == back["states"], (tick, back)
     assert acted is not None and "action" in acted, (tick, actions)
-    assert "robot 0 silent" not in log and "robot 1 silent" not in log, log
+    assert "robot 0 silent for" not in log and "robot 1 silent for" not in log, log
 
 
 def _swarm_command(weights: Path, *extra: str) -> list[str]:
@@ -545,7 +546,7 @@ def test_a_100_robot_lockstep_episode_in_two_processes(ros_env, tmp_path: Path) 
     assert done.returncode == 0, out[-5000:]
     assert "all 100 robots ready" in out and "swarm: 1 episodes" in done.stdout, out[-5000:]
     assert f"length={C.MAX_EPISODE_STEPS}" in done.stdout, done.stdout  # untrained: time-up
-    assert "silent" not in out and "left out" not in out, out[-5000:]
+    assert "silent for" not in out and "left out" not in out, out[-5000:]  # none dropped
     assert "rosbag2_recorder subscribed to all" in out, out[-5000:]  # tick 1 waited for it
     wait = LOCKSTEP_EXCHANGE["neighbour_timeout_s"]  # the launcher's lockstep preset
     assert out.count(f"a round waits {wait:g} s for a vector") == 100, out[-5000:]

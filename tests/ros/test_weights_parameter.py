@@ -544,7 +544,9 @@ def test_the_launcher_switches_its_containers_from_spsp_to_transfer(ros_env, pro
             launcher.communicate(timeout=60)
     assert all(r.successful for r in results.values()), results
     assert launcher.returncode == 0, out[-5000:]
-    assert "all 3 robots ready" in out and "silent" not in out, out[-5000:]
+    # none dropped (a tick missed while a container loads falls in the episode of the switch,
+    # which no rollout is asked for)
+    assert "all 3 robots ready" in out and "silent for" not in out, out[-5000:]
     assert f"swarm: {episodes} episodes" in out, out[-5000:]
     swaps = [int(m[1]) for m in SWAPPED.finditer(out) if m[2] == "transfer"]
     assert len(swaps) == 2, out[-5000:]  # one line per container, naming its robots

@@ -73,8 +73,9 @@ def test_a_file_without_latency_records_was_trained_without(tmp_path: Path) -> N
 def test_evaluation_with_a_delay_is_seeded_and_without_one_unchanged() -> None:
     net = build_network(NetworkConfig(method="transfer", hidden=16))
     plain = EvalSpec("food", 3, episodes=20, num_envs=10, seed=5)
-    without = {k: v for k, v in plain.__dict__.items() if k not in (*LATENCY_FIELDS, "max_steps")}
-    assert plain.record() == without  # as results recorded specs before latency and max_steps
+    later = (*LATENCY_FIELDS, "max_steps", "neighbours_k")  # fields newer than the records
+    without = {k: v for k, v in plain.__dict__.items() if k not in later}
+    assert plain.record() == without  # as results recorded specs before these fields
     delayed = replace(plain, delay_ticks=(1.0, 1.0), pose_noise=0.005)
     assert EvalSpec(**delayed.record()) == delayed  # results' specs read back
     assert delayed.record()["delay_ticks"] == [1.0, 1.0]
