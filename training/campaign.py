@@ -468,20 +468,32 @@ def rt_k_checks() -> list[Run]:
     u100), evaluated as it is with another K (sampled, 300 episodes, no delay): on n = 18 K = 8
     70.0, K = 12 87.0, K = 16 81.7 (with a one-tick delay 53.7, 55.0, 41.3); on n = 24 K = 8
     37.0, K = 12 61.7. More neighbours help even untrained for them, so the stages again at
-    K = 12 (a sample costs more: K slots per group), from that policy, at its rate and reward."""
+    K = 12 (a sample costs more: K slots per group), from that policy, at its rate and reward.
+    Sampled, 300 episodes, without / with a one-tick delay: the n = 18 run's u50 88.3 / 71.7
+    (training success 82% -> 89%, 10-update means, still rising: its budget went to 300), and
+    56.7 of n = 24 as it is; the n = 24 run's u50 55.0 / 25.0 (its start at K = 12: 61.7 / 7.0;
+    training success flat at 56-64%). Then K = 16 at n = 18, the same start and seed: does a
+    wider neighbourhood in training add more (the K = 12 policy evaluated with K = 16 or all:
+    86.3, 84.3, against 88.3)?"""
     stages = {r.name: r for r in rt_curriculum()}
     own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
-    k12 = ("--neighbours-k", "12")
+    n18 = (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2")
     return [
         Run(
             f"k12-own-seed2-{RT}-food-18",
-            (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2", *k12),
-            100,
+            (*n18, "--neighbours-k", "12"),
+            300,
             init=LR_OWN18S2_U100,
         ),
         Run(
             f"k12-own18s2-{RT}-food-24",
-            (*stages[f"{RT}-food-24"].flags, *own, *k12),
+            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "12"),
+            100,
+            init=LR_OWN18S2_U100,
+        ),
+        Run(
+            f"k16-own-seed2-{RT}-food-18",
+            (*n18, "--neighbours-k", "16"),
             100,
             init=LR_OWN18S2_U100,
         ),
