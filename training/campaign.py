@@ -471,8 +471,9 @@ def rt_k_checks() -> list[Run]:
     K = 12 (a sample costs more: K slots per group), from that policy, at its rate and reward.
     Sampled, 300 episodes, without / with a one-tick delay: the n = 18 run's u50 88.3 / 71.7
     (training success 82% -> 89%, 10-update means, still rising: its budget went to 300), and
-    56.7 of n = 24 as it is; the n = 24 run's u50 55.0 / 25.0 (its start at K = 12: 61.7 / 7.0;
-    training success flat at 56-64%). Then K = 16 at n = 18, the same start and seed: does a
+    56.7 of n = 24 as it is; its u100 94.0 / 78.0 and 67.3 / 23.7 on n = 24. The n = 24 run's
+    u50 55.0 / 25.0, u100 54.0 / 35.7 (its start at K = 12: 61.7 / 7.0; training success flat
+    at 56-66%): finished. Then K = 16 at n = 18, the same start and seed: does a
     wider neighbourhood in training add more (the K = 12 policy evaluated with K = 16 or all:
     86.3, 84.3, against 88.3)?"""
     stages = {r.name: r for r in rt_curriculum()}
