@@ -463,6 +463,9 @@ LR_OWN18S2_U100 = (
 )
 
 
+K12_OWN18_U100 = f"training/runs/k12-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors"
+
+
 def rt_k_checks() -> list[Run]:
     """Is K = 8 what caps spsp-rt at n = 18 and 24? Its best n = 18 policy (lr1e-4-own-seed2's
     u100), evaluated as it is with another K (sampled, 300 episodes, no delay): on n = 18 K = 8
@@ -480,11 +483,19 @@ def rt_k_checks() -> list[Run]:
     own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
     n18 = (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2")
     return [
+        # stopped at u160: training success 89-92% from u80 on, and u150 gives 88.3 / 73.0
+        # (u100: 94.0 / 78.0): the stage stopped rising; the n = 24 stage goes on from u100
         Run(
             f"k12-own-seed2-{RT}-food-18",
             (*n18, "--neighbours-k", "12"),
-            300,
+            160,
             init=LR_OWN18S2_U100,
+        ),
+        Run(
+            f"k12-own18k12-{RT}-food-24",
+            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "12"),
+            100,
+            init=K12_OWN18_U100,
         ),
         Run(
             f"k12-own18s2-{RT}-food-24",
