@@ -478,7 +478,8 @@ def rt_k_checks() -> list[Run]:
     u50 55.0 / 25.0, u100 54.0 / 35.7 (its start at K = 12: 61.7 / 7.0; training success flat
     at 56-66%): finished. Then K = 16 at n = 18, the same start and seed: does a
     wider neighbourhood in training add more (the K = 12 policy evaluated with K = 16 or all:
-    86.3, 84.3, against 88.3)?"""
+    86.3, 84.3, against 88.3)? Its u50: 92.7 / 82.7, and 77.0 of n = 24 as it is (K = 12's
+    u50: 88.3 / 71.7 and 56.7)."""
     stages = {r.name: r for r in rt_curriculum()}
     own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
     n18 = (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2")
