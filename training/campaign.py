@@ -479,7 +479,8 @@ def rt_k_checks() -> list[Run]:
     at 56-66%): finished. Then K = 16 at n = 18, the same start and seed: does a
     wider neighbourhood in training add more (the K = 12 policy evaluated with K = 16 or all:
     86.3, 84.3, against 88.3)? Its u50: 92.7 / 82.7, and 77.0 of n = 24 as it is (K = 12's
-    u50: 88.3 / 71.7 and 56.7)."""
+    u50: 88.3 / 71.7 and 56.7); its u100 93.3 / 85.0 and 76.3, finished. Then the n = 24 stage
+    at K = 16 from it, beside the K = 12 one (u50: 61.3 / 41.3; its start 67.3 / 23.7)."""
     stages = {r.name: r for r in rt_curriculum()}
     own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
     n18 = (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2")
@@ -509,6 +510,12 @@ def rt_k_checks() -> list[Run]:
             (*n18, "--neighbours-k", "16"),
             100,
             init=LR_OWN18S2_U100,
+        ),
+        Run(
+            f"k16-own18k16-{RT}-food-24",
+            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "16"),
+            100,
+            init=f"training/runs/k16-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors",
         ),
     ]
 
