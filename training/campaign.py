@@ -463,9 +463,6 @@ LR_OWN18S2_U100 = (
 )
 
 
-K12_OWN18_U100 = f"training/runs/k12-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors"
-
-
 def rt_k_checks() -> list[Run]:
     """Is K = 8 what caps spsp-rt at n = 18 and 24? Its best n = 18 policy (lr1e-4-own-seed2's
     u100), evaluated as it is with another K (sampled, 300 episodes, no delay): on n = 18 K = 8
@@ -473,50 +470,32 @@ def rt_k_checks() -> list[Run]:
     37.0, K = 12 61.7. More neighbours help even untrained for them, so the stages again at
     K = 12 (a sample costs more: K slots per group), from that policy, at its rate and reward.
     Sampled, 300 episodes, without / with a one-tick delay: the n = 18 run's u50 88.3 / 71.7
-    (training success 82% -> 89%, 10-update means, still rising: its budget went to 300), and
-    56.7 of n = 24 as it is; its u100 94.0 / 78.0 and 67.3 / 23.7 on n = 24. The n = 24 run's
-    u50 55.0 / 25.0, u100 54.0 / 35.7 (its start at K = 12: 61.7 / 7.0; training success flat
-    at 56-66%): finished. Then K = 16 at n = 18, the same start and seed: does a
-    wider neighbourhood in training add more (the K = 12 policy evaluated with K = 16 or all:
-    86.3, 84.3, against 88.3)? Its u50: 92.7 / 82.7, and 77.0 of n = 24 as it is (K = 12's
+    (training success 82% -> 89%, 10-update means, still rising then), and 56.7 of n = 24 as
+    it is; its u100 94.0 / 78.0 and 67.3 / 23.7 on n = 24. The n = 24 run's u50 55.0 / 25.0,
+    u100 54.0 / 35.7 (its start at K = 12: 61.7 / 7.0; training success flat at 56-66%):
+    finished. Then K = 16 at n = 18, the same start and seed: does a wider neighbourhood in
+    training add more (the K = 12 policy evaluated with K = 16 or all: 86.3, 84.3, against
+    88.3)? Its u50: 92.7 / 82.7, and 77.0 of n = 24 as it is (K = 12's
     u50: 88.3 / 71.7 and 56.7); its u100 93.3 / 85.0 and 76.3, finished. Then the n = 24 stage
     at K = 16 from it, beside the K = 12 one (u50: 61.3 / 41.3; its start 67.3 / 23.7)."""
     stages = {r.name: r for r in rt_curriculum()}
     own = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4")
-    n18 = (*stages[f"{RT}-food-18"].flags, *own, "--seed", "2")
+
+    def at_k(name: str, n: int, k: int, updates: int, init: str, *seed: str) -> Run:
+        """The n stage's flags with the own reward at 1e-4 and K = k."""
+        flags = (*stages[f"{RT}-food-{n}"].flags, *own, *seed, "--neighbours-k", str(k))
+        return Run(f"{name}-{RT}-food-{n}", flags, updates, init=init)
+
+    # stopped at u160: training success 89-92% from u80 on, and u150 gives 88.3 / 73.0
+    # (u100: 94.0 / 78.0): the stage stopped rising; the n = 24 stage goes on from u100
+    k12 = at_k("k12-own-seed2", 18, 12, 160, LR_OWN18S2_U100, "--seed", "2")
+    k16 = at_k("k16-own-seed2", 18, 16, 100, LR_OWN18S2_U100, "--seed", "2")
     return [
-        # stopped at u160: training success 89-92% from u80 on, and u150 gives 88.3 / 73.0
-        # (u100: 94.0 / 78.0): the stage stopped rising; the n = 24 stage goes on from u100
-        Run(
-            f"k12-own-seed2-{RT}-food-18",
-            (*n18, "--neighbours-k", "12"),
-            160,
-            init=LR_OWN18S2_U100,
-        ),
-        Run(
-            f"k12-own18k12-{RT}-food-24",
-            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "12"),
-            100,
-            init=K12_OWN18_U100,
-        ),
-        Run(
-            f"k12-own18s2-{RT}-food-24",
-            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "12"),
-            100,
-            init=LR_OWN18S2_U100,
-        ),
-        Run(
-            f"k16-own-seed2-{RT}-food-18",
-            (*n18, "--neighbours-k", "16"),
-            100,
-            init=LR_OWN18S2_U100,
-        ),
-        Run(
-            f"k16-own18k16-{RT}-food-24",
-            (*stages[f"{RT}-food-24"].flags, *own, "--neighbours-k", "16"),
-            100,
-            init=f"training/runs/k16-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors",
-        ),
+        k12,
+        at_k("k12-own18k12", 24, 12, 100, str(k12.snapshot(100))),
+        at_k("k12-own18s2", 24, 12, 100, LR_OWN18S2_U100),
+        k16,
+        at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))),
     ]
 
 

@@ -51,7 +51,7 @@ from spsp_sim.batched_env import BatchedSwarmEnv
 from spsp_sim.latency import HELP as LATENCY_HELP
 from spsp_sim.latency import LatencyConfig
 from spsp_sim.metrics import EpisodeRecord, summarize
-from spsp_sim.observations import Observation
+from spsp_sim.observations import Observation, slot_limit
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.runtime import configure_simulation_process
 from spsp_sim.state import SwarmState
@@ -88,8 +88,7 @@ class EvalSpec:
     neighbours_k: int | None = None
 
     def __post_init__(self) -> None:
-        if self.neighbours_k is not None and self.neighbours_k < 0:
-            raise ValueError(f"neighbours_k must be >= 0 (0: all), got {self.neighbours_k}")
+        slot_limit(self.neighbours_k)  # refuses a negative K, as a network's config does
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.backend not in BACKENDS:
