@@ -261,7 +261,9 @@ def latency_ablations() -> list[Run]:
 # 24 -> 48; with K = 8 a sample costs about the same at every n, so the budgets need not shrink
 # as n grows.
 RT = "spsp-rt"
-RT_UPDATES = {12: 300, 18: 300, 24: 500, 48: 300}
+# The n = 24 stage was stopped at u90 (below) and the stages after it did not start: what ships
+# comes from rt_k_checks and rt_sizes, which went on from the n = 18 stage's lineage.
+RT_UPDATES = {12: 300, 18: 300, 24: 90}
 # a stage that goes on from its predecessor's better snapshot, not its last (sampled, n = 18,
 # 300 episodes of an unseen seed, without / with a one-tick delay): spsp-rt-food-18 u150
 # 38.7 +- 5.5 / 26.7 +- 5.0, u300 23.0 +- 4.7 / 15.0 +- 4.0 (its start, spsp-rt-food-12's
@@ -286,22 +288,12 @@ def rt_curriculum() -> list[Run]:
             (*food(RT, 12), *LATENCY_1),
             RT_UPDATES[12],
             after=f"latency1-memory-{VARIANT}-food-6",
-            ship_as=SAME,
         ),
     ]
     before = runs[-1].name
     for n, updates in list(RT_UPDATES.items())[1:]:
         start = str(runs[-1].snapshot(RT_START[n])) if n in RT_START else None
-        runs.append(
-            Run(
-                f"{RT}-food-{n}",
-                (*food(RT, n), *LATENCY_1),
-                updates,
-                after=before,
-                init=start,
-                ship_as=SAME,
-            )
-        )
+        runs.append(Run(f"{RT}-food-{n}", (*food(RT, n), *LATENCY_1), updates, before, start))
         before = runs[-1].name
     return runs
 
@@ -455,6 +447,7 @@ def rt_n24_checks() -> list[Run]:
             init=LR_OWN18S2_U100,
         ),
         *rt_k_checks(),
+        *rt_sizes(),
     ]
 
 
@@ -489,13 +482,39 @@ def rt_k_checks() -> list[Run]:
     # stopped at u160: training success 89-92% from u80 on, and u150 gives 88.3 / 73.0
     # (u100: 94.0 / 78.0): the stage stopped rising; the n = 24 stage goes on from u100
     k12 = at_k("k12-own-seed2", 18, 12, 160, LR_OWN18S2_U100, "--seed", "2")
-    k16 = at_k("k16-own-seed2", 18, 16, 100, LR_OWN18S2_U100, "--seed", "2")
+    # spsp-rt's n = 18 policy (RESULTS.md, "Real-time delay"), and the start of rt_sizes
+    k16 = replace(
+        at_k("k16-own-seed2", 18, 16, 100, LR_OWN18S2_U100, "--seed", "2"), ship_as=f"{RT}-food-18"
+    )
     return [
         k12,
         at_k("k12-own18k12", 24, 12, 100, str(k12.snapshot(100))),
         at_k("k12-own18s2", 24, 12, 100, LR_OWN18S2_U100),
         k16,
         at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))),
+        # K = 16 against K = 12 on a second seed: two seeds decide
+        at_k("k16-own-seed3", 18, 16, 100, LR_OWN18S2_U100, "--seed", "3"),
+    ]
+
+
+K16_U100 = f"training/runs/k16-own-seed2-{RT}-food-18/snapshots/policy-u00100.safetensors"
+
+
+def rt_sizes() -> list[Run]:
+    """The smaller sizes spsp-rt ships for, each fine-tuned from its best policy, K = 16 n = 18
+    u100, with that run's flags but n. As it is (sampled, 300 episodes, without / with a
+    one-tick delay) it solves n = 3 89.3 / 88.7 and n = 6 86.3 / 88.7: short stages at each
+    size, cheap at n <= 12 (K = 16 >= n: every neighbour)."""
+    flags = ("--ds-coef", "0", "--food-reward", "own", "--learning-rate", "1e-4", "--seed", "2")
+    return [
+        Run(
+            f"k16-from18-{RT}-food-{n}",
+            (*food(RT, n), *LATENCY_1, *flags, "--neighbours-k", "16"),
+            updates,
+            init=K16_U100,
+            ship_as=f"{RT}-food-{n}",
+        )
+        for n, updates in ((3, 100), (6, 100), (12, 60))
     ]
 
 

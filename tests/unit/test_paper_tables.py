@@ -372,3 +372,31 @@ def test_the_page_gets_the_tables_in_its_own_section(tmp_path: Path) -> None:
     ):
         assert heading in text
     assert (tmp_path / "results" / "targets.md").read_text().startswith("# Targets (issue 12)")
+
+
+def test_tables_played_with_a_delay_go_to_their_own_section(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """RESULTS.md holds Table 1 without and with a one-tick delay: the delayed run must not
+    replace the plain one's section, nor a later plain run the delayed one's."""
+    _test_fig3_on(monkeypatch, (3,))
+    weights = tmp_path / "weights"
+    weights.mkdir()
+    for suffix in (".safetensors", ".json"):
+        (weights / f"transfer-food-3{suffix}").symlink_to(SMALL.with_suffix(suffix))
+    page = tmp_path / "RESULTS.md"
+    page.write_text("# Results\n")
+    delayed = {"delay_ticks": (1.0, 1.0), "drop_vectors": 0.0, "pose_noise": 0.0}
+    delayed["velocity_noise"] = 0.0
+    plain_out, delayed_out = tmp_path / "results", tmp_path / "results" / "delay1"
+    pt.build(weights, plain_out, episodes=2, backends=("mpe",), page=page)
+    pt.build(weights, delayed_out, episodes=2, backends=("mpe",), page=page, latency=delayed)
+    pt.build(weights, plain_out, episodes=2, backends=("mpe",), page=page)
+    text = page.read_text()
+    assert text.count("<!-- paper_tables -->") == text.count("<!-- /paper_tables -->") == 1
+    assert text.count("<!-- paper_tables_latency -->") == 1
+    plain = text.split("<!-- paper_tables -->")[1].split("<!-- /paper_tables -->")[0]
+    late = text.split("<!-- paper_tables_latency -->")[1].split("<!-- /paper_tables_latency")[0]
+    assert "played with latency" not in plain
+    assert "played with latency" in late and "delay_ticks [1.0, 1.0]" in late
+    assert "](results/delay1/fig3.png)" in late

@@ -58,6 +58,12 @@ def _demote(lines: list[str], by: int = 2) -> list[str]:
     return ["#" * by + line if line.startswith("#") else line for line in lines]
 
 
+def page_section(with_latency: dict[str, Any]) -> str:
+    """The page's section for these tables: one played with latency gets its own, so the page
+    holds the tables without and with a delay side by side, neither overwriting the other."""
+    return "paper_tables_latency" if with_latency else "paper_tables"
+
+
 def build(
     weights: Path,
     out: Path,
@@ -71,8 +77,8 @@ def build(
     latency: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every shipped policy of Table 1 and Fig. 3; write the five files to `out`, and
-    with `page`, the same tables into its `paper_tables` section (`pages`).
-    `latency`: EvalSpec's latency fields (`evaluate.latency_options`) for every cell.
+    with `page`, the same tables into its `paper_tables` section (`pages`; with latency, its
+    `paper_tables_latency` section). `latency`: EvalSpec's latency fields (`evaluate.latency_options`) for every cell.
     Evaluations in `out`'s results.json are reused where nothing they depend on changed, unless
     `fresh`."""
     unknown_backends = [b for b in backends if b not in BACKENDS]
@@ -130,7 +136,7 @@ def build(
             "",
             *_demote(targets),
         ]
-        pages.write_section(page, "paper_tables", "\n".join(body))
+        pages.write_section(page, page_section(with_latency), "\n".join(body))
     results = {
         "episodes": episodes,
         "seed": seed,
