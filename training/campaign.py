@@ -514,7 +514,7 @@ def rt_sizes() -> list[Run]:
             init=K16_U100,
             ship_as=f"{RT}-food-{n}",
         )
-        for n, updates in ((3, 100), (6, 100), (12, 60))
+        for n, updates in ((3, 200), (6, 100), (12, 60))
     ]
 
 

@@ -1,6 +1,6 @@
 """The main job: a simulated swarm over ROS 2, recorded to an MCAP bag, plotted from the bag.
 
-    make demo                                   # food collection, 6 robots, SPSP, 5 episodes
+    make demo                                   # food collection, 6 robots, spsp-rt, 5 episodes
     python -m spsp_bringup.demo --method transfer --robots 3 --episodes 2 --realtime
 
 Runs `ros2 run spsp_bringup swarm` (the sim node and one policy node per robot, lockstep by
@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from spsp_policy.networks import METHODS
 from spsp_ros import topics
 from spsp_sim import constants as C
 
@@ -24,15 +25,24 @@ SHIPPED = Path("weights")
 INTERIM = Path("training/runs")
 
 
+# The policy a user puts on robots (RESULTS.md, "Real-time delay"): spsp-rt holds its success
+# when a command acts a tick late, as on real robots, where the paper's networks fail. It is
+# trained for food only; wolves run the paper's SPSP.
+RECOMMENDED = {"food": "spsp-rt", "wolves": "spsp"}
+
+
+def learners(stem: str, method: str, task: str) -> int | None:
+    """n of a shipped file's name, <method>-food-<n> or <method>-wolves-<n>-<m>; None for
+    another method's file the glob also matched (spsp-food-6 is not spsp-rt-food-6's)."""
+    rest = stem.removeprefix(f"{method}-{task}-").split("-")[0]
+    return int(rest) if stem.startswith(f"{method}-{task}-") and rest.isdigit() else None
+
+
 def pick_weights(method: str, task: str, robots: int) -> Path:
     """The shipped policy for this size, else the nearest smaller one (policies transfer to
     more robots), else the newest interim policy of a training run, said loudly."""
-    # <method>-food-<n> or <method>-wolves-<n>-<m>: the learners' count is the third part
-    sizes = sorted(
-        (int(p.stem.split("-")[2]), p)
-        for p in SHIPPED.glob(f"{method}-{task}-*.safetensors")
-        if p.stem.split("-")[2].isdigit()
-    )
+    found = ((learners(p.stem, method, task), p) for p in SHIPPED.glob(f"{method}-{task}-*"))
+    sizes = sorted((n, p) for n, p in found if n is not None and p.suffix == ".safetensors")
     fitting = [p for n, p in sizes if n <= robots]
     if fitting:
         return fitting[-1]
@@ -108,13 +118,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--task", choices=["food", "wolves"], default="food")
     p.add_argument("--robots", type=int, default=6)
     p.add_argument("--sheep", type=int, default=1, help="wolves task: prey sheep")
-    p.add_argument("--method", choices=["spsp", "transfer"], default="spsp")
+    p.add_argument(
+        "--method",
+        choices=sorted(METHODS),
+        help=f"default: the recommended one per task, {RECOMMENDED}",
+    )
     p.add_argument("--weights", type=Path, help="policy file (default: the shipped one)")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--realtime", action="store_true", help="fixed-rate stepping, not lockstep")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/demo"))
     args = p.parse_args(argv)
+    args.method = args.method or RECOMMENDED[args.task]
     weights = args.weights or pick_weights(args.method, args.task, args.robots)
     run_dir = args.out / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)

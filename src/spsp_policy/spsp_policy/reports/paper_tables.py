@@ -78,7 +78,8 @@ def build(
 ) -> dict[str, Any]:
     """Evaluate every shipped policy of Table 1 and Fig. 3; write the five files to `out`, and
     with `page`, the same tables into its `paper_tables` section (`pages`; with latency, its
-    `paper_tables_latency` section). `latency`: EvalSpec's latency fields (`evaluate.latency_options`) for every cell.
+    `paper_tables_latency` section). `latency`: EvalSpec's latency fields
+    (`evaluate.latency_options`) for every cell.
     Evaluations in `out`'s results.json are reused where nothing they depend on changed, unless
     `fresh`."""
     unknown_backends = [b for b in backends if b not in BACKENDS]
