@@ -494,6 +494,9 @@ def rt_k_checks() -> list[Run]:
         at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))),
         # K = 16 against K = 12 on a second seed: two seeds decide
         at_k("k16-own-seed3", 18, 16, 100, LR_OWN18S2_U100, "--seed", "3"),
+        # every n = 24 stage held its no-delay column while n = 18 stages lifted both: n = 18
+        # and 24 mixed within each rollout (half the environments each), from K = 16's u100
+        at_k("k16-mix18-24", 24, 16, 60, str(k16.snapshot(100)), "--mix-sizes", "18", "24"),
     ]
 
 
