@@ -491,7 +491,11 @@ def rt_k_checks() -> list[Run]:
         at_k("k12-own18k12", 24, 12, 100, str(k12.snapshot(100))),
         at_k("k12-own18s2", 24, 12, 100, LR_OWN18S2_U100),
         k16,
-        at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))),
+        # u50 79.3 / 42.7, u100 72.3 / 50.3 (the intervals of the no-delay column overlap):
+        # its u100 ships, for robots, where every command is late
+        replace(
+            at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))), ship_as=f"{RT}-food-24"
+        ),
         # K = 16 against K = 12 on a second seed: two seeds decide
         at_k("k16-own-seed3", 18, 16, 100, LR_OWN18S2_U100, "--seed", "3"),
         # every n = 24 stage held its no-delay column while n = 18 stages lifted both: n = 18

@@ -351,11 +351,17 @@ def test_targets_are_judged_by_the_issues_rules() -> None:
     assert summary.startswith("5 of 12 targets met")
 
 
-def test_the_page_gets_the_tables_in_its_own_section(tmp_path: Path) -> None:
+def _small_weights(tmp_path: Path) -> Path:
+    """A weights folder with one small shipped policy: quick tables."""
     weights = tmp_path / "weights"
     weights.mkdir()
     for suffix in (".safetensors", ".json"):
         (weights / f"transfer-food-3{suffix}").symlink_to(SMALL.with_suffix(suffix))
+    return weights
+
+
+def test_the_page_gets_the_tables_in_its_own_section(tmp_path: Path) -> None:
+    weights = _small_weights(tmp_path)
     page = tmp_path / "RESULTS.md"
     page.write_text("# Results\n\nHand-written words.\n")
     for _ in range(2):
@@ -380,14 +386,11 @@ def test_tables_played_with_a_delay_go_to_their_own_section(
     """RESULTS.md holds Table 1 without and with a one-tick delay: the delayed run must not
     replace the plain one's section, nor a later plain run the delayed one's."""
     _test_fig3_on(monkeypatch, (3,))
-    weights = tmp_path / "weights"
-    weights.mkdir()
-    for suffix in (".safetensors", ".json"):
-        (weights / f"transfer-food-3{suffix}").symlink_to(SMALL.with_suffix(suffix))
+    weights = _small_weights(tmp_path)
     page = tmp_path / "RESULTS.md"
     page.write_text("# Results\n")
     delayed = {"delay_ticks": (1.0, 1.0), "drop_vectors": 0.0, "pose_noise": 0.0}
-    delayed["velocity_noise"] = 0.0
+    delayed |= {"velocity_noise": 0.0}
     plain_out, delayed_out = tmp_path / "results", tmp_path / "results" / "delay1"
     pt.build(weights, plain_out, episodes=2, backends=("mpe",), page=page)
     pt.build(weights, delayed_out, episodes=2, backends=("mpe",), page=page, latency=delayed)
