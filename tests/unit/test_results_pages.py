@@ -23,7 +23,12 @@ from spsp_policy.reports.cells import with_ci  # Table 1's 'mean ± ci'
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "weights").glob("*.safetensors"))
-README_METHODS = {"SPSP": "spsp", "TRANSFER": "transfer", "SPSP-SKIP (variant)": "spsp-skip"}
+README_METHODS = {
+    "SPSP": "spsp",
+    "TRANSFER": "transfer",
+    "SPSP-SKIP (variant)": "spsp-skip",
+    "SPSP-RT (for robots)": "spsp-rt",  # food only
+}
 
 
 def table_rows(page: str) -> list[list[str]]:
@@ -97,7 +102,7 @@ def readme_cells() -> list[tuple[str, str]]:
 
 def test_the_readme_results_tables_quote_the_shipped_files() -> None:
     cells = readme_cells()
-    assert len(cells) == 2 * 3 * 5  # two tasks, three methods, five sizes
+    assert len(cells) == (4 + 3) * 5  # food: four methods, wolves three; five sizes each
     for name, cell in cells:
         if name not in SHIPPED:
             assert cell == "training", f"{name}: {cell!r} but nothing is shipped"
