@@ -97,6 +97,8 @@ def readme_cells() -> list[tuple[str, str]]:
                 assert size, column
                 counts = size[1] if size[1] else f"{size[2]}-{size[3]}"
                 cells.append((f"{README_METHODS[row[0]]}-{task}-{counts}", cell))
+        else:  # another table's header: its rows are not these tables'
+            header = []
     return cells
 
 
@@ -116,6 +118,31 @@ def test_the_readme_results_tables_quote_the_shipped_files() -> None:
         assert cell.startswith(value), f"{name}: {cell!r}, its files say {value}"
         budget = re.search(r"\(?(\+?[0-9.]+M)( env steps)?\)?$", cell)
         assert budget and budget[1] == steps(training), f"{name}: {cell!r}"
+
+
+def test_the_readme_delay_table_quotes_both_evaluations() -> None:
+    """Each cell: S% of results/<name>.json (no delay) / of results/delay1/<name>.json."""
+    cells, header = [], []
+    for row in table_rows((ROOT / "README.md").read_text()):
+        if row[0].startswith("food with a one-tick delay"):
+            header = row
+        elif header and row[0] in README_METHODS:
+            cells += [
+                (f"{README_METHODS[row[0]]}-food-{c[4:]}", v)
+                for c, v in zip(header[1:], row[1:], strict=True)
+            ]
+        elif header:
+            header = []
+    assert len(cells) == 4 * 5, cells
+    for name, cell in cells:
+        quoted = []
+        for folder in (ROOT / "results", ROOT / "results" / "delay1"):
+            result = json.loads((folder / f"{name}.json").read_text())
+            assert result["policy"] == f"weights/{name}.safetensors", folder / name
+            quoted.append(f"{result['metrics']['S%']['mean']:.1f}")
+        assert cell == " / ".join(quoted), f"{name}: {cell!r}, its files say {quoted}"
+    delayed = json.loads((ROOT / "results" / "delay1" / "spsp-rt-food-6.json").read_text())
+    assert delayed["spec"]["delay_ticks"] == [1.0, 1.0], delayed["spec"]
 
 
 def touching_starts_rows() -> dict[tuple[str, int], list[str]]:
