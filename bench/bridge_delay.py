@@ -12,7 +12,8 @@ sim's first layout of the same seed. It prints the ticks to success (or `-` if t
 target: every episode solved, their mean length at most twice lockstep's.
 
     python bench/bridge_delay.py [--robots 6 12] [--seeds 1 ... 10] [--latency-ms 50]
-        [--method spsp-rt | --weights FILE] [--next-tick] [--markdown docs/bridge.md]
+        [--method spsp-rt | --weights FILE] [--processes P] [--next-tick]
+        [--markdown docs/bridge.md]
 """
 
 from __future__ import annotations
@@ -74,6 +75,12 @@ def main() -> None:
     parser.add_argument("--method", default="spsp-rt", help="whose shipped food policies")
     parser.add_argument("--weights", help="this policy file at every robot count instead")
     parser.add_argument(
+        "--processes",
+        type=int,
+        help="the robots' policies in this many policy_container processes (default: one "
+        "process per robot; a 2-core machine does not run 12 of those at 10 Hz)",
+    )
+    parser.add_argument(
         "--next-tick",
         action="store_true",
         help="also run the bridge with act_on_arrival false (commands at the next control tick)",
@@ -105,7 +112,11 @@ def main() -> None:
         for robots in args.robots:
             weights = weights_for(args, robots)
             common = ["--robots", str(robots), "--weights", weights]
-            print(f"{robots} robots, {Path(weights).name}:\n")
+            where = "one process per robot"
+            if args.processes:
+                common += ["--processes", str(min(args.processes, robots))]
+                where = f"in {min(args.processes, robots)} policy_container processes"
+            print(f"{robots} robots, {Path(weights).name}, {where}:\n")
             head = "| seed | pose latency | lockstep | bridge, act on arrival |"
             print(head + (" bridge, at the next control tick |" if args.next_tick else ""))
             print("|---|---|---|---|" + ("---|" if args.next_tick else ""))
