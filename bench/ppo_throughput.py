@@ -9,6 +9,8 @@ defaults. Each cell times `--updates` updates after one warm-up update.
     python bench/ppo_throughput.py --parallel   # seconds per update: ranks x threads
     python bench/ppo_throughput.py --precision  # float32 against bf16 autocast, this machine
     python bench/ppo_throughput.py --neighbours-k 0 8 --sizes 12 24 48  # K = all against K = 8
+    python bench/ppo_throughput.py --profile --methods spsp-rt --sizes 24 --neighbours-k 16
+        # where one update's time goes: rollout and optimization, the costliest operators
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import report
 import torch
 import torch.multiprocessing as mp
 
+from spsp_policy.networks import METHODS as NETWORKS
 from spsp_policy.ppo import Args, Dist, Trainer
 from spsp_policy.ppo.distributed import end_rank
 from spsp_sim.runtime import native_bf16
@@ -41,6 +44,22 @@ TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machin
 }
 
 
+def make_trainer(
+    method: str, n: int, threads: int, run_dir: str, neighbours_k: int = 0, num_steps: int = 0
+) -> Trainer:
+    """The trainer `python -m spsp_policy.ppo` would build with its defaults and these."""
+    args = replace(
+        Args(),
+        method=method,
+        n_agents=n,
+        threads=threads,
+        run_dir=run_dir,
+        progress=False,
+        tensorboard=False,
+    )
+    return Trainer(replace(args, neighbours_k=neighbours_k, num_steps=num_steps or args.num_steps))
+
+
 def env_steps_per_s(
     method: str,
     n: int,
@@ -54,17 +73,8 @@ def env_steps_per_s(
     the topological neighbourhoods' K (0: all); num_steps: steps per environment per rollout
     (None: the trainer's default)."""
     with tempfile.TemporaryDirectory() as run_dir:
-        args = replace(
-            Args(),
-            method=method,
-            n_agents=n,
-            threads=threads,
-            run_dir=run_dir,
-            progress=False,
-            tensorboard=False,
-        )
-        args = replace(args, neighbours_k=neighbours_k, num_steps=num_steps or args.num_steps)
-        trainer = Trainer(args)
+        trainer = make_trainer(method, n, threads, run_dir, neighbours_k, num_steps or 0)
+        args = trainer.args
         if bf16 is not None:
             trainer.bf16 = bf16
         trainer.train_one_update()
@@ -203,6 +213,45 @@ def measure_precision(args: argparse.Namespace) -> None:
     print(f"\n1-minute load average at the end: {_load()}")
 
 
+def profile(args: argparse.Namespace, top: int = 12) -> None:
+    """One update after a warm-up, timed: the rollout (`Trainer.collect`: the policy's forwards
+    and the simulator) against the rest (GAE and the optimization epochs); then the same update
+    again under torch.profiler, its costliest operators by their own CPU time."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    for method in args.methods:
+        for n in args.sizes:
+            for k in args.neighbours_k or [0]:
+                with tempfile.TemporaryDirectory() as run_dir:
+                    trainer = make_trainer(method, n, args.threads, run_dir, k)
+                    trainer.train_one_update()
+                    collect, spent = trainer.collect, {}
+
+                    def timed(collect=collect, spent=spent):
+                        start = time.perf_counter()
+                        out = collect()
+                        spent["rollout"] = time.perf_counter() - start
+                        return out
+
+                    trainer.collect = timed
+                    start = time.perf_counter()
+                    trainer.train_one_update()
+                    total = time.perf_counter() - start
+                    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+                        trainer.train_one_update()
+                rollout = spent["rollout"]
+                print(
+                    f"{method}, n = {n}, K = {k or 'all'}, {args.threads} thread(s), "
+                    f"{'bf16' if trainer.bf16 else 'float32'}: one update {total:.1f} s, the "
+                    f"rollout {rollout:.1f} s ({100 * rollout / total:.0f}%), GAE and the "
+                    f"optimization {total - rollout:.1f} s\n",
+                    flush=True,
+                )
+                table = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=top)
+                print(f"```\n{table}```\n", flush=True)
+
+
 def measure_neighbours(args: argparse.Namespace) -> None:
     """Env steps/s for each K of --neighbours-k, side by side: the cells of one network and n
     run one after the other, so that they share the machine's state."""
@@ -235,7 +284,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    parser.add_argument("--methods", nargs="+", choices=sorted(NETWORKS), default=list(METHODS))
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="n agents")
     parser.add_argument(
         "--parallel",
@@ -260,8 +309,18 @@ def main() -> None:
         default=None,
         help="steps per environment per rollout with --neighbours-k (default: the trainer's)",
     )
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="where one update's time goes (with --neighbours-k: at each K), printed only",
+    )
     report.add_markdown_option(parser)
     args = parser.parse_args()
+    if args.profile:
+        if args.markdown or args.parallel or args.precision:
+            parser.error("--profile prints its own output; give it alone")
+        profile(args)
+        return
     if args.neighbours_k:
         if args.markdown or args.parallel or args.precision:
             parser.error("--neighbours-k prints its own table; give it alone")

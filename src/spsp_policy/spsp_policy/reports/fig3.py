@@ -1,4 +1,4 @@
-"""Fig. 3: each food policy (trained n = 3, 6, 12, 18, 24) tested on n = 3 ... 30 (mpe), as a
+"""Fig. 3: each food policy (trained n = 3, 6, 12, 18, 24) tested on n = 3 ... 48 (mpe), as a
 markdown table and as heat maps."""
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ Table 1 always has the paper's ten columns, so a missing policy shows as "not tr
 of a column silently disappearing: food n = 3, 6, 12, 18, 24 (S% / MER / MEL on the trained
 size) and wolves n = 3, 6, 9, 12, 15 with m = n / 3 sheep and l = 2 obstacles (Score tested
 with m - 1, m and m + 1 sheep; m - 1 = 0 has no prey, so n = 3 has two, as in the paper). Fig. 3
-tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6, 9, 12, 18, 24, 30.
+tests the food policies trained at n = 3, 6, 12, 18, 24 on n = 3, 6, 9, 12, 18, 24, 30 (the paper)
+and 48 (issue 33: twice the largest trained size).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from spsp_policy.networks import METHODS
 PAPER_METHODS = ("transfer", "spsp")  # the paper's rows; shipped variants follow them
 FOOD_SIZES = (3, 6, 12, 18, 24)  # Table 1's food columns, and Fig. 3's trained sizes
 WOLVES_SIZES = (3, 6, 9, 12, 15)  # Table 1's wolves columns, with m = n / 3 sheep
-FIG3_TESTED = (3, 6, 9, 12, 18, 24, 30)
+FIG3_TESTED = (3, 6, 9, 12, 18, 24, 30, 48)
 OBSTACLES = 2  # l in every wolves column of the paper
 NOT_TRAINED = "not trained"
 
