@@ -296,7 +296,14 @@ def test_shipped_policies_act_the_same_on_either_path(
 ) -> None:
     net, record = load_policy(weights)
     task = make_task(record["task"]["name"], record["task"]["n_agents"])
-    obs = BatchedSwarmEnv(task, num_envs=64, seed=11).observe()
+    config = net.config  # spsp-rt's observations: its K slots and its command memory
+    obs = BatchedSwarmEnv(
+        task,
+        num_envs=64,
+        seed=11,
+        neighbours_k=config.neighbours_k,
+        command_memory=config.command_memory,
+    ).observe()
     outputs = {}
     for flag in ("1", "0"):
         monkeypatch.setenv("SPSP_FUSED", flag)

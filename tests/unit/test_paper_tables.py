@@ -156,9 +156,11 @@ def test_fig3_png_has_the_matrix_of_trained_and_tested_sizes(tmp_path: Path) -> 
     fig3 = {"spsp-food-12": {f"n={t}": result(t + 0.5) for t in paper.FIG3_TESTED}}
     grids = {m: figure.fig3_grid(fig3, m) for m in ("transfer", "spsp")}
     drawn = figure.plot_fig3(grids, tmp_path / "fig3.png")
-    assert [d.shape for d in drawn] == [(5, 7), (5, 7)]
+    tested = len(paper.FIG3_TESTED)
+    assert [d.shape for d in drawn] == [(5, tested), (5, tested)]
     assert np.isnan(drawn[0]).all()  # TRANSFER: nothing trained
-    assert drawn[1][2, 6] == 30.5 and drawn[1][2, 0] == 3.5  # trained 12, tested 30 and 3
+    last = paper.FIG3_TESTED[-1]
+    assert drawn[1][2, -1] == last + 0.5 and drawn[1][2, 0] == 3.5  # trained 12, tested 48, 3
     assert np.isnan(np.delete(drawn[1], 2, axis=0)).all()
     image = matplotlib.image.imread(tmp_path / "fig3.png")
     assert image.shape[1] > 2 * image.shape[0]  # two panels side by side
@@ -347,8 +349,8 @@ def test_targets_are_judged_by_the_issues_rules() -> None:
     assert not any(r[:2] == ["6", "9"] for r in cells)  # TRANSFER at 99.5: no target there
     summary = targets.targets_markdown(table, fig3, methods, "mpe")[2]
     # counted: TRANSFER 12 (2 met), SPSP 12 (1 of 2), wolves (1 of 2), Fig. 3 n = 6 row
-    # (6 cells: 6 -> 3, 6, 12, 18, 24, 30; only 6 -> 12 met); SPSP-SKIP's own rows are not
-    assert summary.startswith("5 of 12 targets met")
+    # (7 cells: 6 -> 3, 6, 12, 18, 24, 30, 48; only 6 -> 12 met); SPSP-SKIP's own rows are not
+    assert summary.startswith("5 of 13 targets met")
 
 
 def _small_weights(tmp_path: Path) -> Path:
