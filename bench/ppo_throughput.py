@@ -45,9 +45,16 @@ TARGETS = {  # env steps/s per core (issue 11): 1 process, 1 thread, idle machin
 
 
 def make_trainer(
-    method: str, n: int, threads: int, run_dir: str, neighbours_k: int = 0, num_steps: int = 0
+    method: str,
+    n: int,
+    threads: int,
+    run_dir: str,
+    neighbours_k: int = 0,
+    num_steps: int = 0,
+    dist: Dist | None = None,
 ) -> Trainer:
-    """The trainer `python -m spsp_policy.ppo` would build with its defaults and these."""
+    """The trainer `python -m spsp_policy.ppo` would build with its defaults and these (with
+    `dist`: one rank of its world, a shard each)."""
     args = replace(
         Args(),
         method=method,
@@ -56,8 +63,12 @@ def make_trainer(
         run_dir=run_dir,
         progress=False,
         tensorboard=False,
+        neighbours_k=neighbours_k,
     )
-    return Trainer(replace(args, neighbours_k=neighbours_k, num_steps=num_steps or args.num_steps))
+    args = replace(args, num_steps=num_steps or args.num_steps)
+    if dist is None:
+        return Trainer(args)
+    return Trainer(replace(args, shards=dist.world), dist)
 
 
 def env_steps_per_s(
@@ -128,17 +139,7 @@ def _timed_rank(rank: int, world: int, port: int, job: tuple, results) -> None:
     )
     dist = Dist.from_environment("cpu")
     with tempfile.TemporaryDirectory() as run_dir:
-        args = replace(
-            Args(),
-            method=method,
-            n_agents=n,
-            threads=threads,
-            shards=world,
-            run_dir=run_dir,
-            progress=False,
-            tensorboard=False,
-        )
-        trainer = Trainer(args, dist)
+        trainer = make_trainer(method, n, threads, run_dir, dist=dist)
         trainer.train_one_update()
         dist.any(False, trainer.device)  # start together
         start = time.perf_counter()
