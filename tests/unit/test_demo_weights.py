@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from spsp_bringup import demo
+from spsp_policy.reports.paper import parse_policy_name
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -41,5 +42,14 @@ def test_no_policy_of_that_method_and_size_is_a_clear_error(shipped: Path) -> No
 
 def test_the_recommended_methods_are_shipped_for_their_task() -> None:
     for task, method in demo.RECOMMENDED.items():
-        assert demo.learners(f"{method}-{task}-6", method, task) == 6
-        assert list((ROOT / demo.SHIPPED).glob(f"{method}-{task}-*.safetensors")), method
+        files = list((ROOT / demo.SHIPPED).glob(f"{method}-{task}-*.safetensors"))
+        assert files, method
+        for path in files:  # named as the demo reads them
+            assert parse_policy_name(path.stem)[:2] == (method, task), path.name
+
+
+def test_policy_names_give_method_task_and_learners() -> None:
+    assert parse_policy_name("spsp-rt-food-6") == ("spsp-rt", "food", 6)
+    assert parse_policy_name("spsp-wolves-12-4") == ("spsp", "wolves", 12)
+    for wrong in ("spsp-food-6-2", "spsp-wolves-6", "spsp-food-x", "food-6"):
+        assert parse_policy_name(wrong) is None, wrong

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from spsp_policy.networks import METHODS
+from spsp_policy.reports.paper import parse_policy_name
 from spsp_ros import topics
 from spsp_sim import constants as C
 
@@ -31,18 +32,13 @@ INTERIM = Path("training/runs")
 RECOMMENDED = {"food": "spsp-rt", "wolves": "spsp"}
 
 
-def learners(stem: str, method: str, task: str) -> int | None:
-    """n of a shipped file's name, <method>-food-<n> or <method>-wolves-<n>-<m>; None for
-    another method's file the glob also matched (spsp-food-6 is not spsp-rt-food-6's)."""
-    rest = stem.removeprefix(f"{method}-{task}-").split("-")[0]
-    return int(rest) if stem.startswith(f"{method}-{task}-") and rest.isdigit() else None
-
-
 def pick_weights(method: str, task: str, robots: int) -> Path:
     """The shipped policy for this size, else the nearest smaller one (policies transfer to
     more robots), else the newest interim policy of a training run, said loudly."""
-    found = ((learners(p.stem, method, task), p) for p in SHIPPED.glob(f"{method}-{task}-*"))
-    sizes = sorted((n, p) for n, p in found if n is not None and p.suffix == ".safetensors")
+    found = (
+        (parse_policy_name(p.stem), p) for p in SHIPPED.glob(f"{method}-{task}-*.safetensors")
+    )
+    sizes = sorted((name[2], p) for name, p in found if name and name[:2] == (method, task))
     fitting = [p for n, p in sizes if n <= robots]
     if fitting:
         return fitting[-1]

@@ -63,7 +63,16 @@ PAPER_TABLE1: dict[str, dict[str, dict[int, tuple[float, ...]]]] = {
     },
 }
 
-_POLICY_NAME = re.compile(r"^(?P<method>.+)-(?:food-\d+|wolves-\d+-\d+)$")
+_POLICY_NAME = re.compile(r"^(?P<method>.+)-(?P<task>food|wolves)-(?P<n>\d+)(?P<m>-\d+)?$")
+
+
+def parse_policy_name(stem: str) -> tuple[str, str, int] | None:
+    """(method, task, learners) of a shipped file's name, <method>-food-<n> or
+    <method>-wolves-<n>-<m>; None for a name of neither layout."""
+    match = _POLICY_NAME.match(stem)
+    if match is None or (match["task"] == "wolves") != bool(match["m"]):
+        return None
+    return match["method"], match["task"], int(match["n"])
 
 
 @dataclass(frozen=True)
@@ -115,9 +124,9 @@ def find_methods(weights: Path) -> tuple[list[str], list[str]]:
     policy files that fit no method (reported, not evaluated)."""
     variants, unknown = set(), []
     for path in sorted(weights.glob("*.safetensors")):
-        match = _POLICY_NAME.match(path.stem)
-        if match and match["method"] in METHODS:
-            variants.add(match["method"])
+        parsed = parse_policy_name(path.stem)
+        if parsed and parsed[0] in METHODS:
+            variants.add(parsed[0])
         else:
             unknown.append(path.name)
     return list(PAPER_METHODS) + sorted(variants - set(PAPER_METHODS)), unknown
