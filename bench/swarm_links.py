@@ -13,7 +13,7 @@ robot, the longest stall (no new tick, or a robot without a command), and the ta
 S% within 5 points of clean.
 
     sudo -E env PATH=$PATH python bench/swarm_links.py [--episodes 20]
-        [--modes lockstep realtime-wait realtime] [--heartbeat-ms default 100]
+        [--modes lockstep realtime-wait realtime-reliable realtime] [--heartbeat-ms default 100]
         [--weights weights/transfer-food-3.safetensors]
     python bench/swarm_links.py --markdown docs/benchmarks.md   # also rewrite its section
 
@@ -38,13 +38,17 @@ from netlab.switch import CLEAN, LOSSY, Link
 from spsp_policy.presets import REALTIME_EXCHANGE
 
 TARGET_POINTS = 5.0
-# row name: the sim's mode, the policy nodes' exchange settings. "realtime" is what the launcher
-# runs; "realtime-wait" is real time with lockstep's exchange (every round waits up to 0.25 s)
+# row name: the sim's mode, the policy nodes' exchange settings, the sim's. "realtime" is what
+# the launcher runs; "realtime-reliable" the same without the twin best-effort readers
+# (spsp_ros.qos.on_time: a lost sample holds back the next ones until it is resent);
+# "realtime-wait" is real time with lockstep's exchange (every round waits up to 0.25 s)
 PRESET = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
+NO_TWINS = {"on_time_readers": "false"}
 MODES = {
-    "lockstep": ("lockstep", {}),
-    "realtime-wait": ("realtime", {}),
-    "realtime": ("realtime", PRESET),
+    "lockstep": ("lockstep", {}, {}),
+    "realtime-wait": ("realtime", {}, {}),
+    "realtime-reliable": ("realtime", PRESET | NO_TWINS, NO_TWINS),
+    "realtime": ("realtime", PRESET, {}),
 }
 
 
@@ -79,6 +83,7 @@ def cell(
         timeout=args.timeout_s,
         heartbeat_ms=heartbeat,
         policy_params=MODES[mode][1],
+        sim_params=MODES[mode][2],
     )
     eps = run.episodes
     solved = sum(e.success for e in eps)

@@ -14,11 +14,11 @@ from cli_process import ROS2
 LATE_ROBOTS = Path(__file__).with_name("late_robots.py")
 
 
-def test_the_realtime_sim_measures_the_command_delay(spawn, tmp_path: Path) -> None:
-    """Robot 0 answers each tick at once, robot 1 after 150 ms of a 100 ms tick: each of robot
-    1's commands misses the step after its tick and acts from the one after that."""
+def realtime_delay(spawn, tmp_path: Path, *robot_args: str) -> tuple[dict, str]:
+    """One real-time episode of 2 robots played by late_robots.py `robot_args`: the sim's
+    command delay stats and its log."""
     stats = tmp_path / "stats.json"
-    robots = spawn(sys.executable, str(LATE_ROBOTS), "0", "150")
+    robots = spawn(sys.executable, str(LATE_ROBOTS), *robot_args)
     sim = spawn(
         str(ROS2),
         "run",
@@ -35,11 +35,19 @@ def test_the_realtime_sim_measures_the_command_delay(spawn, tmp_path: Path) -> N
         "episodes:=1",
         "-p",
         f"stats_path:={stats}",
+        "-p",
+        "startup_timeout_s:=15.0",  # then it starts without the robots not ready
     )
     code, _, err = sim.finish(timeout=120)  # one episode: 50 ticks, 5 s
     robots.stop()
     assert code == 0, err
-    delay = json.loads(stats.read_text())["command_delay"]
+    return json.loads(stats.read_text())["command_delay"], err
+
+
+def test_the_realtime_sim_measures_the_command_delay(spawn, tmp_path: Path) -> None:
+    """Robot 0 answers each tick at once, robot 1 after 150 ms of a 100 ms tick: each of robot
+    1's commands misses the step after its tick and acts from the one after that."""
+    delay, err = realtime_delay(spawn, tmp_path, "0", "150")
     steps = delay["delay_ticks"]
     total = sum(steps.values())
     assert total >= 2 * 40, delay  # both robots, most of the 50 steps
@@ -50,3 +58,23 @@ def test_the_realtime_sim_measures_the_command_delay(spawn, tmp_path: Path) -> N
     assert 140 <= delay["latency_ms"]["p99"] <= 400, delay  # robot 1's 150 ms wait
     assert delay["latency_ms"]["p50"] <= 160, delay
     assert delay["text"] in err and "command delay over" in delay["text"], err
+
+
+def test_an_older_command_after_a_newer_one_is_not_obeyed(spawn, tmp_path: Path) -> None:
+    """Both robots answer at once and then send their previous tick's command again (a sample
+    the reliable reader held back, handed over after the twin reader had its successor): the
+    sim keeps obeying the newest, so the commands act without delay."""
+    delay, _ = realtime_delay(spawn, tmp_path, "0", "0", "--resend")
+    steps = delay["delay_ticks"]
+    total = sum(steps.values())
+    assert total >= 2 * 40, delay
+    assert steps.get("0", 0) / total >= 0.9, delay  # the resent older ones would make it 1
+
+
+def test_the_realtime_sim_hears_commands_through_its_twin_reader(spawn, tmp_path: Path) -> None:
+    """Robots whose commands go out best effort, which no reliable reader matches: the sim's
+    best-effort twin of each command reader (spsp_ros.qos.on_time) hears them, so they are
+    ready and their commands act."""
+    delay, err = realtime_delay(spawn, tmp_path, "0", "0", "--best-effort")
+    assert "starting without robots" not in err, err
+    assert sum(delay["delay_ticks"].values()) >= 2 * 40, delay

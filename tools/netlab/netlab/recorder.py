@@ -3,6 +3,7 @@ arrival time, until SIGINT. `netlab.runs.progress` reads it back.
 
     python tools/netlab/netlab/recorder.py PATH ROBOTS
 
+Each topic has twin readers (`spsp_ros.qos.subscribe`), so an arrival is a sample's first copy.
 It prints {"ready": true} once subscribed, and records {"matched": ...} once it has discovered
 every robot's command publisher: over lossy links its discovery can lag seconds behind the
 sim's (a lost discovery sample waits for the built-in writers' slower repair), and commands it
@@ -41,10 +42,12 @@ def record(path: Path, robots: int) -> None:
         def on_command(msg: ForceCommand) -> None:
             write({"robot": msg.id, "tick": msg.tick})
 
-        node.create_subscription(RobotStateArray, topics.STATES, on_states, qos.STATES)
+        # twin readers, as the real-time nodes have: a sample's first copy to arrive counts,
+        # not the reliable reader's, which a lost sample holds back until it is resent
+        qos.subscribe(node, RobotStateArray, topics.STATES, on_states, qos.STATES, twin=True)
         commands = [topics.robot_topic(i, topics.COMMAND) for i in range(robots)]
         for topic in commands:
-            node.create_subscription(ForceCommand, topic, on_command, qos.COMMAND)
+            qos.subscribe(node, ForceCommand, topic, on_command, qos.COMMAND, twin=True)
         print(json.dumps({"ready": True}), flush=True)
         matched = False
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):

@@ -129,9 +129,11 @@ def sim_swarm(
     heartbeat_ms: float | None = None,
     link_seed: int = 0,
     policy_params: dict[str, object] | None = None,
+    sim_params: dict[str, object] | None = None,
 ) -> SwarmRun:
     """sim_node in the base namespace, a policy node in each robot's, over `link`; the sim
-    runs `episodes` and exits (it waits for the robots up to `timeout`, as the run does)."""
+    runs `episodes` and exits (it waits for the robots up to `timeout`, as the run does).
+    `sim_params`: more of the sim node's parameters."""
     params = {
         "n_agents": robots,
         "mode": mode,
@@ -139,6 +141,7 @@ def sim_swarm(
         "seed": seed,
         "markers": "false",
         "startup_timeout_s": float(timeout),
+        **(sim_params or {}),
     }
     base = [executable("spsp_sim", "sim_node"), "--ros-args", *ros_params(params)]
     env = dds_env(env, workdir, heartbeat_ms)

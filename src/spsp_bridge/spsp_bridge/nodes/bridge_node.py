@@ -97,6 +97,9 @@ class BridgeNode(Node):
         # a command of the latest tick drives its robot as it arrives, a fraction of a tick
         # after the states, not at the next control tick, a whole tick later
         declare("act_on_arrival", True)
+        # a best-effort twin of each command reader (spsp_ros.qos.on_time): over a lossy link a
+        # lost command does not hold back the next ones until Fast DDS resends it
+        declare("on_time_readers", True)
         p = lambda name: self.get_parameter(name).value  # noqa: E731
 
         self.task_name = str(p("task"))
@@ -140,6 +143,7 @@ class BridgeNode(Node):
 
         self.robots: dict[int, RobotChannel] = {}
         self.cmd_vel_pubs = {}
+        self.twin_readers = bool(p("on_time_readers"))
         for i, (_, robot_body) in self.bodies.items():
             name = names[i] if names else None
             estimator = VelocityEstimator(
@@ -158,11 +162,13 @@ class BridgeNode(Node):
             )
             if i in self.prey:
                 continue  # the bridge steers the prey itself
-            self.create_subscription(
+            qos.subscribe(
+                self,
                 ForceCommand,
                 topics.robot_topic(i, topics.COMMAND),
                 lambda msg, i=i: self.on_command(i, msg),
                 qos.COMMAND,
+                twin=self.twin_readers,
             )
         for entity in self.entities:
             if entity.pose_topic is not None:
@@ -226,6 +232,8 @@ class BridgeNode(Node):
         elif msg.tick == 0:
             self.ready.add(robot)  # the policy node's ready report
             return
+        elif self.twin_readers and self.robots[robot].command_tick >= msg.tick:
+            return  # the twin readers' copy, or one held back behind a lost one: not news
         else:
             now = time.monotonic()
             problem = self.robots[robot].on_command(now, msg.tick, msg.force.x, msg.force.y)

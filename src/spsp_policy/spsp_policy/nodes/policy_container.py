@@ -143,11 +143,16 @@ class PolicyContainer(Node):
         watch_weights(self, self.weights)
         if self.stats_path:
             self.account()
-        # the per-tick topics as bytes, read by the CDR codec (spsp_ros.convert)
-        self.create_subscription(
-            RobotStateArray, topics.STATES, self.on_states, qos.STATES, raw=True
+        # in real time each topic also gets a best-effort twin reader (spsp_ros.qos.subscribe);
+        # the per-tick topics come as bytes, read by the CDR codec (spsp_ros.convert)
+        twin = bool(params.on_time_readers)
+        self.fresh = qos.Newest() if twin else None  # the twin readers' filter
+        qos.subscribe(
+            self, RobotStateArray, topics.STATES, self.on_states, qos.STATES, twin=twin, raw=True
         )
-        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
+        qos.subscribe(
+            self, StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES, twin=twin
+        )
         self.create_timer(min(0.02, timeout / 5), self.on_timer)
         self.get_logger().info(f"hosting robots {ids} in one process")
 
@@ -186,6 +191,8 @@ class PolicyContainer(Node):
 
     # --- inputs --------------------------------------------------------------------------
     def on_entities(self, msg: StaticEntities) -> None:
+        if self.fresh is not None and msg.episode < self.entities_episode:
+            return  # the twin readers' older copy
         self.landmarks = landmarks_from_message(msg)
         self.entities_episode, self.entities_seen = msg.episode, True
         held, self.held_states = self.held_states, None
@@ -194,7 +201,9 @@ class PolicyContainer(Node):
 
     def on_states(self, data: bytes) -> None:
         states = read_or_warn(self, read_states, data, "states")
-        if states is not None:
+        if states is None:
+            return
+        if self.fresh is None or self.fresh.take((states.tick, states.terminal)):
             self.take_states(states)
 
     def take_states(self, msg: States) -> None:
@@ -203,11 +212,13 @@ class PolicyContainer(Node):
         learners = [r.robot_id for r in reports if r.role == self.batch_role]
         for rid in learners:
             if rid not in self.robots and rid not in self.remote_subs:
-                self.remote_subs[rid] = self.create_subscription(
+                self.remote_subs[rid] = qos.subscribe(
+                    self,
                     SemanticVector,
                     topics.robot_topic(rid, topics.SEMANTIC),
                     self.on_remote_vector,
                     qos.SEMANTIC,
+                    twin=self.fresh is not None,
                     raw=True,
                 )
         live = live_learners(reports, learners)

@@ -69,11 +69,16 @@ class PolicyNode(RobotNode):
         super().__init__(namespace=None, overrides=[], deferred=False, cpu=CpuAccount())
         if self.stats_path:
             self.account(self.cpu)
-        # the per-tick topics as bytes, read by the CDR codec (spsp_ros.convert)
-        self.create_subscription(
-            RobotStateArray, topics.STATES, self.on_states, qos.STATES, raw=True
+        # in real time each topic also gets a best-effort twin reader (spsp_ros.qos.subscribe);
+        # the per-tick topics come as bytes, read by the CDR codec (spsp_ros.convert)
+        twin = bool(self.params.on_time_readers)
+        self.fresh = qos.Newest() if twin else None  # the twin readers' filter
+        qos.subscribe(
+            self, RobotStateArray, topics.STATES, self.on_states, qos.STATES, twin=twin, raw=True
         )
-        self.create_subscription(StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES)
+        qos.subscribe(
+            self, StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES, twin=twin
+        )
         self.neighbour_subs: dict[int, object] = {}
         self.landmarks: list[Landmark] = []
         self.entities_seen = False
@@ -151,6 +156,8 @@ class PolicyNode(RobotNode):
 
     # --- inputs --------------------------------------------------------------------------
     def on_entities(self, msg: StaticEntities) -> None:
+        if self.fresh is not None and msg.episode < self.entities_episode:
+            return  # the twin readers' older copy
         self.landmarks = landmarks_from_message(msg)
         self.entities_episode = msg.episode
         self.entities_seen = True
@@ -166,17 +173,21 @@ class PolicyNode(RobotNode):
     def ensure_subscriptions(self, robot_ids: list[int]) -> None:
         for rid in robot_ids:
             if rid != self.robot_id and rid not in self.neighbour_subs:
-                self.neighbour_subs[rid] = self.create_subscription(
+                self.neighbour_subs[rid] = qos.subscribe(
+                    self,
                     SemanticVector,
                     topics.robot_topic(rid, topics.SEMANTIC),
                     self.on_semantic,
                     qos.SEMANTIC,
+                    twin=self.fresh is not None,
                     raw=True,
                 )
 
     def on_states(self, data: bytes) -> None:
         states = read_or_warn(self, read_states, data, "states")
-        if states is not None:
+        if states is None:
+            return
+        if self.fresh is None or self.fresh.take((states.tick, states.terminal)):
             self.take_states(states)
 
     def take_states(self, states: States) -> None:

@@ -50,6 +50,7 @@ POLICY_PARAMETERS = (
     "interaction_radius",
     "neighbour_timeout_s",
     "previous_vectors",
+    "on_time_readers",
 )
 
 
@@ -76,6 +77,7 @@ class PolicyParameters:
     interaction_radius: float  # D_I
     neighbour_timeout_s: float  # the longest a round waits for a neighbour's vector
     previous_vectors: bool  # at that deadline: the neighbour's previous vector, not none
+    on_time_readers: bool  # a best-effort twin of each per-tick reader (spsp_ros.qos.on_time)
 
 
 def declare_policy_parameters(node: Node) -> PolicyParameters:
@@ -86,6 +88,9 @@ def declare_policy_parameters(node: Node) -> PolicyParameters:
     node.declare_parameter("interaction_radius", C.INTERACTION_RADIUS, fixed("D_I"))
     node.declare_parameter("neighbour_timeout_s", 0.25, fixed("a round's wait for vectors"))
     node.declare_parameter("previous_vectors", False, fixed("at that deadline: older vectors"))
+    node.declare_parameter(
+        "on_time_readers", False, fixed("real time: a best-effort twin of each per-tick reader")
+    )
     params = PolicyParameters(*(node.get_parameter(n).value for n in POLICY_PARAMETERS))
     if not params.weights:
         raise PolicyFileError("parameter 'weights' is empty: give a .safetensors policy")

@@ -12,7 +12,9 @@ Modes:
 - lockstep: tick k is published, and the world steps when every live robot's command for tick
   k has arrived or `command_timeout_s` has passed. Runs are reproducible: the same seed and
   weights give the same actions.
-- realtime: steps at `rate_hz` with each robot's latest command, as hardware would.
+- realtime: steps at `rate_hz` with each robot's latest command, as hardware would. Each
+  command topic has a best-effort reader beside the reliable one (`on_time_readers`,
+  `spsp_ros.qos.on_time`), so a command lost on the way does not hold back the next ones.
 
 Start-up, in both modes: tick 0's states are published at once, and tick 1 waits until every
 robot's policy node has reported ready (a tick-0 command), at most `startup_timeout_s`; the
@@ -79,6 +81,8 @@ class SimNode(Node):
         self.declare_parameter("startup_timeout_s", 60.0)
         self.declare_parameter("wait_for_recorder", "")  # a recorder's node name; "": no wait
         self.declare_parameter("drop_after_missed", 3)
+        # real time: a best-effort twin of each command reader (spsp_ros.qos.on_time)
+        self.declare_parameter("on_time_readers", True)
         self.declare_parameter("episodes", 0)
         self.declare_parameter("markers", True)
         self.declare_parameter("stats_path", "")  # JSON of tick latencies, written at exit
@@ -128,12 +132,15 @@ class SimNode(Node):
         self.recorder = RecorderGate(self, str(p("wait_for_recorder").value))
         self.all_ready_logged = False
         self.next_wait_log = time.monotonic() + 5.0
+        twin = self.mode == "realtime" and bool(p("on_time_readers").value)
         for i in range(self.n):
-            self.create_subscription(
+            qos.subscribe(
+                self,
                 ForceCommand,
                 topics.robot_topic(i, topics.COMMAND),
                 lambda msg, i=i: self.on_command(i, msg),
                 qos.COMMAND,
+                twin=twin,
             )
 
         self.tick = 0
@@ -258,6 +265,9 @@ class SimNode(Node):
                 self.joining.add(robot)
                 self.get_logger().info(f"robot {robot} reported ready: joins at the next tick")
             return
+        held = self.commands.get(robot)
+        if self.mode == "realtime" and held is not None and msg.tick <= held.tick:
+            return  # real time: the twin readers' copy, or one held back behind a lost one
         if self.mode == "realtime" or msg.tick == self.tick:
             self.commands[robot] = msg
             self.received_at[robot] = self.last_command_at = time.monotonic()
