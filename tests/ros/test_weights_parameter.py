@@ -421,6 +421,7 @@ READ_ONLY = [
     ("observation_radius", 0.1),
     ("neighbour_timeout_s", 0.01),
     ("previous_vectors", True),
+    ("on_time_readers", True),
     ("stats_path", "/tmp/x.json"),
 ]
 
