@@ -78,3 +78,39 @@ def test_the_realtime_sim_hears_commands_through_its_twin_reader(spawn, tmp_path
     delay, err = realtime_delay(spawn, tmp_path, "0", "0", "--best-effort")
     assert "starting without robots" not in err, err
     assert sum(delay["delay_ticks"].values()) >= 2 * 40, delay
+
+
+def episodes_of_entities(spawn, tmp_path: Path, mode: str) -> list[int]:
+    """The episode of every /swarm/entities message of a 2-episode run of `mode`, as `ros2
+    topic echo` hears them (2 robots played by late_robots.py)."""
+    echo = spawn(str(ROS2), "topic", "echo", "/swarm/entities", "--field", "episode")
+    robots = spawn(sys.executable, str(LATE_ROBOTS), "0", "0")
+    sim = spawn(
+        str(ROS2),
+        "run",
+        "spsp_sim",
+        "sim_node",
+        "--ros-args",
+        "-p",
+        "n_agents:=2",
+        "-p",
+        f"mode:={mode}",
+        "-p",
+        "episodes:=2",
+    )
+    code, _, err = sim.finish(timeout=120)
+    robots.stop()
+    assert code == 0, err
+    _, out, _ = echo.stop()
+    return [int(line) for line in out.split() if line.isdigit()]
+
+
+def test_in_real_time_each_episodes_entities_are_said_three_times(spawn, tmp_path) -> None:
+    """A robot cannot act on a new episode's states without its entities: in real time the
+    sim sends them with the episode's first three states, so one lost copy costs a tick, not
+    a resend (up to Fast DDS's 3 s heartbeat). Lockstep waits for every robot: once."""
+    # episode 2's, sent mid-run: every copy heard (the echo may match after episode 1's first)
+    realtime = episodes_of_entities(spawn, tmp_path, "realtime")
+    assert realtime.count(2) == 3, realtime
+    lockstep = episodes_of_entities(spawn, tmp_path, "lockstep")
+    assert lockstep.count(2) == 1, lockstep

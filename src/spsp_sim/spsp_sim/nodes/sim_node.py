@@ -14,7 +14,9 @@ Modes:
   weights give the same actions.
 - realtime: steps at `rate_hz` with each robot's latest command, as hardware would. Each
   command topic has a best-effort reader beside the reliable one (`on_time_readers`,
-  `spsp_ros.qos.on_time`), so a command lost on the way does not hold back the next ones.
+  `spsp_ros.qos.on_time`), so a command lost on the way does not hold back the next ones, and
+  each episode's entities go out again with its next two states (`ENTITIES_REPEATS`): a robot
+  that lost them would otherwise wait for their resend before it could act.
 
 Start-up, in both modes: tick 0's states are published at once, and tick 1 waits until every
 robot's policy node has reported ready (a tick-0 command), at most `startup_timeout_s`; the
@@ -65,6 +67,10 @@ from spsp_sim.assignment import library as assignment_library
 from spsp_sim.delay_meter import DelayMeter
 from spsp_sim.pymunk_world import PymunkSwarmWorld
 from spsp_sim.tasks import make_task
+
+# real time: an episode's entities again with this many of its first states (a lost copy costs
+# a tick, not a resend)
+ENTITIES_REPEATS = 2
 
 
 class SimNode(Node):
@@ -195,9 +201,12 @@ class SimNode(Node):
             json.dump(stats, f)
 
     def publish_episode_start(self) -> None:
-        self.entities_pub.publish(
-            entities_message(self.world.state, self.episode, self.sim_stamp())
-        )
+        self.entities = entities_message(self.world.state, self.episode, self.sim_stamp())
+        self.entities_pub.publish(self.entities)
+        # real time: said again with the episode's next ticks' states. A robot cannot act on
+        # a new episode's states without its entities, and a lost copy would reach it only
+        # with Fast DDS's resend (up to 3 s) while the world steps on without the robot
+        self.entities_repeats = ENTITIES_REPEATS if self.mode == "realtime" else 0
 
     def publish_tick(self, terminal: bool = False) -> None:
         stamp = self.sim_stamp()
@@ -206,6 +215,9 @@ class SimNode(Node):
             states_message(self.world.state, self.tick, stamp, self.episode, terminal)
         )
         self.states_published += 1  # a bag's count checks against it
+        if self.entities_repeats > 0 and not terminal:
+            self.entities_repeats -= 1
+            self.entities_pub.publish(self.entities)
         if self.delay is not None:
             self.delay.states_out(self.tick, time.monotonic())
         if self.markers_pub is not None:
