@@ -14,30 +14,20 @@ from cli_process import ROS2
 LATE_ROBOTS = Path(__file__).with_name("late_robots.py")
 
 
+def sim_node(mode: str, episodes: int, *params: str) -> list[str]:
+    """`ros2 run` of a 2-robot food sim at 10 Hz in `mode` for `episodes`, with `params`."""
+    settings = ["n_agents:=2", f"mode:={mode}", "rate_hz:=10.0", f"episodes:={episodes}", *params]
+    argv = [str(ROS2), "run", "spsp_sim", "sim_node", "--ros-args"]
+    return argv + [a for setting in settings for a in ("-p", setting)]
+
+
 def realtime_delay(spawn, tmp_path: Path, *robot_args: str) -> tuple[dict, str]:
     """One real-time episode of 2 robots played by late_robots.py `robot_args`: the sim's
     command delay stats and its log."""
     stats = tmp_path / "stats.json"
     robots = spawn(sys.executable, str(LATE_ROBOTS), *robot_args)
-    sim = spawn(
-        str(ROS2),
-        "run",
-        "spsp_sim",
-        "sim_node",
-        "--ros-args",
-        "-p",
-        "n_agents:=2",
-        "-p",
-        "mode:=realtime",
-        "-p",
-        "rate_hz:=10.0",
-        "-p",
-        "episodes:=1",
-        "-p",
-        f"stats_path:={stats}",
-        "-p",
-        "startup_timeout_s:=15.0",  # then it starts without the robots not ready
-    )
+    # startup_timeout_s: then it starts without the robots not ready
+    sim = spawn(*sim_node("realtime", 1, f"stats_path:={stats}", "startup_timeout_s:=15.0"))
     code, _, err = sim.finish(timeout=120)  # one episode: 50 ticks, 5 s
     robots.stop()
     assert code == 0, err
@@ -85,19 +75,7 @@ def episodes_of_entities(spawn, tmp_path: Path, mode: str) -> list[int]:
     topic echo` hears them (2 robots played by late_robots.py)."""
     echo = spawn(str(ROS2), "topic", "echo", "/swarm/entities", "--field", "episode")
     robots = spawn(sys.executable, str(LATE_ROBOTS), "0", "0")
-    sim = spawn(
-        str(ROS2),
-        "run",
-        "spsp_sim",
-        "sim_node",
-        "--ros-args",
-        "-p",
-        "n_agents:=2",
-        "-p",
-        f"mode:={mode}",
-        "-p",
-        "episodes:=2",
-    )
+    sim = spawn(*sim_node(mode, 2))
     code, _, err = sim.finish(timeout=120)
     robots.stop()
     assert code == 0, err
