@@ -496,7 +496,8 @@ def rt_k_checks() -> list[Run]:
         replace(
             at_k("k16-own18k16", 24, 16, 100, str(k16.snapshot(100))), ship_as=f"{RT}-food-24"
         ),
-        # K = 16 against K = 12 on a second seed: two seeds decide
+        # K = 16 against K = 12 on a second seed: two seeds decide. u100 (500 episodes, n = 18):
+        # 92.0 / 79.4 without / with a one-tick delay, seed 2's (what ships) 92.2 / 82.6
         at_k("k16-own-seed3", 18, 16, 100, LR_OWN18S2_U100, "--seed", "3"),
         # every n = 24 stage held its no-delay column while n = 18 stages lifted both: n = 18
         # and 24 mixed within each rollout (half the environments each), from K = 16's u100
