@@ -11,6 +11,8 @@ defaults. Each cell times `--updates` updates after one warm-up update.
     python bench/ppo_throughput.py --neighbours-k 0 8 --sizes 12 24 48  # K = all against K = 8
     python bench/ppo_throughput.py --profile --methods spsp-rt --sizes 24 --neighbours-k 16
         # where one update's time goes: rollout and optimization, the costliest operators
+    python bench/ppo_throughput.py --compile --methods spsp-rt --sizes 6 --neighbours-k 16
+        # seconds per update with and without torch.compile of the dense modules
 """
 
 from __future__ import annotations
@@ -281,6 +283,48 @@ def measure_neighbours(args: argparse.Namespace) -> None:
     print(f"\n1-minute load average at the end: {_load()}")
 
 
+# the modules around the fused kernels (C calls that dynamo cannot trace: graph breaks)
+COMPILED = ("hgat_disentangled", "hgat_mixture", "interaction", "mixture")
+
+
+def measure_compile(args: argparse.Namespace) -> None:
+    """Seconds per update side by side in one process: `--updates` plain, then with the
+    network's dense modules under torch.compile (its first, compiling, update apart)."""
+    for method in args.methods:
+        for n in args.sizes:
+            for k in args.neighbours_k or [0]:
+                with tempfile.TemporaryDirectory() as run_dir:
+                    trainer = make_trainer(method, n, args.threads, run_dir, k)
+                    trainer.train_one_update()  # warm-up
+
+                    def seconds(trainer=trainer) -> list[float]:
+                        out = []
+                        for _ in range(args.updates):
+                            start = time.perf_counter()
+                            trainer.train_one_update()
+                            out.append(time.perf_counter() - start)
+                        return out
+
+                    plain = seconds()
+                    parts = [m for m in COMPILED if hasattr(trainer.net, m)]
+                    for name in parts:
+                        module = getattr(trainer.net, name)
+                        setattr(trainer.net, name, torch.compile(module, dynamic=True))
+                    start = time.perf_counter()
+                    trainer.train_one_update()
+                    first = time.perf_counter() - start
+                    compiled = seconds()
+                print(
+                    f"{method} n={n} K={k or 'all'}: plain {fmt(plain)} s; compiled "
+                    f"({', '.join(parts)}) first {first:.1f} s, then {fmt(compiled)} s",
+                    flush=True,
+                )
+
+
+def fmt(values: list[float]) -> str:
+    return " ".join(f"{v:.1f}" for v in values)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
@@ -315,8 +359,18 @@ def main() -> None:
         action="store_true",
         help="where one update's time goes (with --neighbours-k: at each K), printed only",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="seconds per update with and without torch.compile of the dense modules",
+    )
     report.add_markdown_option(parser)
     args = parser.parse_args()
+    if args.compile:
+        if args.markdown or args.parallel or args.precision or args.profile:
+            parser.error("--compile prints its own output; give it alone")
+        measure_compile(args)
+        return
     if args.profile:
         if args.markdown or args.parallel or args.precision:
             parser.error("--profile prints its own output; give it alone")

@@ -14,7 +14,7 @@ S% within 5 points of clean.
 
     sudo -E env PATH=$PATH python bench/swarm_links.py [--episodes 20]
         [--modes lockstep realtime-wait realtime-reliable realtime] [--heartbeat-ms default 100]
-        [--weights weights/transfer-food-3.safetensors]
+        [--weights weights/spsp-rt-food-3.safetensors]
     python bench/swarm_links.py --markdown docs/benchmarks.md   # also rewrite its section
 
 Needs root (it makes network namespaces) and iproute2.
@@ -181,7 +181,7 @@ def main() -> None:
         help="Fast DDS writer heartbeat period: 'default' (3 s) or milliseconds",
     )
     parser.add_argument(
-        "--weights", type=Path, default=report.ROOT / "weights" / "transfer-food-3.safetensors"
+        "--weights", type=Path, default=report.ROOT / "weights" / "spsp-rt-food-3.safetensors"
     )
     parser.add_argument("--robots", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
