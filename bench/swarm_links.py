@@ -35,14 +35,14 @@ from netlab.namespaces import can_make_namespaces
 from netlab.swarm import sim_swarm
 from netlab.switch import CLEAN, LOSSY, Link
 
-from spsp_policy.presets import REALTIME_EXCHANGE
+from spsp_policy.presets import LOSSY_LINKS, REALTIME_EXCHANGE
 
 TARGET_POINTS = 5.0
-# row name: the sim's mode, the policy nodes' exchange settings, the sim's. "realtime" is what
-# the launcher runs; "realtime-reliable" the same without the twin best-effort readers
-# (spsp_ros.qos.on_time: a lost sample holds back the next ones until it is resent);
-# "realtime-wait" is real time with lockstep's exchange (every round waits up to 0.25 s)
-PRESET = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
+# row name: the sim's mode, the policy nodes' exchange settings, the sim's. "realtime" is the
+# launcher's real time with LOSSY_LINKS (twin best-effort readers, spsp_ros.qos.on_time);
+# "realtime-reliable" without the twins (a lost sample holds back the next ones until it is
+# resent); "realtime-wait" is real time with lockstep's exchange (every round waits 0.25 s)
+PRESET = {k: str(v).lower() for k, v in (REALTIME_EXCHANGE | LOSSY_LINKS).items()}
 NO_TWINS = {"on_time_readers": "false"}
 MODES = {
     "lockstep": ("lockstep", {}, {}),

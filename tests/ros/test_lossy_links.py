@@ -33,7 +33,7 @@ from netlab.programs import readline
 from netlab.runs import SwarmRun
 from netlab.switch import CLEAN, LOSSY, Link
 
-from spsp_policy.presets import REALTIME_EXCHANGE
+from spsp_policy.presets import LOSSY_LINKS, REALTIME_EXCHANGE
 
 WEIGHTS = Path(__file__).parents[2] / "weights" / "transfer-food-3.safetensors"
 STALL_S = 2.0  # the sim's command_timeout_s (default)
@@ -119,9 +119,10 @@ def test_lockstep_swarm_over_lossy_links(ros_env: dict[str, str], tmp_path: Path
 def test_realtime_swarm_over_lossy_links(
     ros_env: dict[str, str], tmp_path: Path, exchange: str
 ) -> None:
-    """As the launcher runs it (REALTIME_EXCHANGE) and with lockstep's waiting exchange."""
+    """As the launcher runs it with LOSSY_LINKS (REALTIME_EXCHANGE and the twin readers) and
+    with lockstep's waiting exchange."""
     episodes = 2
-    params = {k: str(v).lower() for k, v in REALTIME_EXCHANGE.items()}
+    params = {k: str(v).lower() for k, v in (REALTIME_EXCHANGE | LOSSY_LINKS).items()}
     run = swarm.sim_swarm(
         LOSSY,
         ros_env,

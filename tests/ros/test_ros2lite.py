@@ -242,9 +242,9 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
     )
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
     topics, nodes = swarm_topics(robots), swarm_nodes(robots)
-    # the sim publishes the states; every policy node takes them, in real time with two readers
-    # (a reliable one and its best-effort twin: spsp_ros.qos.on_time)
-    readers = robots * (2 if REALTIME_EXCHANGE["on_time_readers"] else 1)
+    # the sim publishes the states; every policy node takes them (with LOSSY_LINKS' twin
+    # readers, two subscriptions each: the launcher on one host has none)
+    readers = robots * (2 if REALTIME_EXCHANGE.get("on_time_readers") else 1)
     info = (
         f"Type: spsp_msgs/msg/RobotStateArray\nPublisher count: 1\nSubscription count: {readers}\n"
     )
