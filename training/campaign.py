@@ -500,7 +500,9 @@ def rt_k_checks() -> list[Run]:
         # 92.0 / 79.4 without / with a one-tick delay, seed 2's (what ships) 92.2 / 82.6
         at_k("k16-own-seed3", 18, 16, 100, LR_OWN18S2_U100, "--seed", "3"),
         # every n = 24 stage held its no-delay column while n = 18 stages lifted both: n = 18
-        # and 24 mixed within each rollout (half the environments each), from K = 16's u100
+        # and 24 mixed within each rollout (half the environments each), from K = 16's u100.
+        # Finished (500 episodes): u60 76.4 / 42.2 on n = 24, 43.6 on n = 30; its start 76.8 /
+        # 27.6; what ships (the n = 24 stage's u100) 74.8 / 49.2, 47.8: no better
         at_k("k16-mix18-24", 24, 16, 60, str(k16.snapshot(100)), "--mix-sizes", "18", "24"),
     ]
 
