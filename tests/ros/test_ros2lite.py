@@ -28,8 +28,6 @@ from ros2lite import graph
 from ros2lite.yaml_format import echo_text, message_to_yaml
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from spsp_policy.presets import REALTIME_EXCHANGE
-
 PEER = Path(__file__).with_name("ros2lite_peer.py")
 
 
@@ -242,11 +240,9 @@ def test_listings_see_all_of_a_six_robot_swarm_every_time(
     )
     swarm.wait_for_line(lambda line: line.startswith("episode 1:"), timeout=90)
     topics, nodes = swarm_topics(robots), swarm_nodes(robots)
-    # the sim publishes the states; every policy node takes them (with LOSSY_LINKS' twin
-    # readers, two subscriptions each: the launcher on one host has none)
-    readers = robots * (2 if REALTIME_EXCHANGE.get("on_time_readers") else 1)
+    # the sim publishes the states; every policy node takes them
     info = (
-        f"Type: spsp_msgs/msg/RobotStateArray\nPublisher count: 1\nSubscription count: {readers}\n"
+        f"Type: spsp_msgs/msg/RobotStateArray\nPublisher count: 1\nSubscription count: {robots}\n"
     )
 
     def missing(expected: set[str], found: set[str]) -> str:

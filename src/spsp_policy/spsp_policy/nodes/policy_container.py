@@ -32,7 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
+from spsp_msgs.msg import SemanticVector, StaticEntities
 from spsp_policy.deployment import BatchedBrains, RobotBrain, vector_problem, warm_up
 from spsp_policy.exchange import Vector
 from spsp_policy.live_weights import LiveWeights, PolicySwap, learner_role
@@ -46,6 +46,7 @@ from spsp_policy.nodes.robot_node import (
     heard_both_ways,
     read_or_warn,
     run_policy_process,
+    subscribe_world,
     warn_non_finite,
     watch_weights,
 )
@@ -143,16 +144,8 @@ class PolicyContainer(Node):
         watch_weights(self, self.weights)
         if self.stats_path:
             self.account()
-        # in real time each topic also gets a best-effort twin reader (spsp_ros.qos.subscribe);
-        # the per-tick topics come as bytes, read by the CDR codec (spsp_ros.convert)
         twin = bool(params.on_time_readers)
-        self.fresh = qos.Newest() if twin else None  # the twin readers' filter
-        qos.subscribe(
-            self, RobotStateArray, topics.STATES, self.on_states, qos.STATES, twin=twin, raw=True
-        )
-        qos.subscribe(
-            self, StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES, twin=twin
-        )
+        self.fresh = subscribe_world(self, self.on_states, self.on_entities, twin)
         self.create_timer(min(0.02, timeout / 5), self.on_timer)
         self.get_logger().info(f"hosting robots {ids} in one process")
 

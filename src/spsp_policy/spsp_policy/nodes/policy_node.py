@@ -33,7 +33,7 @@ accepted and ignored.
 
 from __future__ import annotations
 
-from spsp_msgs.msg import RobotStateArray, SemanticVector, StaticEntities
+from spsp_msgs.msg import SemanticVector, StaticEntities
 from spsp_policy.deployment import RobotBrain, warm_up
 from spsp_policy.live_weights import LiveWeights, PolicySwap, learner_role
 from spsp_policy.networks import SwarmPolicy
@@ -44,6 +44,7 @@ from spsp_policy.nodes.robot_node import (
     heard_both_ways,
     read_or_warn,
     run_policy_process,
+    subscribe_world,
     warn_non_finite,
     watch_weights,
 )
@@ -69,16 +70,8 @@ class PolicyNode(RobotNode):
         super().__init__(namespace=None, overrides=[], deferred=False, cpu=CpuAccount())
         if self.stats_path:
             self.account(self.cpu)
-        # in real time each topic also gets a best-effort twin reader (spsp_ros.qos.subscribe);
-        # the per-tick topics come as bytes, read by the CDR codec (spsp_ros.convert)
         twin = bool(self.params.on_time_readers)
-        self.fresh = qos.Newest() if twin else None  # the twin readers' filter
-        qos.subscribe(
-            self, RobotStateArray, topics.STATES, self.on_states, qos.STATES, twin=twin, raw=True
-        )
-        qos.subscribe(
-            self, StaticEntities, topics.ENTITIES, self.on_entities, qos.ENTITIES, twin=twin
-        )
+        self.fresh = subscribe_world(self, self.on_states, self.on_entities, twin)
         self.neighbour_subs: dict[int, object] = {}
         self.landmarks: list[Landmark] = []
         self.entities_seen = False

@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
-from spsp_msgs.msg import ForceCommand, SemanticVector
+from spsp_msgs.msg import ForceCommand, RobotStateArray, SemanticVector, StaticEntities
 from spsp_policy.deployment import RobotBrain
 from spsp_policy.exchange import Command, Event, Exchange, LeftOut, Refused, Vector
 from spsp_policy.live_weights import ROLE_NAMES, LiveWeights
@@ -135,6 +135,21 @@ def heard_both_ways(node: Node, subs: list[Subscription], pub: Publisher) -> boo
         needed |= participants(writers)
     listening = participants(node.get_subscriptions_info_by_topic(pub.topic_name))
     return needed <= listening and pub.get_subscription_count() >= len(needed)
+
+
+def subscribe_world(
+    node: Node,
+    on_states: Callable[[bytes], None],
+    on_entities: Callable[[StaticEntities], None],
+    twin: bool,
+) -> qos.Newest | None:
+    """`node`'s subscriptions to the swarm's states (as bytes, read by the CDR codec:
+    spsp_ros.convert) and entities, each with a best-effort twin reader when `twin`
+    (`on_time_readers`, spsp_ros.qos.subscribe); the filter the twins' callbacks share, or
+    None without twins."""
+    qos.subscribe(node, RobotStateArray, topics.STATES, on_states, qos.STATES, twin=twin, raw=True)
+    qos.subscribe(node, StaticEntities, topics.ENTITIES, on_entities, qos.ENTITIES, twin=twin)
+    return qos.Newest() if twin else None
 
 
 def read_or_warn(node: Node, read: Callable[[bytes], T], data: bytes, what: str) -> T | None:
